@@ -1,0 +1,202 @@
+//! Data association: one trait, one file per method.
+//!
+//! Notation. At a laser frame the filter holds `x = [x_v; f_1 … f_n]` with covariance `P`;
+//! the frame brings measurements `z_1 … z_m` (range, bearing). For feature `j`,
+//! `ẑ_j = h(x_v, f_j)` and `H_j = ∂h/∂x`. A hypothesis pairs measurement `i` with at most
+//! one feature and each feature with at most one measurement. Its joint innovation
+//! `ν = [z_i − ẑ_j]` (bearings wrapped) has covariance `S = H P Hᵀ + R` (Eq. 5 of the OCDJCBB
+//! paper) and joint NIS `D = νᵀ S⁻¹ ν` (Eq. 3), compared with `χ²(2k, confidence)` for k
+//! pairings.
+//!
+//! Methods:
+//! - [`icnn`]: individual compatibility nearest neighbour.
+//! - [`scnn`]: sequential compatibility nearest neighbour.
+//! - [`jcbb`]: joint compatibility branch and bound (Neira & Tardós 2001).
+//! - [`ocdjcbb`]: the paper's method (local region, OPTICS grouping, central-difference
+//!   joint compatibility, augmented threshold).
+//!
+//! The shared machinery: [`JointModel`] gives predicted measurements and blocks of the
+//! joint innovation covariance, [`gating`] builds the individual-compatibility table and the
+//! χ² quantiles.
+
+pub mod cdt;
+pub mod gating;
+pub mod icnn;
+pub mod jcbb;
+pub mod ocdjcbb;
+pub mod optics;
+pub mod problem;
+pub mod region;
+pub mod scnn;
+
+use nalgebra::{DMatrixView, DVectorView, Matrix2, Vector2};
+use serde::{Deserialize, Serialize};
+
+use crate::model::RangeBearing;
+
+/// What became of one measurement.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Decision {
+    /// Paired with map feature (landmark) index `j` (0-based, in state order).
+    Matched(usize),
+    /// Not paired: a newly seen landmark, to be added to the map.
+    New,
+    /// Not paired: treated as noise (spurious detection) and dropped.
+    Rejected,
+}
+
+/// Diagnostics an associator reports for one frame.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Diagnostics {
+    /// Per measurement, its smallest individual NIS over the features it was tested
+    /// against (`f64::INFINITY` when there were none).
+    pub individual_nis: Vec<f64>,
+    /// Joint NIS of the chosen hypothesis (0 when it has no pairing).
+    pub joint_nis: f64,
+    /// Number of pairings in the chosen hypothesis.
+    pub pairings: usize,
+    /// Interpretation-tree nodes explored (joint-compatibility tests made).
+    pub nodes: u64,
+    /// Number of measurement groups searched separately (1 for whole-frame methods).
+    pub groups: usize,
+    /// Map features considered (the local region for OCDJCBB, the whole map otherwise).
+    pub local_features: usize,
+}
+
+/// The answer for one frame.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Association {
+    /// One decision per measurement, in measurement order.
+    pub decisions: Vec<Decision>,
+    pub diag: Diagnostics,
+}
+
+/// A state-form association problem: the predicted EKF-SLAM state at a laser frame.
+#[derive(Clone, Copy, Debug)]
+pub struct Frame<'a> {
+    /// `[x, y, φ, x_1, y_1, …, x_n, y_n]` (pose of the sensor, then landmarks).
+    pub x: DVectorView<'a, f64>,
+    /// Covariance of `x`, (3 + 2n)².
+    pub P: DMatrixView<'a, f64>,
+    /// The frame's measurements `[range, bearing]`.
+    pub z: &'a [Vector2<f64>],
+    /// Sensor model (bearing convention, `R`, range).
+    pub sensor: &'a RangeBearing,
+}
+
+impl Frame<'_> {
+    /// Number of map features.
+    pub fn n_features(&self) -> usize {
+        (self.x.len() - 3) / 2
+    }
+}
+
+/// Errors of association (numerical failures; bad problems are caught when parsing).
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum AssocError {
+    #[error("innovation covariance is not positive definite ({0})")]
+    NotPositiveDefinite(String),
+    #[error("unknown association method `{0}` (known: {known})", known = METHOD_NAMES.join(", "))]
+    UnknownMethod(String),
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// A data-association method.
+pub trait Associator: Send + Sync {
+    /// The method's name as given to `--assoc`.
+    fn name(&self) -> &str;
+    /// Associates the frame's measurements with the map.
+    fn associate(&self, frame: &Frame<'_>) -> Result<Association, AssocError>;
+}
+
+/// Predicted measurements of a set of candidate features and blocks of their joint
+/// innovation covariance. Indices `j, l` are local to the model (`0..len()`);
+/// [`JointModel::feature`] maps them to map-feature indices.
+pub trait JointModel {
+    fn len(&self) -> usize;
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Map-feature index of local feature `j`.
+    fn feature(&self, j: usize) -> usize;
+    /// Predicted measurement of local feature `j`.
+    fn zhat(&self, j: usize) -> Vector2<f64>;
+    /// Block `(j, l)` of the joint innovation covariance; `R` is included when `j == l`.
+    fn s_block(&self, j: usize, l: usize) -> Matrix2<f64>;
+    /// Which components of a measurement are angles (wrapped in innovations).
+    fn angular(&self) -> [bool; 2];
+    /// Innovation `z − ẑ_j`, angular components wrapped to (−π, π].
+    fn innovation(&self, z: &Vector2<f64>, j: usize) -> Vector2<f64> {
+        let mut v = z - self.zhat(j);
+        for (k, ang) in self.angular().iter().enumerate() {
+            if *ang {
+                v[k] = crate::geometry::wrap_angle(v[k]);
+            }
+        }
+        v
+    }
+}
+
+/// Association parameters shared by all methods. `Default` gives the paper's values.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AssocConfig {
+    /// Confidence of the individual gate χ²(2, ·) (the association gate G_d). Paper: 0.99.
+    pub individual_confidence: f64,
+    /// Confidence of the joint test χ²(2k, ·). Paper: 0.99.
+    pub joint_confidence: f64,
+    /// For ICNN, SCNN and JCBB: an unpaired measurement whose smallest individual NIS over the
+    /// map is below this value is rejected as noise instead of becoming a new landmark.
+    /// `None` (the default, the paper's protocol for the baselines): every unpaired
+    /// measurement is new.
+    pub baseline_new_nis: Option<f64>,
+    /// SCNN: process measurements in a seeded random order instead of the given order.
+    pub scnn_shuffle_seed: Option<u64>,
+    /// JCBB: stop after this many interpretation-tree nodes and return the best hypothesis
+    /// found so far (`None`: exhaustive, the default).
+    pub jcbb_max_nodes: Option<u64>,
+    /// OCDJCBB's own parameters.
+    pub ocdjcbb: ocdjcbb::OcdjcbbConfig,
+}
+
+impl Default for AssocConfig {
+    fn default() -> Self {
+        AssocConfig {
+            individual_confidence: 0.99,
+            joint_confidence: 0.99,
+            baseline_new_nis: None,
+            scnn_shuffle_seed: None,
+            jcbb_max_nodes: None,
+            ocdjcbb: ocdjcbb::OcdjcbbConfig::default(),
+        }
+    }
+}
+
+/// The names `--assoc` accepts.
+pub const METHOD_NAMES: &[&str] = &[
+    "icnn",
+    "scnn",
+    "jcbb",
+    "ocdjcbb",
+    "ocdjcbb-noregion",
+    "ocdjcbb-nogroup",
+    "ocdjcbb-ekf",
+    "ocdjcbb-blockdiag",
+    "ocdjcbb-noaug",
+];
+
+/// Builds the associator called `name` (one of [`METHOD_NAMES`]) with `cfg`.
+pub fn build(name: &str, cfg: &AssocConfig) -> Result<Box<dyn Associator>, AssocError> {
+    let lower = name.trim().to_ascii_lowercase();
+    Ok(match lower.as_str() {
+        "icnn" => Box::new(icnn::Icnn::new(cfg.clone())),
+        "scnn" => Box::new(scnn::Scnn::new(cfg.clone())),
+        "jcbb" => Box::new(jcbb::Jcbb::new(cfg.clone())),
+        _ => match ocdjcbb::Variant::from_name(&lower) {
+            Some(v) => Box::new(ocdjcbb::Ocdjcbb::new(cfg.clone(), v)),
+            None => return Err(AssocError::UnknownMethod(name.to_string())),
+        },
+    })
+}

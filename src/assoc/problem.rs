@@ -1,0 +1,1 @@
+//! Association problems in JSON (`vpslam associate`). TODO(helper-ekf): implement.

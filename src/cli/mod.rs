@@ -1,0 +1,6 @@
+//! Command-line front end. TODO(me)
+use std::process::ExitCode;
+
+pub fn main() -> ExitCode {
+    ExitCode::SUCCESS
+}
