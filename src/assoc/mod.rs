@@ -23,6 +23,7 @@ pub mod cdt;
 pub mod gating;
 pub mod icnn;
 pub mod jcbb;
+pub mod linear;
 pub mod ocdjcbb;
 pub mod optics;
 pub mod problem;
