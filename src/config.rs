@@ -1,1 +1,305 @@
-//! TODO
+//! The replay configuration: every parameter of the Victoria Park pipeline in one
+//! serde-(de)serializable struct, loadable from TOML. `Default` gives the paper's values
+//! (Section 5) where the paper gives them; the rest is documented field by field.
+
+use std::path::Path;
+
+use nalgebra::Matrix2;
+use serde::{Deserialize, Serialize};
+
+use crate::assoc::AssocConfig;
+use crate::model::{BearingConvention, RangeBearing, VictoriaPark};
+
+/// Errors loading or validating a configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{file}: cannot read: {source}")]
+    Io { file: String, source: std::io::Error },
+    #[error("{file}:{line}:{column}: {message}")]
+    Parse {
+        file: String,
+        line: usize,
+        column: usize,
+        message: String,
+    },
+    #[error("{file}: {field}: {message}")]
+    Invalid {
+        file: String,
+        field: String,
+        message: String,
+    },
+}
+
+/// Noise of the Victoria Park filter. Paper (Section 5): σv = 0.8 m/s, σG = 1.8°,
+/// σr = 1.5 m, σθ = 2.8°.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NoiseConfig {
+    /// Standard deviation of the encoder speed (m/s).
+    pub sigma_speed: f64,
+    /// Standard deviation of the steering angle (degrees).
+    pub sigma_steering_deg: f64,
+    /// Standard deviation of the range (m).
+    pub sigma_range: f64,
+    /// Standard deviation of the bearing (degrees).
+    pub sigma_bearing_deg: f64,
+}
+
+impl Default for NoiseConfig {
+    fn default() -> Self {
+        NoiseConfig {
+            sigma_speed: 0.8,
+            sigma_steering_deg: 1.8,
+            sigma_range: 1.5,
+            sigma_bearing_deg: 2.8,
+        }
+    }
+}
+
+impl NoiseConfig {
+    /// Control noise `Q = diag(σv², σG²)`.
+    pub fn Q(&self) -> Matrix2<f64> {
+        let g = self.sigma_steering_deg.to_radians();
+        Matrix2::new(self.sigma_speed.powi(2), 0.0, 0.0, g * g)
+    }
+}
+
+/// Which detections the filter uses.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorConfig {
+    /// Detections farther than this (m) are ignored, and it is the sensor range r of the
+    /// local association region (Eq. 7). The paper does not give it for Victoria Park;
+    /// 40 m keeps the trunks whose position the laser resolves well (the detector reports
+    /// up to 75 m).
+    pub max_range: f64,
+    /// Detections closer than this (m) are ignored.
+    pub min_range: f64,
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        SensorConfig {
+            max_range: 40.0,
+            min_range: 1.0,
+        }
+    }
+}
+
+/// Optional landmark management, usable with every method: a new landmark is tentative
+/// and is removed unless it is matched again `confirm_hits` times within `window_frames`
+/// laser frames of its creation. Off by default (the paper's protocol).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LandmarkConfig {
+    pub tentative: bool,
+    pub confirm_hits: u32,
+    pub window_frames: u32,
+}
+
+impl Default for LandmarkConfig {
+    fn default() -> Self {
+        LandmarkConfig {
+            tentative: false,
+            confirm_hits: 2,
+            window_frames: 20,
+        }
+    }
+}
+
+/// GPS evaluation parameters.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GpsConfig {
+    /// A fix implying a speed above this (m/s) from the last accepted fix is an outlier.
+    /// The utility car never exceeds about 6 m/s in the log; 10 m/s leaves margin for
+    /// GPS noise between close fixes.
+    pub max_speed: f64,
+    /// Fixes closer in time than this (s) to the previous accepted one are not tested
+    /// for speed (noise over tiny intervals would look like huge speeds).
+    pub min_dt: f64,
+    /// After this many consecutive rejections the chain restarts at the current fix (a
+    /// persistent jump is a relocation, not an outlier).
+    pub restart_after: u32,
+}
+
+impl Default for GpsConfig {
+    fn default() -> Self {
+        GpsConfig {
+            max_speed: 10.0,
+            min_dt: 0.05,
+            restart_after: 5,
+        }
+    }
+}
+
+/// Everything the Victoria Park replay needs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub vehicle: VictoriaPark,
+    pub noise: NoiseConfig,
+    pub sensor: SensorConfig,
+    pub assoc: AssocConfig,
+    pub landmarks: LandmarkConfig,
+    pub gps: GpsConfig,
+}
+
+impl Config {
+    /// The range-bearing sensor of the Victoria Park laser.
+    pub fn sensor_model(&self) -> RangeBearing {
+        RangeBearing::new(
+            BearingConvention::Laser,
+            self.noise.sigma_range,
+            self.noise.sigma_bearing_deg.to_radians(),
+            self.sensor.max_range,
+        )
+    }
+
+    /// Parses a TOML configuration (`file` names it in errors) and validates it.
+    pub fn from_toml_str(text: &str, file: &str) -> Result<Config, ConfigError> {
+        let cfg: Config = toml::from_str(text).map_err(|e| {
+            let (line, column) = e.span().map(|s| line_col(text, s.start)).unwrap_or((1, 1));
+            ConfigError::Parse {
+                file: file.to_string(),
+                line,
+                column,
+                message: e.message().to_string(),
+            }
+        })?;
+        cfg.validate(file)?;
+        Ok(cfg)
+    }
+
+    /// Reads and validates a TOML configuration file.
+    pub fn from_toml_file(path: &Path) -> Result<Config, ConfigError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: file.clone(),
+            source,
+        })?;
+        Config::from_toml_str(&text, &file)
+    }
+
+    /// The configuration as TOML (what `config.toml` of a run holds).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).unwrap_or_else(|e| format!("# cannot serialize configuration: {e}\n"))
+    }
+
+    /// Checks every value is in range; the error names the field.
+    pub fn validate(&self, file: &str) -> Result<(), ConfigError> {
+        let bad = |field: &str, message: String| {
+            Err(ConfigError::Invalid {
+                file: file.to_string(),
+                field: field.to_string(),
+                message,
+            })
+        };
+        let positive = [
+            ("vehicle.wheel_base", self.vehicle.L),
+            ("noise.sigma_speed", self.noise.sigma_speed),
+            ("noise.sigma_steering_deg", self.noise.sigma_steering_deg),
+            ("noise.sigma_range", self.noise.sigma_range),
+            ("noise.sigma_bearing_deg", self.noise.sigma_bearing_deg),
+            ("sensor.max_range", self.sensor.max_range),
+            ("gps.max_speed", self.gps.max_speed),
+        ];
+        for (field, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(field, format!("must be a positive finite number, found {v}"));
+            }
+        }
+        for (field, v) in [
+            ("vehicle.encoder_offset", self.vehicle.H),
+            ("vehicle.laser_ahead", self.vehicle.a),
+            ("vehicle.laser_left", self.vehicle.b),
+            ("sensor.min_range", self.sensor.min_range),
+            ("gps.min_dt", self.gps.min_dt),
+        ] {
+            if !v.is_finite() {
+                return bad(field, format!("must be finite, found {v}"));
+            }
+        }
+        if self.sensor.min_range < 0.0 || self.sensor.min_range >= self.sensor.max_range {
+            return bad(
+                "sensor.min_range",
+                format!("must be in [0, max_range), found {}", self.sensor.min_range),
+            );
+        }
+        for (field, v) in [
+            ("assoc.individual_confidence", self.assoc.individual_confidence),
+            ("assoc.joint_confidence", self.assoc.joint_confidence),
+        ] {
+            if !(v > 0.0 && v < 1.0) {
+                return bad(field, format!("must be a probability in (0, 1), found {v}"));
+            }
+        }
+        if let Some(g) = self.assoc.baseline_new_nis {
+            if !(g.is_finite() && g > 0.0) {
+                return bad(
+                    "assoc.baseline_new_nis",
+                    format!("must be a positive NIS, found {g}"),
+                );
+            }
+        }
+        if self.landmarks.tentative && self.landmarks.confirm_hits == 0 {
+            return bad(
+                "landmarks.confirm_hits",
+                "must be at least 1 when tentative = true".to_string(),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// 1-based line and column of byte offset `pos` in `text`.
+pub fn line_col(text: &str, pos: usize) -> (usize, usize) {
+    let before = &text[..pos.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rsplit('\n').next().map(|l| l.chars().count()).unwrap_or(0) + 1;
+    (line, column)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_round_trips_through_toml() {
+        let cfg = Config::default();
+        let back = Config::from_toml_str(&cfg.to_toml(), "x.toml").expect("default config parses");
+        assert_eq!(back, cfg);
+    }
+
+    #[test]
+    fn unknown_key_is_an_error_with_position() {
+        let e = Config::from_toml_str("[noise]\nsigma_sped = 1.0\n", "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("c.toml:2:1:"), "{e}");
+        assert!(e.contains("sigma_sped"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_and_out_of_range_are_errors() {
+        let e = Config::from_toml_str("[noise]\nsigma_range = \"big\"\n", "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("c.toml:2:"), "{e}");
+        let e = Config::from_toml_str("[noise]\nsigma_range = -1.0\n", "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("noise.sigma_range"), "{e}");
+        let e = Config::from_toml_str("[assoc]\njoint_confidence = 1.5\n", "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("assoc.joint_confidence"), "{e}");
+    }
+
+    #[test]
+    fn partial_file_keeps_defaults() {
+        let cfg = Config::from_toml_str("[sensor]\nmax_range = 30.0\n", "c.toml").expect("parses");
+        assert_eq!(cfg.sensor.max_range, 30.0);
+        assert_eq!(cfg.noise, NoiseConfig::default());
+    }
+}

@@ -24,6 +24,7 @@
 
 pub mod assoc;
 pub mod cli;
+pub mod clock;
 pub mod config;
 pub mod data;
 pub mod detect;
@@ -33,4 +34,5 @@ pub mod geometry;
 pub mod model;
 pub mod output;
 pub mod plot;
+pub mod replay;
 pub mod sim;

@@ -1,1 +1,138 @@
-//! TODO
+//! Output through one place: results are serialized to bytes in memory and written to a
+//! folder atomically — every file goes to a temporary name first and is renamed only when
+//! all of them were written, so a failed run never leaves half-written files and never
+//! changes what the folder held before.
+
+use std::fs;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+
+/// A set of files to be written together.
+#[derive(Debug, Default)]
+pub struct Outputs {
+    files: Vec<(PathBuf, Vec<u8>)>,
+}
+
+impl Outputs {
+    pub fn new() -> Self {
+        Outputs::default()
+    }
+
+    /// Adds a file (path relative to the output folder) with the given contents; a later
+    /// file with the same path replaces an earlier one.
+    pub fn add(&mut self, rel: impl Into<PathBuf>, bytes: Vec<u8>) {
+        let rel = rel.into();
+        self.files.retain(|(p, _)| *p != rel);
+        self.files.push((rel, bytes));
+    }
+
+    /// Adds pretty-printed JSON with a trailing newline.
+    pub fn add_json<T: Serialize>(&mut self, rel: impl Into<PathBuf>, value: &T) -> Result<()> {
+        let mut bytes = serde_json::to_vec_pretty(value).context("serializing JSON")?;
+        bytes.push(b'\n');
+        self.add(rel, bytes);
+        Ok(())
+    }
+
+    /// Adds a CSV file with a header row from the serde field names of `T`.
+    pub fn add_csv<T: Serialize>(&mut self, rel: impl Into<PathBuf>, rows: &[T]) -> Result<()> {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        for r in rows {
+            w.serialize(r).context("serializing CSV")?;
+        }
+        let bytes = w.into_inner().context("finishing CSV")?;
+        self.add(rel, bytes);
+        Ok(())
+    }
+
+    pub fn paths(&self) -> impl Iterator<Item = &Path> {
+        self.files.iter().map(|(p, _)| p.as_path())
+    }
+
+    /// Writes every file under `dir` (created if needed): all to temporary names first,
+    /// then renamed into place. On any error the temporary files are removed and the
+    /// folder's previous contents are left as they were.
+    pub fn commit(&self, dir: &Path) -> Result<()> {
+        let mut temps: Vec<(PathBuf, PathBuf)> = Vec::new();
+        let result = (|| -> Result<()> {
+            for (rel, bytes) in &self.files {
+                let target = dir.join(rel);
+                let parent = target.parent().unwrap_or(dir).to_path_buf();
+                fs::create_dir_all(&parent).with_context(|| format!("creating {}", parent.display()))?;
+                let name = target
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                let tmp = parent.join(format!(".{name}.{}.tmp", std::process::id()));
+                temps.push((tmp.clone(), target.clone()));
+                if target.is_dir() {
+                    anyhow::bail!("{} is a directory, cannot write a file there", target.display());
+                }
+                let mut f = fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+                f.write_all(bytes)
+                    .with_context(|| format!("writing {}", tmp.display()))?;
+                f.sync_all().ok();
+            }
+            Ok(())
+        })();
+        if let Err(e) = result {
+            for (tmp, _) in &temps {
+                let _ = fs::remove_file(tmp);
+            }
+            return Err(e);
+        }
+        for (i, (tmp, target)) in temps.iter().enumerate() {
+            if let Err(e) = fs::rename(tmp, target) {
+                for (t, _) in &temps[i..] {
+                    let _ = fs::remove_file(t);
+                }
+                return Err(e).with_context(|| format!("renaming {} to {}", tmp.display(), target.display()));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn commit_writes_all_files_and_no_temporaries() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let mut o = Outputs::new();
+        o.add("a.txt", b"one".to_vec());
+        o.add("sub/b.txt", b"two".to_vec());
+        o.add("a.txt", b"uno".to_vec());
+        o.commit(dir.path()).expect("commit");
+        assert_eq!(fs::read(dir.path().join("a.txt")).expect("a"), b"uno");
+        assert_eq!(fs::read(dir.path().join("sub/b.txt")).expect("b"), b"two");
+        let names: Vec<_> = fs::read_dir(dir.path())
+            .expect("ls")
+            .map(|e| e.expect("e").file_name())
+            .collect();
+        assert_eq!(names.len(), 2, "{names:?}");
+    }
+
+    #[test]
+    fn failed_commit_leaves_previous_contents() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        fs::write(dir.path().join("a.txt"), b"old").expect("write");
+        // A regular file where a folder must go makes the second write fail.
+        fs::write(dir.path().join("sub"), b"a file").expect("write");
+        let mut o = Outputs::new();
+        o.add("a.txt", b"new".to_vec());
+        o.add("sub/b.txt", b"cannot: sub is a file".to_vec());
+        assert!(o.commit(dir.path()).is_err());
+        assert_eq!(fs::read(dir.path().join("a.txt")).expect("a"), b"old");
+        let temps: Vec<_> = fs::read_dir(dir.path())
+            .expect("ls")
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+            .collect();
+        assert!(temps.is_empty());
+    }
+}

@@ -65,3 +65,9 @@ pub struct Dataset {
     pub dir: PathBuf,
     pub events: Vec<Event>,
 }
+
+/// TEMPORARY signature placeholder until the data branch lands.
+pub fn load(dir: &std::path::Path, format: Option<DataFormat>) -> anyhow::Result<Dataset> {
+    let _ = (dir, format);
+    todo!()
+}

@@ -62,6 +62,10 @@ impl Ekf {
         let _ = (sensor, z);
         todo!()
     }
+    pub fn check_health(&self, tol: f64) -> Result<(), EkfError> {
+        let _ = tol;
+        todo!()
+    }
     /// Removes landmark `j` (its rows and columns); later indices shift down by one.
     pub fn remove_landmark(&mut self, j: usize) {
         let _ = j;

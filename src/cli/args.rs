@@ -1,0 +1,121 @@
+//! The command line, as clap derive structs.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand};
+
+use crate::eval::audit::AuditOn;
+
+/// EKF-SLAM on the Sydney Victoria Park dataset with OCDJCBB, JCBB, SCNN and ICNN data
+/// association; timing audit against the 214 ms laser period; GPS evaluation; the OCDJCBB
+/// paper's simulation study.
+#[derive(Debug, Parser)]
+#[command(name = "vpslam", version, about, long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Replay the dataset through EKF-SLAM with one association method.
+    Replay(ReplayArgs),
+    /// Replay with several methods and write a comparison table and plots.
+    Compare(CompareArgs),
+    /// Audit saved runs' per-step times against the budget (exit 1 on failure).
+    Audit(AuditArgs),
+    /// Draw the plots of saved runs without replaying.
+    Plot(PlotArgs),
+}
+
+/// Options shared by the commands that replay.
+#[derive(Debug, Args, Clone)]
+pub struct FilterArgs {
+    /// Data folder (any of the three distributions).
+    #[arg(long, default_value = "data/victoria-park")]
+    pub data: PathBuf,
+    /// Which distribution to read when the folder holds several.
+    #[arg(long, value_parser = ["detections", "ascii", "matlab"])]
+    pub format: Option<String>,
+    /// Configuration file (TOML); see `config.toml` of any run for every key.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Time budget per step (ms).
+    #[arg(long, default_value_t = 214.0)]
+    pub budget_ms: f64,
+    /// Check the covariance's health at every frame; stop at the first failure.
+    #[arg(long)]
+    pub check_health: bool,
+    /// Use tentative landmarks that must be re-observed to stay (overrides the config).
+    #[arg(long)]
+    pub tentative: bool,
+    /// Process only the first N laser frames.
+    #[arg(long)]
+    pub max_frames: Option<usize>,
+    /// No progress bar and no summary on stderr/stdout.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    #[command(flatten)]
+    pub filter: FilterArgs,
+    /// Association method: icnn, scnn, jcbb, ocdjcbb or an OCDJCBB ablation
+    /// (ocdjcbb-noregion, ocdjcbb-nogroup, ocdjcbb-ekf, ocdjcbb-blockdiag, ocdjcbb-noaug).
+    #[arg(long, default_value = "ocdjcbb")]
+    pub assoc: String,
+    /// Run folder (default `runs/METHOD`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Write every frame's association problem (state form, one JSON per line) here.
+    #[arg(long)]
+    pub dump_problems: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct CompareArgs {
+    #[command(flatten)]
+    pub filter: FilterArgs,
+    /// Comma-separated methods (any `--assoc` name).
+    #[arg(long, default_value = "ocdjcbb,jcbb,scnn", value_delimiter = ',')]
+    pub assoc: Vec<String>,
+    /// Output folder: one run folder per method, comparison.md, comparison.json, plots/.
+    #[arg(long, default_value = "runs/compare")]
+    pub out: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub struct AuditArgs {
+    /// Run folders (written by `replay` or `compare`).
+    #[arg(required = true)]
+    pub runs: Vec<PathBuf>,
+    /// Time budget per step (ms).
+    #[arg(long, default_value_t = 214.0)]
+    pub budget_ms: f64,
+    /// Fail (exit 1) when a run has more than N steps over budget.
+    #[arg(long, default_value_t = 0)]
+    pub max_over: usize,
+    /// Which time to audit.
+    #[arg(long, value_enum, default_value_t = AuditOn::Assoc)]
+    pub on: AuditOn,
+    /// How many of the slowest steps to list.
+    #[arg(long, default_value_t = 5)]
+    pub worst: usize,
+    /// Print the reports as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct PlotArgs {
+    /// Run folders (written by `replay` or `compare`).
+    #[arg(required = true)]
+    pub runs: Vec<PathBuf>,
+    /// Output folder for the plots.
+    #[arg(long, default_value = "plots")]
+    pub out: PathBuf,
+    /// Time budget drawn on the timing plot (ms).
+    #[arg(long, default_value_t = 214.0)]
+    pub budget_ms: f64,
+}

@@ -1,0 +1,253 @@
+//! The subcommands.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use super::args::*;
+use super::Outcome;
+use crate::clock::MonotonicClock;
+use crate::config::Config;
+use crate::data::{self, DataFormat, Dataset};
+use crate::eval::audit;
+use crate::output::Outputs;
+use crate::replay::{self, io as runio, ReplayOptions, ReplayResult};
+
+pub fn dispatch(cli: Cli) -> Result<Outcome> {
+    match cli.command {
+        Command::Replay(a) => cmd_replay(a),
+        Command::Compare(a) => cmd_compare(a),
+        Command::Audit(a) => cmd_audit(a),
+        Command::Plot(a) => cmd_plot(a),
+    }
+}
+
+/// Loads and validates the configuration of `--config` (defaults without it).
+fn load_config(f: &FilterArgs) -> Result<Config> {
+    let mut cfg = match &f.config {
+        Some(p) => Config::from_toml_file(p)?,
+        None => Config::default(),
+    };
+    if f.tentative {
+        cfg.landmarks.tentative = true;
+    }
+    if !(f.budget_ms.is_finite() && f.budget_ms > 0.0) {
+        bail!(
+            "--budget-ms must be a positive number of milliseconds, found {}",
+            f.budget_ms
+        );
+    }
+    Ok(cfg)
+}
+
+fn load_data(f: &FilterArgs) -> Result<Dataset> {
+    if !f.data.is_dir() {
+        bail!(
+            "data folder {} does not exist: run `./data-fetch.sh` (or `./data-fetch.sh --from DIR` with a local copy) first, or pass --data DIR",
+            f.data.display()
+        );
+    }
+    let format = match f.format.as_deref() {
+        None => None,
+        Some("detections") => Some(DataFormat::Detections),
+        Some("ascii") => Some(DataFormat::Ascii),
+        Some("matlab") => Some(DataFormat::Matlab),
+        Some(other) => bail!("unknown --format {other}"),
+    };
+    Ok(data::load(&f.data, format)?)
+}
+
+fn progress_bar(quiet: bool, label: &str) -> Option<ProgressBar> {
+    if quiet || !std::io::stderr().is_terminal() {
+        return None;
+    }
+    let pb = ProgressBar::new(0);
+    let style =
+        ProgressStyle::with_template("{prefix:>8} [{bar:40}] {pos}/{len} frames {elapsed_precise} ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> ");
+    pb.set_style(style);
+    pb.set_prefix(label.to_string());
+    Some(pb)
+}
+
+/// Replays one method, returning the result (nothing written).
+fn run_replay(data: &Dataset, cfg: &Config, f: &FilterArgs, assoc: &str, dump: bool) -> Result<ReplayResult> {
+    let opts = ReplayOptions {
+        assoc: assoc.to_string(),
+        budget_ms: f.budget_ms,
+        check_health: f.check_health,
+        dump_problems: dump,
+        max_frames: f.max_frames,
+    };
+    let pb = progress_bar(f.quiet, assoc);
+    let clock = MonotonicClock::new();
+    let mut tick = |done: usize, total: usize| {
+        if let Some(pb) = &pb {
+            if done == 1 {
+                pb.set_length(total as u64);
+            }
+            if done % 16 == 0 || done == total {
+                pb.set_position(done as u64);
+            }
+        }
+    };
+    let result = replay::replay(data, cfg, &opts, &clock, &mut tick);
+    if let Some(pb) = pb {
+        pb.finish_and_clear();
+    }
+    result.with_context(|| format!("replay with {assoc}"))
+}
+
+/// One screen of summary for a finished replay.
+fn print_summary(r: &ReplayResult, out: &Path) {
+    let s = &r.summary;
+    println!(
+        "{}: {} laser frames, {} odometry samples, {} GPS fixes ({} data)",
+        s.assoc, s.scans, s.odometry, s.gps, s.data_format
+    );
+    println!(
+        "  decisions: {} measurements used of {} detections: {} matched, {} new, {} rejected; map {} landmarks{}",
+        s.measurements_used,
+        s.detections,
+        s.matched,
+        s.new,
+        s.rejected,
+        s.landmarks,
+        if s.landmarks_removed > 0 { format!(" ({} tentative removed)", s.landmarks_removed) } else { String::new() }
+    );
+    match &s.gps_error_m {
+        Some(g) => println!(
+            "  GPS error after rigid fit: RMSE {:.2} m, max {:.2} m, mean |x| {:.2} m, mean |y| {:.2} m over {} fixes ({} outliers dropped)",
+            g.rmse, g.max, g.mean_abs_x, g.mean_abs_y, g.fixes_used, g.outliers
+        ),
+        None => println!("  GPS error: not enough GPS fixes inside the replayed span"),
+    }
+    println!(
+        "  association ms: mean {:.4}, p50 {:.4}, p95 {:.4}, p99 {:.4}, max {:.4}, total {:.1}",
+        s.assoc_ms.mean, s.assoc_ms.p50, s.assoc_ms.p95, s.assoc_ms.p99, s.assoc_ms.max, s.assoc_ms.total
+    );
+    println!(
+        "  step ms:        mean {:.4}, p50 {:.4}, p95 {:.4}, p99 {:.4}, max {:.4}, total {:.1}",
+        s.step_ms.mean, s.step_ms.p50, s.step_ms.p95, s.step_ms.p99, s.step_ms.max, s.step_ms.total
+    );
+    println!(
+        "  budget {} ms: {} steps over on association time, {} on step time; wall {:.3} s",
+        s.budget_ms, s.over_budget_steps, s.over_budget_steps_step, s.wall_s
+    );
+    println!("  written to {}", out.display());
+}
+
+fn cmd_replay(a: ReplayArgs) -> Result<Outcome> {
+    let cfg = load_config(&a.filter)?;
+    crate::assoc::build(&a.assoc, &cfg.assoc)?;
+    let data = load_data(&a.filter)?;
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&a.assoc));
+    let r = run_replay(&data, &cfg, &a.filter, &a.assoc, a.dump_problems.is_some())?;
+    runio::outputs(&r, &cfg)?.commit(&out)?;
+    if let Some(p) = &a.dump_problems {
+        let mut o = Outputs::new();
+        let mut text = r.problems.join("\n");
+        text.push('\n');
+        let name = p
+            .file_name()
+            .map(PathBuf::from)
+            .unwrap_or_else(|| PathBuf::from("problems.jsonl"));
+        o.add(name, text.into_bytes());
+        let parent = p
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        o.commit(parent)?;
+    }
+    if !a.filter.quiet {
+        print_summary(&r, &out);
+    }
+    Ok(Outcome::Success)
+}
+
+fn cmd_compare(a: CompareArgs) -> Result<Outcome> {
+    let cfg = load_config(&a.filter)?;
+    for m in &a.assoc {
+        crate::assoc::build(m, &cfg.assoc)?;
+    }
+    let data = load_data(&a.filter)?;
+    let mut runs = Vec::new();
+    let mut all = Outputs::new();
+    for m in &a.assoc {
+        let r = run_replay(&data, &cfg, &a.filter, m, false)?;
+        if !a.filter.quiet {
+            print_summary(&r, &a.out.join(m));
+        }
+        runio::outputs(&r, &cfg)?.commit(&a.out.join(m))?;
+        runs.push(runio::read_run(&a.out.join(m))?);
+    }
+    let rows = crate::eval::compare::rows(&runs);
+    all.add_json("comparison.json", &rows)?;
+    all.add(
+        "comparison.md",
+        crate::eval::compare::markdown(&rows).into_bytes(),
+    );
+    for (name, bytes) in crate::plot::all(&runs, a.filter.budget_ms)? {
+        all.add(PathBuf::from("plots").join(name), bytes);
+    }
+    all.commit(&a.out)?;
+    if !a.filter.quiet {
+        println!("{}", crate::eval::compare::markdown(&rows));
+        println!("comparison and plots written to {}", a.out.display());
+    }
+    Ok(Outcome::Success)
+}
+
+fn cmd_audit(a: AuditArgs) -> Result<Outcome> {
+    if !(a.budget_ms.is_finite() && a.budget_ms > 0.0) {
+        bail!(
+            "--budget-ms must be a positive number of milliseconds, found {}",
+            a.budget_ms
+        );
+    }
+    let mut reports = Vec::new();
+    for dir in &a.runs {
+        let steps = runio::read_steps(dir)?;
+        reports.push(audit::audit(
+            &dir.display().to_string(),
+            &steps,
+            a.budget_ms,
+            a.on,
+            a.max_over,
+            a.worst,
+        ));
+    }
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&reports)?);
+    } else {
+        for r in &reports {
+            print!("{r}");
+        }
+    }
+    Ok(if reports.iter().all(|r| r.pass) {
+        Outcome::Success
+    } else {
+        Outcome::CheckFailed
+    })
+}
+
+fn cmd_plot(a: PlotArgs) -> Result<Outcome> {
+    let runs = a
+        .runs
+        .iter()
+        .map(|d| runio::read_run(d))
+        .collect::<Result<Vec<_>>>()?;
+    let mut o = Outputs::new();
+    for (name, bytes) in crate::plot::all(&runs, a.budget_ms)? {
+        o.add(name, bytes);
+    }
+    o.commit(&a.out)?;
+    println!("plots written to {}", a.out.display());
+    Ok(Outcome::Success)
+}

@@ -1,0 +1,86 @@
+//! The comparison table of several runs (`comparison.md`, `comparison.json`).
+
+use serde::Serialize;
+
+use crate::eval::stats::TimeStats;
+use crate::replay::io::SavedRun;
+
+/// One method's row of the comparison.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CompareRow {
+    pub method: String,
+    pub scans: usize,
+    pub landmarks: usize,
+    pub matched: usize,
+    pub new: usize,
+    pub rejected: usize,
+    pub gps_rmse_m: Option<f64>,
+    pub gps_max_m: Option<f64>,
+    pub gps_mean_abs_x_m: Option<f64>,
+    pub gps_mean_abs_y_m: Option<f64>,
+    pub gps_fixes_used: Option<usize>,
+    pub assoc_ms: TimeStats,
+    pub step_ms: TimeStats,
+    pub budget_ms: f64,
+    pub over_budget_steps: usize,
+    pub wall_s: f64,
+}
+
+pub fn rows(runs: &[SavedRun]) -> Vec<CompareRow> {
+    runs.iter()
+        .map(|r| {
+            let s = &r.summary;
+            let g = s.gps_error_m.as_ref();
+            CompareRow {
+                method: s.assoc.clone(),
+                scans: s.scans,
+                landmarks: s.landmarks,
+                matched: s.matched,
+                new: s.new,
+                rejected: s.rejected,
+                gps_rmse_m: g.map(|g| g.rmse),
+                gps_max_m: g.map(|g| g.max),
+                gps_mean_abs_x_m: g.map(|g| g.mean_abs_x),
+                gps_mean_abs_y_m: g.map(|g| g.mean_abs_y),
+                gps_fixes_used: g.map(|g| g.fixes_used),
+                assoc_ms: s.assoc_ms.clone(),
+                step_ms: s.step_ms.clone(),
+                budget_ms: s.budget_ms,
+                over_budget_steps: s.over_budget_steps,
+                wall_s: s.wall_s,
+            }
+        })
+        .collect()
+}
+
+fn opt(v: Option<f64>, digits: usize) -> String {
+    v.map_or_else(|| "–".to_string(), |x| format!("{x:.digits$}"))
+}
+
+/// The comparison as a Markdown table.
+pub fn markdown(rows: &[CompareRow]) -> String {
+    let mut s = String::new();
+    s.push_str("| method | landmarks | matched | new | rejected | GPS RMSE (m) | GPS max (m) | assoc mean (ms) | assoc p99 (ms) | assoc max (ms) | assoc total (s) | step mean (ms) | step max (ms) | over budget | wall (s) |\n");
+    s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    for r in rows {
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {:.4} | {:.4} | {:.3} | {:.3} | {:.4} | {:.3} | {} | {:.2} |\n",
+            r.method,
+            r.landmarks,
+            r.matched,
+            r.new,
+            r.rejected,
+            opt(r.gps_rmse_m, 2),
+            opt(r.gps_max_m, 2),
+            r.assoc_ms.mean,
+            r.assoc_ms.p99,
+            r.assoc_ms.max,
+            r.assoc_ms.total / 1e3,
+            r.step_ms.mean,
+            r.step_ms.max,
+            r.over_budget_steps,
+            r.wall_s
+        ));
+    }
+    s
+}

@@ -1,0 +1,301 @@
+//! Evaluation against GPS: interpolate the estimated trajectory at GPS times, drop GPS
+//! outliers, fit one rigid 2-D transform (rotation + translation, no scale) by least
+//! squares (the 2-D closed form of Umeyama 1991 / Horn 1987 without scale) and report the
+//! residuals.
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::GpsConfig;
+use crate::data::GpsFix;
+
+/// Errors of the GPS evaluation.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum GpsError {
+    #[error("GPS evaluation needs at least 2 fixes inside the trajectory's time span, found {0}")]
+    TooFewFixes(usize),
+    #[error("GPS fixes are degenerate (all at one place): no rotation can be fitted")]
+    Degenerate,
+}
+
+/// A rigid 2-D transform `p ↦ R(θ)·p + t`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Rigid2 {
+    pub theta: f64,
+    pub tx: f64,
+    pub ty: f64,
+}
+
+impl Rigid2 {
+    pub fn apply(&self, p: [f64; 2]) -> [f64; 2] {
+        let (s, c) = self.theta.sin_cos();
+        [c * p[0] - s * p[1] + self.tx, s * p[0] + c * p[1] + self.ty]
+    }
+}
+
+/// Least-squares rigid transform taking `src[i]` onto `dst[i]`.
+pub fn fit_rigid(src: &[[f64; 2]], dst: &[[f64; 2]]) -> Result<Rigid2, GpsError> {
+    let n = src.len().min(dst.len());
+    if n < 2 {
+        return Err(GpsError::TooFewFixes(n));
+    }
+    let mean = |v: &[[f64; 2]]| {
+        let (sx, sy) = v[..n].iter().fold((0.0, 0.0), |(a, b), p| (a + p[0], b + p[1]));
+        [sx / n as f64, sy / n as f64]
+    };
+    let (ms, md) = (mean(src), mean(dst));
+    // Cross-covariance terms: a = Σ (s·d), b = Σ (s × d).
+    let (mut a, mut b) = (0.0, 0.0);
+    for k in 0..n {
+        let (sx, sy) = (src[k][0] - ms[0], src[k][1] - ms[1]);
+        let (dx, dy) = (dst[k][0] - md[0], dst[k][1] - md[1]);
+        a += sx * dx + sy * dy;
+        b += sx * dy - sy * dx;
+    }
+    if a.hypot(b) < 1e-12 {
+        return Err(GpsError::Degenerate);
+    }
+    let theta = b.atan2(a);
+    let (s, c) = theta.sin_cos();
+    Ok(Rigid2 {
+        theta,
+        tx: md[0] - (c * ms[0] - s * ms[1]),
+        ty: md[1] - (s * ms[0] + c * ms[1]),
+    })
+}
+
+/// Indices of the GPS fixes kept by the outlier rule: a fix is accepted when the speed it
+/// implies from the last accepted fix is at most `cfg.max_speed` (fixes less than
+/// `cfg.min_dt` after it are tested against `max_speed · min_dt` of distance instead);
+/// after `cfg.restart_after` consecutive rejections the chain restarts at the current fix.
+pub fn inliers(fixes: &[GpsFix], cfg: &GpsConfig) -> Vec<usize> {
+    let mut kept: Vec<usize> = Vec::with_capacity(fixes.len());
+    let mut rejected_run = 0u32;
+    for (i, f) in fixes.iter().enumerate() {
+        if !(f.x.is_finite() && f.y.is_finite()) {
+            continue;
+        }
+        let ok = match kept.last() {
+            None => true,
+            Some(&j) => {
+                let p = &fixes[j];
+                let dt = (f.time - p.time).max(cfg.min_dt);
+                (f.x - p.x).hypot(f.y - p.y) / dt <= cfg.max_speed
+            }
+        };
+        if ok || rejected_run >= cfg.restart_after {
+            kept.push(i);
+            rejected_run = 0;
+        } else {
+            rejected_run += 1;
+        }
+    }
+    kept
+}
+
+/// Linear interpolation of a time-ordered trajectory `(time, x, y)` at `t`; `None` outside
+/// its span.
+pub fn interpolate(traj: &[(f64, f64, f64)], t: f64) -> Option<[f64; 2]> {
+    let first = traj.first()?;
+    let last = traj.last()?;
+    if t < first.0 || t > last.0 {
+        return None;
+    }
+    let k = traj.partition_point(|p| p.0 < t);
+    if k == 0 {
+        return Some([first.1, first.2]);
+    }
+    let (a, b) = (traj[k - 1], traj[k.min(traj.len() - 1)]);
+    let span = b.0 - a.0;
+    let w = if span > 0.0 { (t - a.0) / span } else { 1.0 };
+    Some([a.1 + w * (b.1 - a.1), a.2 + w * (b.2 - a.2)])
+}
+
+/// Errors of the estimate against GPS after the rigid fit.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GpsErrors {
+    pub rmse: f64,
+    pub max: f64,
+    pub mean_abs_x: f64,
+    pub mean_abs_y: f64,
+    pub fixes_used: usize,
+    pub fixes_total: usize,
+    pub outliers: usize,
+    /// Transform taking GPS coordinates into the estimate's frame.
+    pub transform: Rigid2,
+}
+
+/// One evaluated fix: time, the estimate, the aligned GPS position and the error.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GpsResidual {
+    pub time: f64,
+    pub est_x: f64,
+    pub est_y: f64,
+    pub gps_x: f64,
+    pub gps_y: f64,
+    pub error: f64,
+}
+
+/// Evaluates the trajectory `(time, x, y)` against GPS: the fixes are aligned into the
+/// estimate's frame and compared with the interpolated estimate.
+pub fn evaluate(
+    traj: &[(f64, f64, f64)],
+    fixes: &[GpsFix],
+    cfg: &GpsConfig,
+) -> Result<(GpsErrors, Vec<GpsResidual>), GpsError> {
+    let keep = inliers(fixes, cfg);
+    let mut times = Vec::new();
+    let mut src = Vec::new();
+    let mut dst = Vec::new();
+    for &i in &keep {
+        let f = &fixes[i];
+        if let Some(e) = interpolate(traj, f.time) {
+            times.push(f.time);
+            src.push([f.x, f.y]);
+            dst.push(e);
+        }
+    }
+    let T = fit_rigid(&src, &dst)?;
+    let mut residuals = Vec::with_capacity(src.len());
+    let (mut sq, mut max, mut ax, mut ay) = (0.0, 0.0f64, 0.0, 0.0);
+    for k in 0..src.len() {
+        let g = T.apply(src[k]);
+        let (ex, ey) = (dst[k][0] - g[0], dst[k][1] - g[1]);
+        let e = ex.hypot(ey);
+        sq += e * e;
+        max = max.max(e);
+        ax += ex.abs();
+        ay += ey.abs();
+        residuals.push(GpsResidual {
+            time: times[k],
+            est_x: dst[k][0],
+            est_y: dst[k][1],
+            gps_x: g[0],
+            gps_y: g[1],
+            error: e,
+        });
+    }
+    let n = src.len() as f64;
+    Ok((
+        GpsErrors {
+            rmse: (sq / n).sqrt(),
+            max,
+            mean_abs_x: ax / n,
+            mean_abs_y: ay / n,
+            fixes_used: src.len(),
+            fixes_total: fixes.len(),
+            outliers: fixes.len() - keep.len(),
+            transform: T,
+        },
+        residuals,
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn fix(time: f64, x: f64, y: f64) -> GpsFix {
+        GpsFix { time, x, y }
+    }
+
+    #[test]
+    fn recovers_a_known_transform_exactly() {
+        let T = Rigid2 {
+            theta: -0.6,
+            tx: 67.0,
+            ty: 39.0,
+        };
+        let traj: Vec<(f64, f64, f64)> = (0..200)
+            .map(|k| {
+                let t = k as f64 * 0.5;
+                (t, 3.0 * t.cos() * t, 20.0 * (0.1 * t).sin())
+            })
+            .collect();
+        // GPS = T⁻¹(estimate), so aligning GPS with T gives the estimate back.
+        let inv = |p: [f64; 2]| {
+            let (s, c) = T.theta.sin_cos();
+            let (x, y) = (p[0] - T.tx, p[1] - T.ty);
+            [c * x + s * y, -s * x + c * y]
+        };
+        let fixes: Vec<GpsFix> = traj
+            .iter()
+            .step_by(3)
+            .map(|p| {
+                let g = inv([p.1, p.2]);
+                fix(p.0, g[0], g[1])
+            })
+            .collect();
+        let cfg = GpsConfig {
+            max_speed: 1e9,
+            ..GpsConfig::default()
+        };
+        let (e, res) = evaluate(&traj, &fixes, &cfg).expect("evaluates");
+        assert_relative_eq!(e.transform.theta, T.theta, epsilon = 1e-9);
+        assert_relative_eq!(e.transform.tx, T.tx, epsilon = 1e-7);
+        assert_relative_eq!(e.transform.ty, T.ty, epsilon = 1e-7);
+        assert!(e.rmse < 1e-7 && e.max < 1e-7);
+        assert_eq!(e.fixes_used, fixes.len());
+        assert_eq!(res.len(), fixes.len());
+    }
+
+    #[test]
+    fn noisy_fit_reports_the_noise() {
+        // A straight line with a ±1 m alternating lateral error: RMSE 1, max 1.
+        let traj: Vec<(f64, f64, f64)> = (0..=100).map(|k| (k as f64, k as f64, 0.0)).collect();
+        let fixes: Vec<GpsFix> = (0..=100)
+            .map(|k| fix(k as f64, k as f64, if k % 2 == 0 { 1.0 } else { -1.0 }))
+            .collect();
+        let (e, _) = evaluate(&traj, &fixes, &GpsConfig::default()).expect("evaluates");
+        assert_relative_eq!(e.rmse, 1.0, epsilon = 1e-3);
+        assert_relative_eq!(e.mean_abs_y, 1.0, epsilon = 1e-3);
+        assert!(e.mean_abs_x < 1e-3);
+    }
+
+    #[test]
+    fn spikes_are_dropped_and_jumps_restart() {
+        let cfg = GpsConfig {
+            max_speed: 10.0,
+            min_dt: 0.05,
+            restart_after: 2,
+        };
+        let mut f: Vec<GpsFix> = (0..10).map(|k| fix(k as f64, k as f64, 0.0)).collect();
+        f[4].y = 500.0; // a spike
+        assert_eq!(inliers(&f, &cfg), vec![0, 1, 2, 3, 5, 6, 7, 8, 9]);
+        let mut g: Vec<GpsFix> = (0..10).map(|k| fix(k as f64, k as f64, 0.0)).collect();
+        for p in g.iter_mut().skip(5) {
+            p.y = 300.0; // a persistent jump: restart after 2 rejections
+        }
+        assert_eq!(inliers(&g, &cfg), vec![0, 1, 2, 3, 4, 7, 8, 9]);
+    }
+
+    #[test]
+    fn too_few_or_degenerate_fixes_are_errors() {
+        let traj = vec![(0.0, 0.0, 0.0), (1.0, 1.0, 0.0)];
+        assert_eq!(
+            evaluate(&traj, &[fix(0.5, 0.0, 0.0)], &GpsConfig::default()).unwrap_err(),
+            GpsError::TooFewFixes(1)
+        );
+        assert_eq!(
+            evaluate(&traj, &[fix(5.0, 0.0, 0.0)], &GpsConfig::default()).unwrap_err(),
+            GpsError::TooFewFixes(0)
+        );
+        let still = vec![(0.0, 2.0, 2.0), (1.0, 2.0, 2.0)];
+        let e = evaluate(
+            &still,
+            &[fix(0.0, 1.0, 1.0), fix(1.0, 1.0, 1.0)],
+            &GpsConfig::default(),
+        )
+        .unwrap_err();
+        assert_eq!(e, GpsError::Degenerate);
+    }
+
+    #[test]
+    fn interpolation_is_linear_and_bounded() {
+        let traj = vec![(0.0, 0.0, 0.0), (2.0, 2.0, 4.0)];
+        assert_eq!(interpolate(&traj, 1.0), Some([1.0, 2.0]));
+        assert_eq!(interpolate(&traj, 0.0), Some([0.0, 0.0]));
+        assert_eq!(interpolate(&traj, 2.0), Some([2.0, 4.0]));
+        assert_eq!(interpolate(&traj, 2.1), None);
+    }
+}
