@@ -1,10 +1,18 @@
-//! Joint compatibility branch and bound (Neira & Tardós 2001).
-//! TODO(helper-ekf): implement.
+//! Joint compatibility branch and bound (Neira & Tardós 2001, "Data association in
+//! stochastic mapping using the joint compatibility test", IEEE T-RA 17(6)).
+//!
+//! The interpretation tree is searched depth first over the measurements in order. At
+//! measurement `i` each individually compatible feature (ascending individual NIS) not yet
+//! used is tried; a node is kept only if the extended hypothesis is jointly compatible,
+//! `D = νᵀ S⁻¹ ν ≤ χ²(2k, joint confidence)` (Eq. 3 of the OCDJCBB paper). The null
+//! branch (measurement `i` unpaired) is explored last. `D` is extended incrementally with
+//! [`JointNis`] (O(k²) per node).
 
 use nalgebra::Vector2;
 
-use super::gating::{Chi2Table, Compat};
-use super::{AssocConfig, AssocError, Association, Associator, Frame, JointModel};
+use super::gating::{self, Chi2Table, Compat};
+use super::linear::{EkfModel, JointNis};
+use super::{AssocConfig, AssocError, Association, Associator, Decision, Diagnostics, Frame, JointModel};
 
 /// The best hypothesis of a branch-and-bound search.
 #[derive(Clone, Debug, PartialEq)]
@@ -26,6 +34,20 @@ impl Hypothesis {
 /// Branch and bound over the measurements of `z` with the individually compatible
 /// candidates of `compat`: the hypothesis with the most jointly compatible pairings
 /// (`D ≤ chi2.get(2k)`), ties broken by lowest joint NIS.
+///
+/// As in Neira & Tardós, the search space is the interpretation tree: every partial
+/// hypothesis on the path (pairings added in measurement order) must itself be jointly
+/// compatible. The bound: a branch is explored only if the pairings it already has plus the
+/// number of later measurements with at least one candidate can beat the best hypothesis;
+/// when that bound only *equals* the best number of pairings, the branch is still explored
+/// if its joint NIS is below the best one (`D` never decreases down a branch), so the result
+/// is the exact lowest-NIS hypothesis among those with the most pairings (classic JCBB, with a
+/// strict `>` bound, may return a same-size hypothesis with a higher NIS).
+///
+/// `nodes` counts joint-compatibility tests. With `max_nodes = Some(c)` the search stops
+/// after `c` tests and returns the best hypothesis found so far. Errors when a block of `S`
+/// makes the extended Cholesky factor non-positive-definite, or when `compat` does not
+/// match `z` / `model`.
 pub fn search(
     model: &dyn JointModel,
     z: &[Vector2<f64>],
@@ -33,18 +55,202 @@ pub fn search(
     chi2: &Chi2Table,
     max_nodes: Option<u64>,
 ) -> Result<Hypothesis, AssocError> {
-    let _ = (model, z, compat, chi2, max_nodes);
-    todo!("helper-ekf")
+    check_compat(model, z, compat)?;
+    let m = z.len();
+    let mut rem = vec![0usize; m + 1];
+    for i in (0..m).rev() {
+        rem[i] = rem[i + 1] + usize::from(!compat.candidates[i].is_empty());
+    }
+    let thresholds: Vec<f64> = (0..=m).map(|k| chi2.get(2 * k)).collect();
+    let mut s = Search {
+        model,
+        z,
+        compat,
+        thresholds,
+        rem,
+        max_nodes: max_nodes.unwrap_or(u64::MAX),
+        jn: JointNis::new(m),
+        used: vec![false; model.len()],
+        cur: vec![None; m],
+        best: vec![None; m],
+        best_k: 0,
+        best_d: 0.0,
+        nodes: 0,
+        stopped: false,
+    };
+    s.descend(0)?;
+    Ok(Hypothesis {
+        pairs: s.best,
+        joint_nis: s.best_d,
+        nodes: s.nodes,
+    })
 }
 
-/// JCBB over the whole map.
+/// Checks that `compat` was built for `z` against `model`.
+pub(crate) fn check_compat(
+    model: &dyn JointModel,
+    z: &[Vector2<f64>],
+    compat: &Compat,
+) -> Result<(), AssocError> {
+    if compat.candidates.len() != z.len() {
+        return Err(AssocError::Invalid(format!(
+            "compatibility table has {} rows for {} measurements",
+            compat.candidates.len(),
+            z.len()
+        )));
+    }
+    let n = model.len();
+    if let Some(c) = compat.candidates.iter().flatten().find(|c| c.j >= n) {
+        return Err(AssocError::Invalid(format!(
+            "candidate feature {} out of range: the model has {n} features",
+            c.j
+        )));
+    }
+    Ok(())
+}
+
+/// State of one search; every buffer is allocated once, before the search.
+struct Search<'m> {
+    model: &'m dyn JointModel,
+    z: &'m [Vector2<f64>],
+    compat: &'m Compat,
+    /// `χ²(2k)` for k = 0..=m.
+    thresholds: Vec<f64>,
+    /// `rem[i]`: measurements in `i..m` with at least one candidate.
+    rem: Vec<usize>,
+    max_nodes: u64,
+    jn: JointNis,
+    used: Vec<bool>,
+    cur: Vec<Option<usize>>,
+    best: Vec<Option<usize>>,
+    best_k: usize,
+    best_d: f64,
+    nodes: u64,
+    stopped: bool,
+}
+
+impl Search<'_> {
+    /// Can a branch holding `k` pairings with joint NIS `d`, at most `extra` more to come,
+    /// still beat the best hypothesis?
+    fn promising(&self, k: usize, extra: usize, d: f64) -> bool {
+        let bound = k + extra;
+        bound > self.best_k || (bound == self.best_k && d < self.best_d)
+    }
+
+    fn descend(&mut self, i: usize) -> Result<(), AssocError> {
+        let m = self.z.len();
+        let k = self.jn.len();
+        if i == m {
+            let d = self.jn.nis();
+            if k > self.best_k || (k == self.best_k && d < self.best_d) {
+                self.best.copy_from_slice(&self.cur);
+                self.best_k = k;
+                self.best_d = d;
+            }
+            return Ok(());
+        }
+        let extra = self.rem[i + 1];
+        let compat = self.compat;
+        if k + 1 + extra >= self.best_k {
+            for cand in &compat.candidates[i] {
+                if self.used[cand.j] {
+                    continue;
+                }
+                if self.nodes >= self.max_nodes {
+                    self.stopped = true;
+                }
+                if self.stopped {
+                    return Ok(());
+                }
+                self.nodes += 1;
+                let nu = self.model.innovation(&self.z[i], cand.j);
+                let d = self.jn.push(self.model, &nu, cand.j)?;
+                if d <= self.thresholds[k + 1] && self.promising(k + 1, extra, d) {
+                    self.used[cand.j] = true;
+                    self.cur[i] = Some(cand.j);
+                    let r = self.descend(i + 1);
+                    self.used[cand.j] = false;
+                    self.cur[i] = None;
+                    r?;
+                }
+                self.jn.pop();
+            }
+        }
+        if !self.stopped && self.promising(k, extra, self.jn.nis()) {
+            self.descend(i + 1)?;
+        }
+        Ok(())
+    }
+}
+
+/// Turns a hypothesis into one decision per measurement: `Matched(map index)` for a
+/// pairing; for an unpaired measurement `New`, or `Rejected` when `baseline_new_nis =
+/// Some(g)` and its smallest individual NIS over the model (`compat.min_nis`) is below `g`.
+pub fn decide(
+    model: &dyn JointModel,
+    h: &Hypothesis,
+    compat: &Compat,
+    baseline_new_nis: Option<f64>,
+) -> Vec<Decision> {
+    h.pairs
+        .iter()
+        .enumerate()
+        .map(|(i, p)| match *p {
+            Some(j) => Decision::Matched(model.feature(j)),
+            None => match baseline_new_nis {
+                Some(g) if compat.min_nis.get(i).is_some_and(|&d| d < g) => Decision::Rejected,
+                _ => Decision::New,
+            },
+        })
+        .collect()
+}
+
+/// The [`Association`] of a whole-frame method (one group, the model's features as the
+/// local map).
+pub(crate) fn whole_frame_association(
+    model: &dyn JointModel,
+    h: &Hypothesis,
+    compat: &Compat,
+    cfg: &AssocConfig,
+) -> Association {
+    Association {
+        decisions: decide(model, h, compat, cfg.baseline_new_nis),
+        diag: Diagnostics {
+            individual_nis: compat.min_nis.clone(),
+            joint_nis: h.joint_nis,
+            pairings: h.pairings(),
+            nodes: h.nodes,
+            groups: 1,
+            local_features: model.len(),
+        },
+    }
+}
+
+/// Degrees of freedom of χ² quantiles cached by the associators (64 pairings).
+pub(crate) const CACHED_DOF: usize = 128;
+
+/// A χ² table for `confidence`: `cached` if it matches, else a fresh one.
+pub(crate) fn table_for(cached: &Chi2Table, confidence: f64, m: usize) -> std::borrow::Cow<'_, Chi2Table> {
+    if cached.confidence() == confidence {
+        std::borrow::Cow::Borrowed(cached)
+    } else {
+        std::borrow::Cow::Owned(Chi2Table::new(confidence, 2 * m))
+    }
+}
+
+/// JCBB over the whole map: the EKF joint model of every map feature, individual gate
+/// `χ²(2, individual_confidence)`, joint test `χ²(2k, joint_confidence)`, node cap
+/// `jcbb_max_nodes`; unpaired measurements are `New` (or `Rejected`, see
+/// [`AssocConfig::baseline_new_nis`]).
 pub struct Jcbb {
     pub cfg: AssocConfig,
+    chi2: Chi2Table,
 }
 
 impl Jcbb {
     pub fn new(cfg: AssocConfig) -> Self {
-        Jcbb { cfg }
+        let chi2 = Chi2Table::new(cfg.joint_confidence, CACHED_DOF);
+        Jcbb { cfg, chi2 }
     }
 }
 
@@ -53,7 +259,133 @@ impl Associator for Jcbb {
         "jcbb"
     }
     fn associate(&self, frame: &Frame<'_>) -> Result<Association, AssocError> {
-        let _ = frame;
-        todo!("helper-ekf")
+        let model = EkfModel::all(frame)?;
+        let gate = gating::chi2_quantile(self.cfg.individual_confidence, 2);
+        let compat = gating::individual(&model, frame.z, gate)?;
+        let chi2 = table_for(&self.chi2, self.cfg.joint_confidence, frame.z.len());
+        let h = search(&model, frame.z, &compat, &chi2, self.cfg.jcbb_max_nodes)?;
+        Ok(whole_frame_association(&model, &h, &compat, &self.cfg))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::assoc::linear::fixtures;
+    use crate::assoc::Decision::{Matched, New, Rejected};
+    use nalgebra::Matrix2;
+
+    fn run(o: &fixtures::Owned, cfg: AssocConfig) -> Association {
+        Jcbb::new(cfg)
+            .associate(&o.frame())
+            .expect("association succeeds")
+    }
+
+    #[test]
+    fn ambiguous_frame_is_resolved_jointly() {
+        let o = fixtures::ambiguous();
+        // The decoys are individually nearer: the premise of the case.
+        let model = EkfModel::all(&o.frame()).expect("valid");
+        let compat = gating::individual(&model, &o.z, gating::chi2_quantile(0.99, 2)).expect("PD");
+        assert_eq!(compat.candidates[0][0].j, 0);
+        assert_eq!(compat.candidates[1][0].j, 3);
+        let a = run(&o, AssocConfig::default());
+        assert_eq!(a.decisions, vec![Matched(1), Matched(2)]);
+        assert_eq!(a.diag.pairings, 2);
+        assert!(a.diag.joint_nis <= gating::chi2_quantile(0.99, 4));
+        assert_eq!(a.diag.groups, 1);
+        assert_eq!(a.diag.local_features, 4);
+        assert_eq!(a.diag.individual_nis, compat.min_nis);
+        assert!(a.diag.nodes >= 2);
+    }
+
+    #[test]
+    fn nothing_compatible_gives_all_new_without_search() {
+        let o = fixtures::nothing_compatible();
+        let a = run(&o, AssocConfig::default());
+        assert_eq!(a.decisions, vec![New, New]);
+        assert_eq!(a.diag.nodes, 0);
+        assert_eq!(a.diag.joint_nis, 0.0);
+        assert!(a.diag.individual_nis.iter().all(|d| *d > 100.0));
+    }
+
+    #[test]
+    fn competing_measurements_get_the_feature_once_the_nearer_wins() {
+        let o = fixtures::competing();
+        let a = run(&o, AssocConfig::default());
+        assert_eq!(a.decisions, vec![New, Matched(0)]);
+        assert_eq!(a.diag.pairings, 1);
+    }
+
+    #[test]
+    fn baseline_new_nis_rejects_near_misses() {
+        let o = fixtures::competing();
+        let cfg = AssocConfig {
+            baseline_new_nis: Some(1e6),
+            ..AssocConfig::default()
+        };
+        assert_eq!(run(&o, cfg).decisions, vec![Rejected, Matched(0)]);
+        let far = fixtures::nothing_compatible();
+        let cfg = AssocConfig {
+            baseline_new_nis: Some(10.0),
+            ..AssocConfig::default()
+        };
+        assert_eq!(run(&far, cfg).decisions, vec![New, New]);
+    }
+
+    #[test]
+    fn node_cap_returns_best_so_far() {
+        let o = fixtures::ambiguous();
+        let full = run(&o, AssocConfig::default());
+        let capped = run(
+            &o,
+            AssocConfig {
+                jcbb_max_nodes: Some(1),
+                ..AssocConfig::default()
+            },
+        );
+        assert_eq!(capped.diag.nodes, 1);
+        assert!(capped.diag.pairings <= full.diag.pairings);
+        assert!(full.diag.nodes > 1);
+    }
+
+    /// Every block is the identity: `S` of two pairings is singular.
+    struct Singular;
+    impl JointModel for Singular {
+        fn len(&self) -> usize {
+            2
+        }
+        fn feature(&self, j: usize) -> usize {
+            j
+        }
+        fn zhat(&self, _j: usize) -> Vector2<f64> {
+            Vector2::zeros()
+        }
+        fn s_block(&self, _j: usize, _l: usize) -> Matrix2<f64> {
+            Matrix2::identity()
+        }
+        fn angular(&self) -> [bool; 2] {
+            [false, false]
+        }
+    }
+
+    #[test]
+    fn non_pd_joint_covariance_is_an_error() {
+        let z = [Vector2::new(0.1, 0.0), Vector2::new(0.0, 0.1)];
+        let compat = gating::individual(&Singular, &z, 9.0).expect("PD blocks");
+        let chi2 = Chi2Table::new(0.99, 4);
+        let r = search(&Singular, &z, &compat, &chi2, None);
+        assert!(matches!(r, Err(AssocError::NotPositiveDefinite(_))));
+    }
+
+    #[test]
+    fn mismatched_compat_is_an_error() {
+        let z = [Vector2::new(0.1, 0.0)];
+        let compat = Compat::default();
+        let chi2 = Chi2Table::new(0.99, 4);
+        assert!(matches!(
+            search(&Singular, &z, &compat, &chi2, None),
+            Err(AssocError::Invalid(_))
+        ));
     }
 }

@@ -1,0 +1,634 @@
+//! The EKF (linearised) joint model and the incremental joint NIS shared by the searches.
+//!
+//! [`EkfModel`] linearises `h` at the predicted state, as classic JCBB does (Neira & Tardós
+//! 2001; Eq. 5 of the OCDJCBB paper): for feature `j`, `H_j` is non-zero only in the pose
+//! columns (`Hx_j`, 2×3) and in the columns of `f_j` (`Hl_j`, 2×2), so block `(j, l)` of
+//! `S = H P Hᵀ + R` is
+//!
+//! ```text
+//! S_jl = Hx_j P_vv Hx_lᵀ + Hx_j P_vl Hl_lᵀ + Hl_j P_jv Hx_lᵀ + Hl_j P_jl Hl_lᵀ (+ R if j = l)
+//! ```
+//!
+//! computed in O(1) from per-feature precomputations, never forming `H P Hᵀ`.
+//!
+//! [`JointNis`] keeps the lower Cholesky factor `L` of `S_H` and `y = L⁻¹ ν_H` for a growing
+//! hypothesis `H`, so that adding a pairing costs O(k²) and the joint NIS is `D = |y|²`
+//! (Eq. 3) without any O(k³) inverse.
+
+use nalgebra::{DMatrixView, Matrix2, Matrix2x3, Matrix3x2, Vector2, Vector3};
+
+use super::{AssocError, Frame, JointModel};
+
+/// Landmarks closer to the sensor than this (m) make the range-bearing Jacobians singular.
+const MIN_RANGE: f64 = 1e-9;
+
+/// The linearised joint model of a state-form [`Frame`] over a subset of its map features.
+///
+/// Per feature it precomputes `ẑ_j`, `Hx_j`, `Hl_j`, `T_j = Hx_j P_vv + Hl_j P_jv` (2×3),
+/// `W_j = P_vj Hl_jᵀ` (3×2) and the diagonal block `S_jj`; an off-diagonal block is then
+/// `S_jl = T_j Hx_lᵀ + Hx_j W_l + Hl_j P_jl Hl_lᵀ`.
+#[derive(Clone, Debug)]
+pub struct EkfModel<'a> {
+    P: DMatrixView<'a, f64>,
+    features: Vec<usize>,
+    zhat: Vec<Vector2<f64>>,
+    Hx: Vec<Matrix2x3<f64>>,
+    Hl: Vec<Matrix2<f64>>,
+    T: Vec<Matrix2x3<f64>>,
+    W: Vec<Matrix3x2<f64>>,
+    S_diag: Vec<Matrix2<f64>>,
+}
+
+impl<'a> EkfModel<'a> {
+    /// The model of map features `features` (map indices, any order, no repeats) of `frame`.
+    ///
+    /// Errors: an index out of range, a state/covariance size mismatch, a non-finite
+    /// prediction, or a landmark on top of the sensor (range below 1e-9 m, where the
+    /// Jacobians are undefined).
+    pub fn new(frame: &Frame<'a>, features: &[usize]) -> Result<EkfModel<'a>, AssocError> {
+        let dim = frame.x.len();
+        if dim < 3 || (dim - 3) % 2 != 0 {
+            return Err(AssocError::Invalid(format!(
+                "state has length {dim}; expected 3 + 2n (pose, then n landmarks)"
+            )));
+        }
+        if frame.P.nrows() != dim || frame.P.ncols() != dim {
+            return Err(AssocError::Invalid(format!(
+                "covariance is {}×{}; expected {dim}×{dim} to match the state",
+                frame.P.nrows(),
+                frame.P.ncols()
+            )));
+        }
+        let n_map = frame.n_features();
+        let k = features.len();
+        let pose = Vector3::new(frame.x[0], frame.x[1], frame.x[2]);
+        let P = frame.P;
+        let P_vv = P.fixed_view::<3, 3>(0, 0).into_owned();
+        let R = frame.sensor.R;
+        let mut m = EkfModel {
+            P,
+            features: Vec::with_capacity(k),
+            zhat: Vec::with_capacity(k),
+            Hx: Vec::with_capacity(k),
+            Hl: Vec::with_capacity(k),
+            T: Vec::with_capacity(k),
+            W: Vec::with_capacity(k),
+            S_diag: Vec::with_capacity(k),
+        };
+        for &f in features {
+            if f >= n_map {
+                return Err(AssocError::Invalid(format!(
+                    "feature index {f} out of range: the map has {n_map} features"
+                )));
+            }
+            let c = 3 + 2 * f;
+            let lm = Vector2::new(frame.x[c], frame.x[c + 1]);
+            let range = (lm - pose.xy()).norm();
+            if range.is_nan() || range < MIN_RANGE {
+                return Err(AssocError::Invalid(format!(
+                    "feature {f} at ({}, {}) lies on the sensor (range {range:e} m): \
+                     the observation Jacobian is undefined",
+                    lm.x, lm.y
+                )));
+            }
+            let zhat = frame.sensor.predict(&pose, &lm);
+            let (Hx, Hl) = frame.sensor.jacobians(&pose, &lm);
+            let P_jv = P.fixed_view::<2, 3>(c, 0).into_owned();
+            let P_vj = P.fixed_view::<3, 2>(0, c).into_owned();
+            let P_jj = P.fixed_view::<2, 2>(c, c).into_owned();
+            let T = Hx * P_vv + Hl * P_jv;
+            let W = P_vj * Hl.transpose();
+            let S = T * Hx.transpose() + Hx * W + Hl * P_jj * Hl.transpose() + R;
+            if !(zhat.iter().all(|v| v.is_finite()) && S.iter().all(|v| v.is_finite())) {
+                return Err(AssocError::Invalid(format!(
+                    "feature {f}: non-finite predicted measurement or innovation covariance"
+                )));
+            }
+            m.features.push(f);
+            m.zhat.push(zhat);
+            m.Hx.push(Hx);
+            m.Hl.push(Hl);
+            m.T.push(T);
+            m.W.push(W);
+            m.S_diag.push(S);
+        }
+        Ok(m)
+    }
+
+    /// The model of every map feature of `frame`, in map order (local index = map index).
+    pub fn all(frame: &Frame<'a>) -> Result<EkfModel<'a>, AssocError> {
+        let n = if frame.x.len() >= 3 { frame.n_features() } else { 0 };
+        let features: Vec<usize> = (0..n).collect();
+        EkfModel::new(frame, &features)
+    }
+
+    /// `Hx_j` (2×3), the Jacobian of `h` with respect to the pose, for local feature `j`.
+    pub fn hx(&self, j: usize) -> &Matrix2x3<f64> {
+        &self.Hx[j]
+    }
+
+    /// `Hl_j` (2×2), the Jacobian of `h` with respect to the landmark, for local feature `j`.
+    pub fn hl(&self, j: usize) -> &Matrix2<f64> {
+        &self.Hl[j]
+    }
+}
+
+impl JointModel for EkfModel<'_> {
+    fn len(&self) -> usize {
+        self.features.len()
+    }
+    fn feature(&self, j: usize) -> usize {
+        self.features[j]
+    }
+    fn zhat(&self, j: usize) -> Vector2<f64> {
+        self.zhat[j]
+    }
+    fn s_block(&self, j: usize, l: usize) -> Matrix2<f64> {
+        if j == l {
+            return self.S_diag[j];
+        }
+        let cj = 3 + 2 * self.features[j];
+        let cl = 3 + 2 * self.features[l];
+        let P_jl = self.P.fixed_view::<2, 2>(cj, cl).into_owned();
+        self.T[j] * self.Hx[l].transpose()
+            + self.Hx[j] * self.W[l]
+            + self.Hl[j] * P_jl * self.Hl[l].transpose()
+    }
+    fn angular(&self) -> [bool; 2] {
+        [false, true]
+    }
+}
+
+/// Joint NIS of a growing hypothesis, by an incrementally extended Cholesky factor.
+///
+/// Holds the lower-triangular `L` with `L Lᵀ = S_H` (the joint innovation covariance of
+/// the pairings pushed so far, in push order) and `y = L⁻¹ ν_H`; then `D = νᵀ S⁻¹ ν = |y|²`.
+/// [`JointNis::push`] appends the two rows of a new pairing in O(k²) (forward substitution
+/// against the existing factor, then a 2×2 Cholesky of the Schur complement);
+/// [`JointNis::pop`] removes the last pairing in O(1). All buffers are allocated once, for
+/// up to `capacity` pairings.
+#[derive(Clone, Debug)]
+pub struct JointNis {
+    cap: usize,
+    /// Row-major `(2·cap)²`; row `r` holds `L[r][0..=r]`.
+    L: Vec<f64>,
+    y: Vec<f64>,
+    /// `D` after each push (`D[0] = 0`).
+    D: Vec<f64>,
+    /// Local feature index of each pushed pairing.
+    feats: Vec<usize>,
+    /// Scratch: the two new rows of `S` against the existing pairings.
+    row: Vec<f64>,
+}
+
+impl JointNis {
+    /// An empty hypothesis with room for `capacity` pairings.
+    pub fn new(capacity: usize) -> Self {
+        let d = 2 * capacity;
+        JointNis {
+            cap: capacity,
+            L: vec![0.0; d * d],
+            y: vec![0.0; d],
+            D: vec![0.0; capacity + 1],
+            feats: Vec::with_capacity(capacity),
+            row: vec![0.0; 2 * d],
+        }
+    }
+
+    /// Number of pairings pushed.
+    pub fn len(&self) -> usize {
+        self.feats.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.feats.is_empty()
+    }
+
+    /// Joint NIS of the pairings pushed so far (0 when there is none).
+    pub fn nis(&self) -> f64 {
+        self.D[self.feats.len()]
+    }
+
+    /// Local feature indices of the pushed pairings, in push order.
+    pub fn features(&self) -> &[usize] {
+        &self.feats
+    }
+
+    /// Removes every pairing.
+    pub fn clear(&mut self) {
+        self.feats.clear();
+    }
+
+    /// Removes the last pairing (no-op when empty).
+    pub fn pop(&mut self) {
+        self.feats.pop();
+    }
+
+    /// Appends the pairing of innovation `nu` with local feature `j` of `model` and
+    /// returns the new joint NIS. On error the hypothesis is left unchanged.
+    ///
+    /// Errors: the capacity is exhausted, or the extended `S` is not positive definite
+    /// (the Schur complement of the new 2×2 block is not PD or not finite).
+    pub fn push(&mut self, model: &dyn JointModel, nu: &Vector2<f64>, j: usize) -> Result<f64, AssocError> {
+        let k = self.feats.len();
+        if k >= self.cap {
+            return Err(AssocError::Invalid(format!(
+                "joint NIS capacity of {} pairings exceeded",
+                self.cap
+            )));
+        }
+        let stride = 2 * self.cap;
+        let n = 2 * k;
+        let (a, b) = (n, n + 1);
+        // New rows of S against the existing pairings: row[0][c], row[1][c] for c < n.
+        for (t, &f) in self.feats.iter().enumerate() {
+            let blk = model.s_block(j, f);
+            self.row[2 * t] = blk[(0, 0)];
+            self.row[2 * t + 1] = blk[(0, 1)];
+            self.row[stride + 2 * t] = blk[(1, 0)];
+            self.row[stride + 2 * t + 1] = blk[(1, 1)];
+        }
+        // Forward substitution: L21 = S21 L11⁻ᵀ, written straight into rows a and b of L.
+        {
+            let (top, bottom) = self.L.split_at_mut(a * stride);
+            let (row_a, rest) = bottom.split_at_mut(stride);
+            let row_b = &mut rest[..stride];
+            for c in 0..n {
+                let lc = &top[c * stride..c * stride + c + 1];
+                let (mut sa, mut sb) = (self.row[c], self.row[stride + c]);
+                for ((la, lb), l) in row_a[..c].iter().zip(&row_b[..c]).zip(&lc[..c]) {
+                    sa -= la * l;
+                    sb -= lb * l;
+                }
+                row_a[c] = sa / lc[c];
+                row_b[c] = sb / lc[c];
+            }
+        }
+        // Schur complement of the new 2×2 block and its Cholesky factor.
+        let S22 = model.s_block(j, j);
+        let (ra, rb) = (a * stride, b * stride);
+        let (mut s00, mut s10, mut s11) = (S22[(0, 0)], 0.5 * (S22[(1, 0)] + S22[(0, 1)]), S22[(1, 1)]);
+        let (mut ya, mut yb) = (nu.x, nu.y);
+        for t in 0..n {
+            let (la, lb) = (self.L[ra + t], self.L[rb + t]);
+            s00 -= la * la;
+            s10 -= lb * la;
+            s11 -= lb * lb;
+            ya -= la * self.y[t];
+            yb -= lb * self.y[t];
+        }
+        if !(s00 > 0.0 && s00.is_finite()) {
+            return Err(not_pd(k, j, s00));
+        }
+        let l00 = s00.sqrt();
+        let l10 = s10 / l00;
+        let d11 = s11 - l10 * l10;
+        if !(d11 > 0.0 && d11.is_finite()) {
+            return Err(not_pd(k, j, d11));
+        }
+        let l11 = d11.sqrt();
+        self.L[ra + a] = l00;
+        self.L[rb + a] = l10;
+        self.L[rb + b] = l11;
+        let y0 = ya / l00;
+        let y1 = (yb - l10 * y0) / l11;
+        if !(y0.is_finite() && y1.is_finite()) {
+            return Err(AssocError::Invalid(format!(
+                "non-finite innovation for local feature {j}"
+            )));
+        }
+        self.y[a] = y0;
+        self.y[b] = y1;
+        self.D[k + 1] = self.D[k] + y0 * y0 + y1 * y1;
+        self.feats.push(j);
+        Ok(self.D[k + 1])
+    }
+}
+
+fn not_pd(k: usize, j: usize, pivot: f64) -> AssocError {
+    AssocError::NotPositiveDefinite(format!(
+        "joint innovation covariance loses positive definiteness when pairing {} adds local \
+         feature {j} (pivot {pivot:e})",
+        k + 1
+    ))
+}
+
+/// Joint NIS `νᵀ S⁻¹ ν` of the pairings `pairs[i] = Some(j)` (measurement `i` with local
+/// feature `j`), computed directly with a dense Cholesky of the stacked `S`: the
+/// reference for [`JointNis`] and the way to score a finished hypothesis.
+pub fn joint_nis_direct(
+    model: &dyn JointModel,
+    z: &[Vector2<f64>],
+    pairs: &[Option<usize>],
+) -> Result<f64, AssocError> {
+    let idx: Vec<(usize, usize)> = pairs
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| p.map(|j| (i, j)))
+        .collect();
+    let k = idx.len();
+    if k == 0 {
+        return Ok(0.0);
+    }
+    let mut S = nalgebra::DMatrix::<f64>::zeros(2 * k, 2 * k);
+    let mut nu = nalgebra::DVector::<f64>::zeros(2 * k);
+    for (s, &(i, j)) in idx.iter().enumerate() {
+        let v = model.innovation(&z[i], j);
+        nu[2 * s] = v.x;
+        nu[2 * s + 1] = v.y;
+        for (t, &(_, l)) in idx.iter().enumerate() {
+            S.fixed_view_mut::<2, 2>(2 * s, 2 * t)
+                .copy_from(&model.s_block(j, l));
+        }
+    }
+    let chol = nalgebra::Cholesky::new(S).ok_or_else(|| {
+        AssocError::NotPositiveDefinite(format!("joint innovation covariance of {k} pairings"))
+    })?;
+    Ok(nu.dot(&chol.solve(&nu)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{BearingConvention, RangeBearing};
+    use approx::assert_relative_eq;
+    use nalgebra::{DMatrix, DVector};
+
+    /// A random-looking but fixed SPD covariance for pose + `n` landmarks.
+    fn spd(n: usize, seed: u64) -> DMatrix<f64> {
+        let d = 3 + 2 * n;
+        let mut s = seed;
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let A = DMatrix::from_fn(d, d, |_, _| next());
+        &A * A.transpose() * 0.5 + DMatrix::identity(d, d) * 0.05
+    }
+
+    fn state(n: usize) -> DVector<f64> {
+        let mut x = DVector::zeros(3 + 2 * n);
+        x[0] = 1.0;
+        x[1] = -0.5;
+        x[2] = 0.4;
+        for j in 0..n {
+            x[3 + 2 * j] = 4.0 + 3.0 * (j as f64).cos() * (j as f64 + 1.0);
+            x[4 + 2 * j] = 2.0 + 2.5 * (j as f64 * 1.7).sin() * (j as f64 + 1.0);
+        }
+        x
+    }
+
+    /// Dense `H P Hᵀ + R` over the listed features, the definition the model must match.
+    fn dense_S(x: &DVector<f64>, P: &DMatrix<f64>, s: &RangeBearing, feats: &[usize]) -> DMatrix<f64> {
+        let d = x.len();
+        let k = feats.len();
+        let pose = Vector3::new(x[0], x[1], x[2]);
+        let mut H = DMatrix::zeros(2 * k, d);
+        for (t, &f) in feats.iter().enumerate() {
+            let lm = Vector2::new(x[3 + 2 * f], x[4 + 2 * f]);
+            let (Hx, Hl) = s.jacobians(&pose, &lm);
+            H.view_mut((2 * t, 0), (2, 3)).copy_from(&Hx);
+            H.view_mut((2 * t, 3 + 2 * f), (2, 2)).copy_from(&Hl);
+        }
+        let mut S = &H * P * H.transpose();
+        for t in 0..k {
+            let mut b = S.view_mut((2 * t, 2 * t), (2, 2));
+            b += s.R;
+        }
+        S
+    }
+
+    #[test]
+    fn blocks_match_dense_h_p_ht() {
+        let n = 6;
+        let x = state(n);
+        let P = spd(n, 7);
+        let sensor = RangeBearing::new(BearingConvention::Laser, 0.3, 0.03, 50.0);
+        let z: Vec<Vector2<f64>> = vec![];
+        let frame = Frame {
+            x: x.rows(0, x.len()),
+            P: P.view((0, 0), (P.nrows(), P.ncols())),
+            z: &z,
+            sensor: &sensor,
+        };
+        let feats = [4, 1, 5, 0];
+        let m = EkfModel::new(&frame, &feats).expect("valid frame");
+        let S = dense_S(&x, &P, &sensor, &feats);
+        for j in 0..feats.len() {
+            assert_eq!(m.feature(j), feats[j]);
+            for l in 0..feats.len() {
+                let b: Matrix2<f64> = S.fixed_view::<2, 2>(2 * j, 2 * l).into_owned();
+                assert_relative_eq!(m.s_block(j, l), b, epsilon = 1e-12, max_relative = 1e-10);
+            }
+        }
+        let all = EkfModel::all(&frame).expect("valid frame");
+        assert_eq!(all.len(), n);
+        assert_eq!(all.angular(), [false, true]);
+    }
+
+    #[test]
+    fn landmark_on_sensor_and_bad_index_are_errors() {
+        let mut x = state(2);
+        x[5] = x[0];
+        x[6] = x[1];
+        let P = spd(2, 3);
+        let sensor = RangeBearing::new(BearingConvention::Vehicle, 0.3, 0.03, 50.0);
+        let z: Vec<Vector2<f64>> = vec![];
+        let frame = Frame {
+            x: x.rows(0, x.len()),
+            P: P.view((0, 0), (7, 7)),
+            z: &z,
+            sensor: &sensor,
+        };
+        assert!(matches!(EkfModel::new(&frame, &[1]), Err(AssocError::Invalid(_))));
+        assert!(EkfModel::new(&frame, &[0]).is_ok());
+        assert!(matches!(EkfModel::new(&frame, &[2]), Err(AssocError::Invalid(_))));
+    }
+
+    #[test]
+    fn incremental_nis_matches_direct_and_pops() {
+        let n = 6;
+        let x = state(n);
+        let P = spd(n, 11);
+        let sensor = RangeBearing::new(BearingConvention::Laser, 0.3, 0.03, 50.0);
+        let z: Vec<Vector2<f64>> = (0..4)
+            .map(|i| Vector2::new(5.0 + i as f64, 0.3 * i as f64 - 0.2))
+            .collect();
+        let frame = Frame {
+            x: x.rows(0, x.len()),
+            P: P.view((0, 0), (P.nrows(), P.ncols())),
+            z: &z,
+            sensor: &sensor,
+        };
+        let m = EkfModel::all(&frame).expect("valid frame");
+        let pairs = [Some(3), None, Some(0), Some(5)];
+        let mut jn = JointNis::new(4);
+        let mut partial = vec![None; 4];
+        for (i, p) in pairs.iter().enumerate() {
+            if let Some(j) = *p {
+                let d = jn.push(&m, &m.innovation(&z[i], j), j).expect("PD");
+                partial[i] = Some(j);
+                let direct = joint_nis_direct(&m, &z, &partial).expect("PD");
+                assert_relative_eq!(d, direct, max_relative = 1e-9);
+            }
+        }
+        assert_eq!(jn.len(), 3);
+        let full = jn.nis();
+        jn.pop();
+        partial[3] = None;
+        assert_relative_eq!(
+            jn.nis(),
+            joint_nis_direct(&m, &z, &partial).expect("PD"),
+            max_relative = 1e-9
+        );
+        let again = jn.push(&m, &m.innovation(&z[3], 5), 5).expect("PD");
+        assert_eq!(again, full);
+    }
+
+    /// A model whose S is singular once both features are in: pushing the second must fail.
+    struct Singular;
+    impl JointModel for Singular {
+        fn len(&self) -> usize {
+            2
+        }
+        fn feature(&self, j: usize) -> usize {
+            j
+        }
+        fn zhat(&self, _j: usize) -> Vector2<f64> {
+            Vector2::zeros()
+        }
+        fn s_block(&self, _j: usize, _l: usize) -> Matrix2<f64> {
+            Matrix2::identity()
+        }
+        fn angular(&self) -> [bool; 2] {
+            [false, false]
+        }
+    }
+
+    #[test]
+    fn non_pd_extension_is_an_error_and_leaves_state() {
+        let mut jn = JointNis::new(2);
+        let v = Vector2::new(1.0, 2.0);
+        assert_relative_eq!(jn.push(&Singular, &v, 0).expect("PD"), 5.0);
+        assert!(matches!(
+            jn.push(&Singular, &v, 1),
+            Err(AssocError::NotPositiveDefinite(_))
+        ));
+        assert_eq!(jn.len(), 1);
+        assert_relative_eq!(jn.nis(), 5.0);
+        assert!(jn.push(&Singular, &v, 1).is_err());
+        let mut full = JointNis::new(1);
+        full.push(&Singular, &v, 0).expect("PD");
+        assert!(matches!(full.push(&Singular, &v, 1), Err(AssocError::Invalid(_))));
+    }
+}
+
+/// Hand-made frames shared by the unit tests of the associators.
+#[cfg(test)]
+pub(crate) mod fixtures {
+    use crate::assoc::Frame;
+    use crate::model::{BearingConvention, RangeBearing};
+    use nalgebra::{DMatrix, DVector, Vector2, Vector3};
+
+    /// An owned state-form problem.
+    pub(crate) struct Owned {
+        pub x: DVector<f64>,
+        pub P: DMatrix<f64>,
+        pub z: Vec<Vector2<f64>>,
+        pub sensor: RangeBearing,
+    }
+
+    impl Owned {
+        pub(crate) fn frame(&self) -> Frame<'_> {
+            Frame {
+                x: self.x.rows(0, self.x.len()),
+                P: self.P.view((0, 0), (self.P.nrows(), self.P.ncols())),
+                z: &self.z,
+                sensor: &self.sensor,
+            }
+        }
+    }
+
+    /// Estimated pose `est`, map `map`, covariance `diag(pose_var, lm_var…)`, and exact
+    /// observations of `seen` (map indices) from the true pose `truth`.
+    pub(crate) fn owned(
+        est: Vector3<f64>,
+        truth: Vector3<f64>,
+        map: &[Vector2<f64>],
+        pose_var: Vector3<f64>,
+        lm_var: f64,
+        seen: &[Vector2<f64>],
+        sensor: RangeBearing,
+    ) -> Owned {
+        let d = 3 + 2 * map.len();
+        let mut x = DVector::zeros(d);
+        x.fixed_rows_mut::<3>(0).copy_from(&est);
+        for (j, f) in map.iter().enumerate() {
+            x[3 + 2 * j] = f.x;
+            x[4 + 2 * j] = f.y;
+        }
+        let mut P = DMatrix::identity(d, d) * lm_var;
+        for k in 0..3 {
+            P[(k, k)] = pose_var[k];
+        }
+        let z = seen.iter().map(|f| sensor.predict(&truth, f)).collect();
+        Owned { x, P, z, sensor }
+    }
+
+    /// The ambiguous frame. The pose estimate is (0, 0, 0) with σ = 1 m in x and y; the
+    /// vehicle truly is at (0, 1.5, 0). It sees `f1 = (10, 3)` and `f2 = (10, −3)`, which
+    /// therefore appear 1.5 m low, right next to the decoys `g1 = (10, 2.1)` (0.6 m from
+    /// where f1 appears) and `g2 = (10, −5.1)` (0.6 m from where f2 appears). Each
+    /// measurement individually prefers its decoy, but the decoy pairing needs opposite
+    /// offsets (−0.6 m and +0.6 m) that no single pose error explains, while the true
+    /// pairing is one common 1.5 m shift. Map order: `[g1, f1, f2, g2]`; the right answer
+    /// is measurement 0 → feature 1, measurement 1 → feature 2.
+    pub(crate) fn ambiguous() -> Owned {
+        let map = [
+            Vector2::new(10.0, 2.1),
+            Vector2::new(10.0, 3.0),
+            Vector2::new(10.0, -3.0),
+            Vector2::new(10.0, -5.1),
+        ];
+        owned(
+            Vector3::zeros(),
+            Vector3::new(0.0, 1.5, 0.0),
+            &map,
+            Vector3::new(1.0, 1.0, 1e-6),
+            0.05 * 0.05,
+            &[map[1], map[2]],
+            RangeBearing::new(BearingConvention::Vehicle, 0.05, 0.005, 30.0),
+        )
+    }
+
+    /// One feature at (10, 0) seen from the origin, and two measurements near it:
+    /// measurement 0 is 0.3 m off, measurement 1 exactly on it.
+    pub(crate) fn competing() -> Owned {
+        let map = [Vector2::new(10.0, 0.0)];
+        owned(
+            Vector3::zeros(),
+            Vector3::zeros(),
+            &map,
+            Vector3::new(0.04, 0.04, 1e-4),
+            0.01,
+            &[Vector2::new(10.0, 0.3), map[0]],
+            RangeBearing::new(BearingConvention::Laser, 0.1, 0.01, 30.0),
+        )
+    }
+
+    /// Two features, both measurements 20 m away from either.
+    pub(crate) fn nothing_compatible() -> Owned {
+        let map = [Vector2::new(10.0, 0.0), Vector2::new(0.0, 10.0)];
+        owned(
+            Vector3::zeros(),
+            Vector3::zeros(),
+            &map,
+            Vector3::new(0.01, 0.01, 1e-4),
+            0.01,
+            &[Vector2::new(-20.0, 0.0), Vector2::new(0.0, -20.0)],
+            RangeBearing::new(BearingConvention::Laser, 0.1, 0.01, 30.0),
+        )
+    }
+}
