@@ -1,42 +1,138 @@
-//! EKF-SLAM. TODO(helper-ekf): implement.
+//! EKF-SLAM with a full covariance.
+//!
+//! Notation: state `x = [x_v; f_1 … f_n]` with pose `x_v = [x, y, φ]` (of the sensor) and
+//! landmarks `f_j = [x_j, y_j]`; covariance `P` with blocks `P_vv` (3×3), `P_vm` (3×2n),
+//! `P_mm`. Motion `x_v' = f(x_v, u)` with Jacobians `Fx`, `Fu` and control noise `Q`;
+//! observation `z = h(x_v, f_j)` (range, bearing) with Jacobians `Hx` (2×3), `Hl` (2×2)
+//! and noise `R`; inverse observation `f = g(x_v, z)` with Jacobians `Gx`, `Gz`.
+//!
+//! Costs: [`Ekf::predict`] O(n), [`Ekf::update`] O(k·n²) for k pairs,
+//! [`Ekf::augment`] O(n) amortised, [`Ekf::remove_landmark`] O(n²).
+//!
+//! `x` and `P` are stored with spare capacity (grown by doubling) so that adding a landmark
+//! does not reallocate `P`; [`Ekf::x`] and [`Ekf::P`] return views of the used part.
 
-use nalgebra::{DMatrixView, DVectorView, Matrix2, Matrix3, Vector2, Vector3};
+use nalgebra::{
+    Cholesky, DMatrix, DMatrixView, DVector, DVectorView, Matrix2, Matrix2x3, Matrix3, Vector2, Vector3,
+};
 
 use crate::assoc::Frame;
+use crate::geometry::wrap_angle;
 use crate::model::{MotionModel, RangeBearing};
 
-/// Numerical failures of the filter.
+/// Landmarks closer to the sensor than this (m) make the observation Jacobians singular.
+const MIN_RANGE: f64 = 1e-9;
+
+/// Room for this many landmarks is reserved by [`Ekf::new`].
+const INITIAL_LANDMARKS: usize = 32;
+
+/// Numerical failures of the filter and invalid requests.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum EkfError {
     #[error("innovation covariance of the update is not positive definite")]
     NotPositiveDefinite,
+    #[error("landmark index {index} out of range: the map has {n} landmarks")]
+    UnknownLandmark { index: usize, n: usize },
+    #[error("landmark {index} lies on the sensor: the observation Jacobian is undefined")]
+    LandmarkOnSensor { index: usize },
+    #[error(
+        "state of length {x} with covariance {rows}×{cols}: expected 3 + 2n and a matching square covariance"
+    )]
+    BadDimensions { x: usize, rows: usize, cols: usize },
+}
+
+/// What [`Ekf::check_health`] found wrong.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum HealthError {
+    #[error("state x[{index}] is not finite ({value})")]
+    NonFiniteState { index: usize, value: f64 },
+    #[error("covariance P[({i}, {j})] is not finite ({value})")]
+    NonFiniteCovariance { i: usize, j: usize, value: f64 },
+    #[error(
+        "covariance is not symmetric at ({i}, {j}): {a} vs {b} (relative asymmetry {relative:e} > {tol:e})"
+    )]
+    Asymmetric {
+        i: usize,
+        j: usize,
+        a: f64,
+        b: f64,
+        relative: f64,
+        tol: f64,
+    },
+    #[error("covariance is not positive semi-definite: Cholesky of P + εI fails with ε = {eps:e} (trace {trace:e})")]
+    NotPositiveSemiDefinite { eps: f64, trace: f64 },
 }
 
 /// EKF-SLAM state `[x, y, φ, x_1, y_1, …]` with full covariance.
 #[derive(Clone, Debug)]
-pub struct Ekf {}
+pub struct Ekf {
+    /// Length = capacity; the first `dim` entries are the state.
+    x: DVector<f64>,
+    /// Capacity × capacity; the top-left `dim × dim` block is the covariance.
+    P: DMatrix<f64>,
+    dim: usize,
+}
 
 impl Ekf {
+    /// A map-less filter at `pose` (heading wrapped) with pose covariance `P0`.
     pub fn new(pose: Vector3<f64>, P0: Matrix3<f64>) -> Self {
-        let _ = (pose, P0);
-        todo!()
+        let cap = 3 + 2 * INITIAL_LANDMARKS;
+        let mut x = DVector::zeros(cap);
+        x[0] = pose.x;
+        x[1] = pose.y;
+        x[2] = wrap_angle(pose.z);
+        let mut P = DMatrix::zeros(cap, cap);
+        P.fixed_view_mut::<3, 3>(0, 0).copy_from(&P0);
+        Ekf { x, P, dim: 3 }
     }
+
+    /// A filter with the given state `[pose, landmarks…]` and covariance.
+    pub fn from_parts(x: DVector<f64>, P: DMatrix<f64>) -> Result<Self, EkfError> {
+        let d = x.len();
+        if d < 3 || (d - 3) % 2 != 0 || P.nrows() != d || P.ncols() != d {
+            return Err(EkfError::BadDimensions {
+                x: d,
+                rows: P.nrows(),
+                cols: P.ncols(),
+            });
+        }
+        let mut e = Ekf { x, P, dim: d };
+        e.x[2] = wrap_angle(e.x[2]);
+        Ok(e)
+    }
+
     pub fn pose(&self) -> Vector3<f64> {
-        todo!()
+        Vector3::new(self.x[0], self.x[1], self.x[2])
     }
+
     pub fn n_landmarks(&self) -> usize {
-        todo!()
+        (self.dim - 3) / 2
     }
+
+    /// Dimension of the state, `3 + 2n`.
+    pub fn dim(&self) -> usize {
+        self.dim
+    }
+
+    /// Position of landmark `j`.
+    ///
+    /// # Panics
+    /// If `j >= n_landmarks()`.
     pub fn landmark(&self, j: usize) -> Vector2<f64> {
-        let _ = j;
-        todo!()
+        assert!(j < self.n_landmarks(), "landmark {j} out of range");
+        Vector2::new(self.x[3 + 2 * j], self.x[4 + 2 * j])
     }
+
+    /// The state `x` (a view of the used part of the storage).
     pub fn x(&self) -> DVectorView<'_, f64> {
-        todo!()
+        self.x.rows(0, self.dim)
     }
+
+    /// The covariance `P` (a view of the used part of the storage).
     pub fn P(&self) -> DMatrixView<'_, f64> {
-        todo!()
+        self.P.view((0, 0), (self.dim, self.dim))
     }
+
     /// The state-form association problem of measurements `z` at the current state.
     pub fn frame<'a>(&'a self, z: &'a [Vector2<f64>], sensor: &'a RangeBearing) -> Frame<'a> {
         Frame {
@@ -46,25 +142,398 @@ impl Ekf {
             sensor,
         }
     }
-    /// Prediction with control `u`, control noise `Q` (2×2), over `dt` seconds. O(n).
+
+    /// Makes room for `extra` more state entries, doubling the capacity when needed.
+    fn reserve(&mut self, extra: usize) {
+        let need = self.dim + extra;
+        let cap = self.x.len();
+        if need <= cap {
+            return;
+        }
+        let new_cap = need.max(2 * cap);
+        let d = self.dim;
+        let mut x = DVector::zeros(new_cap);
+        x.rows_mut(0, d).copy_from(&self.x.rows(0, d));
+        let mut P = DMatrix::zeros(new_cap, new_cap);
+        P.view_mut((0, 0), (d, d)).copy_from(&self.P.view((0, 0), (d, d)));
+        self.x = x;
+        self.P = P;
+    }
+
+    /// Prediction with control `u`, control noise `Q` (2×2), over `dt` seconds. O(n):
+    /// `x_v ← f(x_v, u)`, `P_vv ← Fx P_vv Fxᵀ + Fu Q Fuᵀ`, `P_vm ← Fx P_vm` (and `P_mv` its
+    /// transpose); `P_mm` is not touched. `Fx`, `Fu` are evaluated at the prior pose.
     pub fn predict(&mut self, model: &dyn MotionModel, u: &Vector2<f64>, Q: &Matrix2<f64>, dt: f64) {
-        let _ = (model, u, Q, dt);
-        todo!()
+        let pose = self.pose();
+        let (Fx, Fu) = model.jacobians(&pose, u, dt);
+        let new_pose = model.predict(&pose, u, dt);
+        self.x[0] = new_pose.x;
+        self.x[1] = new_pose.y;
+        self.x[2] = wrap_angle(new_pose.z);
+        let P_vv: Matrix3<f64> = self.P.fixed_view::<3, 3>(0, 0).into_owned();
+        let mut P_vv = Fx * P_vv * Fx.transpose() + Fu * Q * Fu.transpose();
+        P_vv = (P_vv + P_vv.transpose()) * 0.5;
+        self.P.fixed_view_mut::<3, 3>(0, 0).copy_from(&P_vv);
+        for c in 3..self.dim {
+            let v = Fx * self.P.fixed_view::<3, 1>(0, c);
+            self.P.fixed_view_mut::<3, 1>(0, c).copy_from(&v);
+            self.P.fixed_view_mut::<1, 3>(c, 0).copy_from(&v.transpose());
+        }
     }
-    /// Batch update with pairs `(landmark index, measurement)`. O(k·n²).
+
+    /// Batch update with pairs `(landmark index, measurement)`, all of one frame at once.
+    ///
+    /// Stacked innovation `ν` (bearings wrapped), `H` with row block `t` non-zero only in the
+    /// pose columns and those of its landmark, `S = H P Hᵀ + R` (2k×2k), and with the
+    /// Cholesky factor `L Lᵀ = S` and `W = L⁻¹ (P Hᵀ)ᵀ`: `x ← x + Wᵀ L⁻¹ ν` (that is
+    /// `x + K ν`, `K = P Hᵀ S⁻¹`) and `P ← P − Wᵀ W` (that is `P − K S Kᵀ`), then `P` is
+    /// symmetrised as `(P + Pᵀ)/2` (standard form, not Joseph). `P Hᵀ` is formed from the
+    /// sparsity of `H` in O(k·n); the whole update is O(k·n²).
+    ///
+    /// Errors leave the state untouched: an unknown landmark index, a landmark on the
+    /// sensor, or `S` not positive definite (or not finite).
     pub fn update(&mut self, sensor: &RangeBearing, pairs: &[(usize, Vector2<f64>)]) -> Result<(), EkfError> {
-        let _ = (sensor, pairs);
-        todo!()
+        let k = pairs.len();
+        if k == 0 {
+            return Ok(());
+        }
+        let d = self.dim;
+        let n = self.n_landmarks();
+        let pose = self.pose();
+        let mut Hx: Vec<Matrix2x3<f64>> = Vec::with_capacity(k);
+        let mut Hl: Vec<Matrix2<f64>> = Vec::with_capacity(k);
+        let mut col: Vec<usize> = Vec::with_capacity(k);
+        let mut nu = DVector::zeros(2 * k);
+        for (t, (j, z)) in pairs.iter().enumerate() {
+            if *j >= n {
+                return Err(EkfError::UnknownLandmark { index: *j, n });
+            }
+            let lm = self.landmark(*j);
+            let range = (lm - pose.xy()).norm();
+            if range.is_nan() || range < MIN_RANGE {
+                return Err(EkfError::LandmarkOnSensor { index: *j });
+            }
+            let v = RangeBearing::innovation(z, &sensor.predict(&pose, &lm));
+            nu[2 * t] = v.x;
+            nu[2 * t + 1] = v.y;
+            let (hx, hl) = sensor.jacobians(&pose, &lm);
+            Hx.push(hx);
+            Hl.push(hl);
+            col.push(3 + 2 * j);
+        }
+        let P = self.P.view((0, 0), (d, d));
+        // P Hᵀ, d × 2k: column block t = P[:, v] Hx_tᵀ + P[:, f_t] Hl_tᵀ.
+        let mut PHt = DMatrix::zeros(d, 2 * k);
+        for t in 0..k {
+            let mut blk = PHt.columns_mut(2 * t, 2);
+            blk.gemm(1.0, &P.columns(0, 3), &Hx[t].transpose(), 0.0);
+            blk.gemm(1.0, &P.columns(col[t], 2), &Hl[t].transpose(), 1.0);
+        }
+        // S = H (P Hᵀ) + R, block (s, t) from the pose rows and landmark rows of P Hᵀ.
+        let mut S = DMatrix::zeros(2 * k, 2 * k);
+        for s in 0..k {
+            for t in 0..k {
+                let mut b: Matrix2<f64> =
+                    Hx[s] * PHt.fixed_view::<3, 2>(0, 2 * t) + Hl[s] * PHt.fixed_view::<2, 2>(col[s], 2 * t);
+                if s == t {
+                    b += sensor.R;
+                }
+                S.fixed_view_mut::<2, 2>(2 * s, 2 * t).copy_from(&b);
+            }
+        }
+        let S = (&S + S.transpose()) * 0.5;
+        if !S.iter().all(|v| v.is_finite()) {
+            return Err(EkfError::NotPositiveDefinite);
+        }
+        let chol = Cholesky::new(S).ok_or(EkfError::NotPositiveDefinite)?;
+        let L = chol.l_dirty();
+        let mut W = PHt.transpose();
+        let mut e = nu;
+        if !(L.solve_lower_triangular_mut(&mut W) && L.solve_lower_triangular_mut(&mut e)) {
+            return Err(EkfError::NotPositiveDefinite);
+        }
+        if !(W.iter().all(|v| v.is_finite()) && e.iter().all(|v| v.is_finite())) {
+            return Err(EkfError::NotPositiveDefinite);
+        }
+        // Nothing can fail from here on.
+        let dx = W.tr_mul(&e);
+        let mut xs = self.x.rows_mut(0, d);
+        xs += dx;
+        self.x[2] = wrap_angle(self.x[2]);
+        let Wt = W.transpose();
+        let mut Pm = self.P.view_mut((0, 0), (d, d));
+        Pm.gemm(-1.0, &Wt, &W, 1.0);
+        for c in 0..d {
+            for r in (c + 1)..d {
+                let a = 0.5 * (Pm[(r, c)] + Pm[(c, r)]);
+                Pm[(r, c)] = a;
+                Pm[(c, r)] = a;
+            }
+        }
+        Ok(())
     }
-    /// Adds a landmark initialised from measurement `z`, with full cross-covariances;
-    /// returns its index.
+
+    /// Adds a landmark initialised from measurement `z` with full cross-covariances and
+    /// returns its index: `f = g(x_v, z)`, `P_ff = Gx P_vv Gxᵀ + Gz R Gzᵀ`,
+    /// `P_f· = Gx P_v·`. O(n) (amortised: the storage doubles when full).
     pub fn augment(&mut self, sensor: &RangeBearing, z: &Vector2<f64>) -> usize {
-        let _ = (sensor, z);
-        todo!()
+        self.reserve(2);
+        let d = self.dim;
+        let pose = self.pose();
+        let lm = sensor.inverse(&pose, z);
+        let (Gx, Gz) = sensor.inverse_jacobians(&pose, z);
+        for c in 0..d {
+            let v = Gx * self.P.fixed_view::<3, 1>(0, c);
+            self.P.fixed_view_mut::<2, 1>(d, c).copy_from(&v);
+            self.P.fixed_view_mut::<1, 2>(c, d).copy_from(&v.transpose());
+        }
+        let P_vv: Matrix3<f64> = self.P.fixed_view::<3, 3>(0, 0).into_owned();
+        let P_ff = Gx * P_vv * Gx.transpose() + Gz * sensor.R * Gz.transpose();
+        let P_ff = (P_ff + P_ff.transpose()) * 0.5;
+        self.P.fixed_view_mut::<2, 2>(d, d).copy_from(&P_ff);
+        self.x[d] = lm.x;
+        self.x[d + 1] = lm.y;
+        self.dim += 2;
+        (d - 3) / 2
     }
+
     /// Removes landmark `j` (its rows and columns); later indices shift down by one.
+    ///
+    /// # Panics
+    /// If `j >= n_landmarks()`.
     pub fn remove_landmark(&mut self, j: usize) {
-        let _ = j;
-        todo!()
+        assert!(j < self.n_landmarks(), "landmark {j} out of range");
+        let c0 = 3 + 2 * j;
+        let d = self.dim;
+        let src = |i: usize| if i < c0 { i } else { i + 2 };
+        // Sources are never behind their destinations, so an in-place forward copy is safe.
+        for c in 0..d - 2 {
+            let sc = src(c);
+            for r in 0..d - 2 {
+                self.P[(r, c)] = self.P[(src(r), sc)];
+            }
+        }
+        for r in c0..d - 2 {
+            self.x[r] = self.x[r + 2];
+        }
+        self.dim -= 2;
+    }
+
+    /// Checks the filter: every number finite, `P` symmetric (`|P_ij − P_ji| ≤ tol · s_ij`
+    /// with `s_ij = max(√(P_ii P_jj), |P_ij|, |P_ji|)`), and `P` positive semi-definite
+    /// (a Cholesky factorisation of `P + εI` succeeds, `ε = max(tol, f64::EPSILON) ·
+    /// trace(P) / dim`). O(n³) (the factorisation): meant for debugging runs.
+    pub fn check_health(&self, tol: f64) -> Result<(), HealthError> {
+        let d = self.dim;
+        if let Some((index, &value)) = self.x.rows(0, d).iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(HealthError::NonFiniteState { index, value });
+        }
+        let P = self.P();
+        for c in 0..d {
+            for r in 0..d {
+                let value = P[(r, c)];
+                if !value.is_finite() {
+                    return Err(HealthError::NonFiniteCovariance { i: r, j: c, value });
+                }
+            }
+        }
+        for c in 0..d {
+            for r in (c + 1)..d {
+                let (a, b) = (P[(r, c)], P[(c, r)]);
+                let scale = (P[(r, r)] * P[(c, c)]).abs().sqrt().max(a.abs()).max(b.abs());
+                let relative = if scale > 0.0 { (a - b).abs() / scale } else { 0.0 };
+                if relative > tol {
+                    return Err(HealthError::Asymmetric {
+                        i: r,
+                        j: c,
+                        a,
+                        b,
+                        relative,
+                        tol,
+                    });
+                }
+            }
+        }
+        let trace = P.trace();
+        let eps = tol.max(f64::EPSILON) * trace / d as f64;
+        let mut A = P.into_owned();
+        for i in 0..d {
+            A[(i, i)] += eps;
+        }
+        if trace.is_nan() || trace < 0.0 || Cholesky::new(A).is_none() {
+            return Err(HealthError::NotPositiveSemiDefinite { eps, trace });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{BearingConvention, VictoriaPark};
+    use approx::assert_relative_eq;
+
+    fn sensor() -> RangeBearing {
+        RangeBearing::new(BearingConvention::Laser, 0.3, 0.02, 50.0)
+    }
+
+    fn filter_with(n: usize) -> Ekf {
+        let mut e = Ekf::new(
+            Vector3::new(1.0, 2.0, 0.3),
+            Matrix3::from_diagonal(&Vector3::new(0.1, 0.2, 0.01)),
+        );
+        for j in 0..n {
+            let z = Vector2::new(5.0 + j as f64, -1.0 + 0.1 * j as f64);
+            assert_eq!(e.augment(&sensor(), &z), j);
+        }
+        e
+    }
+
+    #[test]
+    fn augment_places_landmark_by_inverse_model_with_cross_covariance() {
+        let s = sensor();
+        let mut e = filter_with(0);
+        let z = Vector2::new(10.0, std::f64::consts::FRAC_PI_2);
+        e.augment(&s, &z);
+        // Straight ahead along the heading 0.3.
+        assert_relative_eq!(
+            e.landmark(0),
+            Vector2::new(1.0 + 10.0 * 0.3f64.cos(), 2.0 + 10.0 * 0.3f64.sin()),
+            epsilon = 1e-12
+        );
+        let (Gx, Gz) = s.inverse_jacobians(&Vector3::new(1.0, 2.0, 0.3), &z);
+        let P_vv: Matrix3<f64> = e.P().fixed_view::<3, 3>(0, 0).into_owned();
+        let P_ff: Matrix2<f64> = e.P().fixed_view::<2, 2>(3, 3).into_owned();
+        let P_fv: Matrix2x3<f64> = e.P().fixed_view::<2, 3>(3, 0).into_owned();
+        assert_relative_eq!(
+            P_ff,
+            Gx * P_vv * Gx.transpose() + Gz * s.R * Gz.transpose(),
+            epsilon = 1e-12
+        );
+        assert_relative_eq!(P_fv, Gx * P_vv, epsilon = 1e-12);
+        assert_eq!(e.P(), e.P().transpose());
+    }
+
+    #[test]
+    fn storage_grows_past_initial_capacity() {
+        let e = filter_with(INITIAL_LANDMARKS + 5);
+        assert_eq!(e.n_landmarks(), INITIAL_LANDMARKS + 5);
+        assert_eq!(e.x().len(), e.dim());
+        assert_eq!(e.P().nrows(), e.dim());
+        // Same numbers as a filter that never had to grow.
+        let mut big = Ekf::from_parts(DVector::zeros(3), DMatrix::zeros(3, 3)).expect("dims");
+        big.x[0] = 1.0;
+        big.x[1] = 2.0;
+        big.x[2] = 0.3;
+        big.P
+            .fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&Matrix3::from_diagonal(&Vector3::new(0.1, 0.2, 0.01)));
+        for j in 0..INITIAL_LANDMARKS + 5 {
+            big.augment(&sensor(), &Vector2::new(5.0 + j as f64, -1.0 + 0.1 * j as f64));
+        }
+        assert_eq!(big.P(), e.P());
+        assert_eq!(big.x(), e.x());
+    }
+
+    #[test]
+    fn remove_landmark_deletes_rows_and_columns() {
+        let mut e = filter_with(4);
+        let before = e.P().into_owned();
+        let xb = e.x().into_owned();
+        e.remove_landmark(1);
+        let keep: Vec<usize> = (0..11).filter(|i| *i != 5 && *i != 6).collect();
+        assert_eq!(e.n_landmarks(), 3);
+        for (r, &sr) in keep.iter().enumerate() {
+            assert_eq!(e.x()[r], xb[sr]);
+            for (c, &sc) in keep.iter().enumerate() {
+                assert_eq!(e.P()[(r, c)], before[(sr, sc)]);
+            }
+        }
+        e.remove_landmark(2);
+        assert_eq!(e.n_landmarks(), 2);
+        assert_eq!(e.landmark(1), Vector2::new(xb[7], xb[8]));
+    }
+
+    #[test]
+    fn update_reduces_uncertainty_and_moves_towards_measurement() {
+        let s = sensor();
+        let mut e = filter_with(2);
+        let pose = e.pose();
+        let zhat = s.predict(&pose, &e.landmark(0));
+        let z = zhat + Vector2::new(0.5, 0.0);
+        let tr = e.P().trace();
+        e.update(&s, &[(0, z)]).expect("PD");
+        assert!(e.P().trace() < tr);
+        let after = s.predict(&e.pose(), &e.landmark(0));
+        assert!((after.x - z.x).abs() < 0.5);
+        e.check_health(1e-9).expect("healthy");
+    }
+
+    #[test]
+    fn failing_update_leaves_state_untouched() {
+        let s = RangeBearing::new(BearingConvention::Laser, 0.0, 0.0, 50.0);
+        let mut e = Ekf::from_parts(
+            DVector::from_vec(vec![0.0, 0.0, 0.0, 10.0, 0.0]),
+            DMatrix::zeros(5, 5),
+        )
+        .expect("dims");
+        let (x0, P0) = (e.x().into_owned(), e.P().into_owned());
+        assert_eq!(
+            e.update(&s, &[(0, Vector2::new(9.0, 0.0))]),
+            Err(EkfError::NotPositiveDefinite)
+        );
+        assert_eq!(
+            e.update(&s, &[(3, Vector2::new(9.0, 0.0))]),
+            Err(EkfError::UnknownLandmark { index: 3, n: 1 })
+        );
+        assert_eq!(e.x(), x0);
+        assert_eq!(e.P(), P0);
+        let mut on = Ekf::from_parts(DVector::zeros(5), DMatrix::identity(5, 5)).expect("dims");
+        assert_eq!(
+            on.update(&sensor(), &[(0, Vector2::new(1.0, 0.0))]),
+            Err(EkfError::LandmarkOnSensor { index: 0 })
+        );
+        assert!(Ekf::from_parts(DVector::zeros(4), DMatrix::zeros(4, 4)).is_err());
+    }
+
+    #[test]
+    fn predict_moves_pose_and_keeps_health() {
+        let mut e = filter_with(3);
+        let lm = e.P().view((3, 3), (6, 6)).into_owned();
+        let Q = Matrix2::from_diagonal(&Vector2::new(0.8 * 0.8, 0.03 * 0.03));
+        e.predict(&VictoriaPark::default(), &Vector2::new(2.0, 0.0), &Q, 0.5);
+        assert_relative_eq!(e.pose().x, 1.0 + 0.3f64.cos(), epsilon = 1e-12);
+        assert_eq!(e.P().view((3, 3), (6, 6)), lm);
+        e.check_health(1e-12).expect("healthy");
+    }
+
+    #[test]
+    fn health_check_catches_asymmetry_nan_and_indefiniteness() {
+        let mut e = filter_with(1);
+        e.check_health(1e-12).expect("healthy");
+        let mut a = e.clone();
+        a.P[(0, 3)] += 1e-3;
+        assert!(matches!(
+            a.check_health(1e-9),
+            Err(HealthError::Asymmetric { .. })
+        ));
+        let mut b = e.clone();
+        b.P[(4, 4)] = f64::NAN;
+        assert!(matches!(
+            b.check_health(1e-9),
+            Err(HealthError::NonFiniteCovariance { i: 4, j: 4, .. })
+        ));
+        let mut c = e.clone();
+        c.x[1] = f64::INFINITY;
+        assert!(matches!(
+            c.check_health(1e-9),
+            Err(HealthError::NonFiniteState { index: 1, .. })
+        ));
+        let mut d = e.clone();
+        d.P[(1, 1)] = -1.0;
+        assert!(matches!(
+            d.check_health(1e-9),
+            Err(HealthError::NotPositiveSemiDefinite { .. })
+        ));
     }
 }
