@@ -509,7 +509,7 @@ mod tests {
 
     #[test]
     fn health_check_catches_asymmetry_nan_and_indefiniteness() {
-        let mut e = filter_with(1);
+        let e = filter_with(1);
         e.check_health(1e-12).expect("healthy");
         let mut a = e.clone();
         a.P[(0, 3)] += 1e-3;
