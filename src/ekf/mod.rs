@@ -322,7 +322,7 @@ impl Ekf {
     /// Checks the filter: every number finite, `P` symmetric (`|P_ij − P_ji| ≤ tol · s_ij`
     /// with `s_ij = max(√(P_ii P_jj), |P_ij|, |P_ji|)`), and `P` positive semi-definite
     /// (a Cholesky factorisation of `P + εI` succeeds, `ε = max(tol, f64::EPSILON) ·
-    /// trace(P) / dim`). O(n³) (the factorisation): meant for debugging runs.
+    /// trace(P) / dim`, at least the smallest positive f64 so that a zero `P` passes). O(n³) (the factorisation): meant for debugging runs.
     pub fn check_health(&self, tol: f64) -> Result<(), HealthError> {
         let d = self.dim;
         if let Some((index, &value)) = self.x.rows(0, d).iter().enumerate().find(|(_, v)| !v.is_finite()) {
@@ -355,7 +355,7 @@ impl Ekf {
             }
         }
         let trace = P.trace();
-        let eps = tol.max(f64::EPSILON) * trace / d as f64;
+        let eps = (tol.max(f64::EPSILON) * trace / d as f64).max(f64::MIN_POSITIVE);
         let mut A = P.into_owned();
         for i in 0..d {
             A[(i, i)] += eps;
