@@ -26,6 +26,8 @@ pub enum Command {
     Audit(AuditArgs),
     /// Draw the plots of saved runs without replaying.
     Plot(PlotArgs),
+    /// Associate one frame given as JSON (predictions or state form) and print the answer.
+    Associate(AssociateArgs),
 }
 
 /// Options shared by the commands that replay.
@@ -118,4 +120,21 @@ pub struct PlotArgs {
     /// Time budget drawn on the timing plot (ms).
     #[arg(long, default_value_t = 214.0)]
     pub budget_ms: f64,
+}
+
+#[derive(Debug, Args)]
+pub struct AssociateArgs {
+    /// Problem file: one JSON problem, or JSON lines (one problem per line, as written by
+    /// `replay --dump-problems`), each answered on its own output line.
+    #[arg(long)]
+    pub problem: PathBuf,
+    /// Association method (any `--assoc` name; the predictions form takes icnn, scnn, jcbb).
+    #[arg(long, default_value = "jcbb")]
+    pub assoc: String,
+    /// Solve each problem this many times and report the median time in `micros`.
+    #[arg(long, default_value_t = 1)]
+    pub repeat: usize,
+    /// Pretty-print (single problem only).
+    #[arg(long)]
+    pub pretty: bool,
 }

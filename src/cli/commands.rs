@@ -21,6 +21,7 @@ pub fn dispatch(cli: Cli) -> Result<Outcome> {
         Command::Compare(a) => cmd_compare(a),
         Command::Audit(a) => cmd_audit(a),
         Command::Plot(a) => cmd_plot(a),
+        Command::Associate(a) => cmd_associate(a),
     }
 }
 
@@ -249,5 +250,52 @@ fn cmd_plot(a: PlotArgs) -> Result<Outcome> {
     }
     o.commit(&a.out)?;
     println!("plots written to {}", a.out.display());
+    Ok(Outcome::Success)
+}
+
+fn cmd_associate(a: AssociateArgs) -> Result<Outcome> {
+    use crate::assoc::problem;
+    use crate::clock::Clock;
+    let file = a.problem.display().to_string();
+    let text = std::fs::read_to_string(&a.problem).with_context(|| format!("{file}: cannot read"))?;
+    let cfg = crate::assoc::AssocConfig::default();
+    let trimmed = text.trim_start();
+    // One JSON document, or JSON lines.
+    let docs: Vec<(usize, &str)> = if serde_json::from_str::<serde_json::Value>(trimmed).is_ok() {
+        vec![(1, trimmed)]
+    } else {
+        text.lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty())
+            .map(|(k, l)| (k + 1, l))
+            .collect()
+    };
+    if docs.is_empty() {
+        bail!("{file}: empty problem file");
+    }
+    let clock = MonotonicClock::new();
+    let mut answers = Vec::with_capacity(docs.len());
+    for (line, doc) in docs {
+        let p = problem::parse(doc, &cfg).map_err(|e| anyhow::anyhow!("{file}:{line}: {e}"))?;
+        let mut times = Vec::with_capacity(a.repeat.max(1));
+        let mut out = None;
+        for _ in 0..a.repeat.max(1) {
+            let t0 = clock.now();
+            let o = problem::solve(&p, &a.assoc).map_err(|e| anyhow::anyhow!("{file}:{line}: {e}"))?;
+            times.push((clock.now() - t0).as_secs_f64() * 1e6);
+            out = Some(o);
+        }
+        let mut o = out.ok_or_else(|| anyhow::anyhow!("{file}:{line}: nothing solved"))?;
+        times.sort_by(f64::total_cmp);
+        o.micros = Some(times[times.len() / 2]);
+        answers.push(o);
+    }
+    if answers.len() == 1 && a.pretty {
+        println!("{}", serde_json::to_string_pretty(&answers[0])?);
+    } else {
+        for o in &answers {
+            println!("{}", serde_json::to_string(o)?);
+        }
+    }
     Ok(Outcome::Success)
 }

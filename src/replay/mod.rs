@@ -239,7 +239,7 @@ pub fn replay(
                 n_detections += frame.detections.len();
                 let problem = slam.ekf.frame(&z, &slam.sensor);
                 if opts.dump_problems && !z.is_empty() {
-                    problems.push(assoc::problem::frame_to_json(&problem, &cfg.assoc).to_string());
+                    problems.push(assoc::problem::frame_to_json(&problem, Some(&cfg.assoc)).to_string());
                 }
                 let a0 = clock.now();
                 let a = associator.associate(&problem).with_context(|| {
