@@ -1,0 +1,78 @@
+//! Synthetic association scenes for benchmarks, scaling sweeps and tests: a map of `n`
+//! landmarks around a vehicle with an EKF-like correlated covariance, and `m` noisy
+//! measurements of the visible landmarks nearest to the vehicle.
+
+use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use crate::ekf::Ekf;
+use crate::model::{BearingConvention, RangeBearing};
+
+/// A synthetic scene: the filter state and one frame of measurements with their truth.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    pub ekf: Ekf,
+    pub sensor: RangeBearing,
+    pub z: Vec<Vector2<f64>>,
+    /// The landmark each measurement came from.
+    pub truth: Vec<usize>,
+}
+
+/// `n` landmarks uniform in a square of side `2·extent` around the vehicle (at the origin,
+/// heading +x), pose standard deviations (0.3 m, 0.3 m, 1°) and landmark standard deviation
+/// 0.3 m on top of the pose correlation; `m` measurements (laser convention, σ = 0.1 m,
+/// 0.5°) of the nearest landmarks in front within 30 m (fewer if fewer are visible).
+pub fn scene(n: usize, m: usize, extent: f64, seed: u64) -> Scene {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let sensor = RangeBearing::new(BearingConvention::Laser, 0.1, 0.5f64.to_radians(), 30.0);
+    let pose = Vector3::new(0.0, 0.0, 0.0);
+    let sv = Matrix3::from_diagonal(&Vector3::new(0.3, 0.3, 1f64.to_radians()));
+    let d = 3 + 2 * n;
+    let mut x = DVector::zeros(d);
+    // P = L Lᵀ: the pose block is sv², each landmark carries the pose error through the
+    // inverse observation model plus its own independent error.
+    let mut L = DMatrix::zeros(d, d);
+    L.view_mut((0, 0), (3, 3)).copy_from(&sv);
+    let mut lms = Vec::with_capacity(n);
+    for j in 0..n {
+        let lm = Vector2::new(
+            rng.random_range(-extent..extent),
+            rng.random_range(-extent..extent),
+        );
+        lms.push(lm);
+        let k = 3 + 2 * j;
+        x[k] = lm.x;
+        x[k + 1] = lm.y;
+        let z = sensor.predict(&pose, &lm);
+        let (Gx, _) = sensor.inverse_jacobians(&pose, &z);
+        L.view_mut((k, 0), (2, 3)).copy_from(&(Gx * sv));
+        L[(k, k)] = 0.3;
+        L[(k + 1, k + 1)] = 0.3;
+    }
+    let P = &L * L.transpose();
+    let mut visible: Vec<(f64, usize)> = lms
+        .iter()
+        .enumerate()
+        .filter(|(_, l)| l.x > 0.0 && l.norm() < 30.0 && l.norm() > 1.0)
+        .map(|(j, l)| (l.norm(), j))
+        .collect();
+    visible.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let nr = Normal::new(0.0, 0.1).unwrap_or_else(|_| unreachable!("positive σ"));
+    let nb = Normal::new(0.0, 0.5f64.to_radians()).unwrap_or_else(|_| unreachable!("positive σ"));
+    let mut z = Vec::new();
+    let mut truth = Vec::new();
+    for &(_, j) in visible.iter().take(m) {
+        let p = sensor.predict(&pose, &lms[j]);
+        z.push(Vector2::new(p.x + nr.sample(&mut rng), p.y + nb.sample(&mut rng)));
+        truth.push(j);
+    }
+    let ekf = Ekf::from_parts(x, P).unwrap_or_else(|_| unreachable!("dimensions are consistent"));
+    Scene {
+        ekf,
+        sensor,
+        z,
+        truth,
+    }
+}
