@@ -1,3 +1,4 @@
+#![allow(non_snake_case)]
 //! EKF prediction and update against map size: prediction is O(n), an update with k
 //! pairings O(k·n²).
 
