@@ -1,0 +1,81 @@
+//! The pre-extracted detections set distributed with RFS-SLAM: `inputs.dat`,
+//! `measurements.dat` and `gps.dat`, space-padded columns, times in seconds.
+//!
+//! Each `parse_*` function reads from any [`BufRead`] (a `&[u8]` works) and takes the
+//! file name used in error messages; each `read_*` function opens a path.
+
+use std::io::BufRead;
+use std::path::Path;
+
+use super::text::{self, read_rows};
+use super::{DataError, Detection, GpsFix, LaserFrame, Odometry};
+
+/// Columns of `inputs.dat`.
+pub const INPUTS_COLUMNS: &[&str; 3] = &["time", "speed", "steering"];
+/// Columns of `measurements.dat`.
+pub const MEASUREMENTS_COLUMNS: &[&str; 4] = &["time", "range", "bearing", "diameter"];
+/// Columns of `gps.dat`.
+pub const GPS_COLUMNS: &[&str; 3] = &["time", "x", "y"];
+
+/// Parses `inputs.dat` rows (time s, speed m/s, steering rad).
+pub fn parse_inputs<R: BufRead>(reader: R, file: &Path) -> Result<Vec<Odometry>, DataError> {
+    let mut out = Vec::new();
+    read_rows(reader, file, INPUTS_COLUMNS, |[time, speed, steering]| {
+        out.push(Odometry { time, speed, steering })
+    })?;
+    Ok(out)
+}
+
+/// Reads `inputs.dat`.
+pub fn read_inputs(path: &Path) -> Result<Vec<Odometry>, DataError> {
+    parse_inputs(text::open(path)?, path)
+}
+
+/// Parses `measurements.dat` rows (time s, range m, bearing rad, diameter m); consecutive
+/// rows with the same time form one [`LaserFrame`]. Scans without trees have no rows, so
+/// every frame returned has at least one detection.
+pub fn parse_measurements<R: BufRead>(reader: R, file: &Path) -> Result<Vec<LaserFrame>, DataError> {
+    let mut frames: Vec<LaserFrame> = Vec::new();
+    read_rows(reader, file, MEASUREMENTS_COLUMNS, |[time, range, bearing, diameter]| {
+        let detection = Detection { range, bearing, diameter };
+        match frames.last_mut() {
+            Some(frame) if frame.time == time => frame.detections.push(detection),
+            _ => frames.push(LaserFrame { time, detections: vec![detection] }),
+        }
+    })?;
+    Ok(frames)
+}
+
+/// Reads `measurements.dat`.
+pub fn read_measurements(path: &Path) -> Result<Vec<LaserFrame>, DataError> {
+    parse_measurements(text::open(path)?, path)
+}
+
+/// Parses `gps.dat` rows (time s, x m, y m).
+pub fn parse_gps<R: BufRead>(reader: R, file: &Path) -> Result<Vec<GpsFix>, DataError> {
+    let mut out = Vec::new();
+    read_rows(reader, file, GPS_COLUMNS, |[time, x, y]| out.push(GpsFix { time, x, y }))?;
+    Ok(out)
+}
+
+/// Reads `gps.dat`.
+pub fn read_gps(path: &Path) -> Result<Vec<GpsFix>, DataError> {
+    parse_gps(text::open(path)?, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn measurements_group_by_time() {
+        let text = "     0.852   20.46202    0.88575    0.35404\n     0.852   29.59859    1.02102    0.25717\n\
+                    1.920   10.00000    1.00000    0.20000\n";
+        let frames = parse_measurements(text.as_bytes(), Path::new("measurements.dat")).unwrap();
+        assert_eq!(frames.len(), 2);
+        assert_eq!(frames[0].time, 0.852);
+        assert_eq!(frames[0].detections.len(), 2);
+        assert_eq!(frames[0].detections[1], Detection { range: 29.59859, bearing: 1.02102, diameter: 0.25717 });
+        assert_eq!(frames[1].detections.len(), 1);
+    }
+}
