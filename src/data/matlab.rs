@@ -562,12 +562,15 @@ pub fn read_dr(path: &Path) -> Result<Vec<Odometry>, DataError> {
     parse_dr(&read_bytes(path)?, path)
 }
 
-/// Parses `aa3_gpsx.mat` (`timeGps` ms, `La_m` → x, `Lo_m` → y, metres) held in memory.
+/// Parses `aa3_gpsx.mat` (`timeGps` ms, `Lo_m` → x, `La_m` → y, metres) held in memory.
+///
+/// x = `Lo_m` (east), y = `La_m` (north), as ACFR's scripts plot them and as `gps.dat`
+/// was made: `gps.dat` = R(−33°)·(`Lo_m` + 67, `La_m` + 39), times shifted by −20.967 s.
 pub fn parse_gpsx(bytes: &[u8], file: &Path) -> Result<Vec<GpsFix>, DataError> {
     let reader = Reader::new(bytes, file)?;
     let time = times_ms(&reader, "timeGps")?;
-    let x = vector(&reader, "La_m", Some(time.len()))?;
-    let y = vector(&reader, "Lo_m", Some(time.len()))?;
+    let x = vector(&reader, "Lo_m", Some(time.len()))?;
+    let y = vector(&reader, "La_m", Some(time.len()))?;
     Ok(time.iter().zip(x.iter().zip(&y)).map(|(&time, (&x, &y))| GpsFix { time, x, y }).collect())
 }
 

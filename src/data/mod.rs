@@ -558,7 +558,7 @@ impl fmt::Display for Inventory {
                         ),
                     };
                     let rate = s.mean_rate_hz.map_or(String::new(), |r| format!("  {r:.2} Hz"));
-                    write!(f, " {what:<42} {:.3} – {:.3} s{rate}", s.first_time, s.last_time)?;
+                    write!(f, " {what:<48} {:.3} – {:.3} s{rate}", s.first_time, s.last_time)?;
                 }
                 writeln!(f)?;
                 if let Some(e) = &file.error {
