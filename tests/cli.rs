@@ -312,3 +312,56 @@ fn bad_config_is_exit_2_and_writes_nothing() {
         .code(2)
         .stderr(predicate::str::contains("unknown association method"));
 }
+
+#[test]
+fn inspect_reports_every_set_and_missing_laser_files() {
+    let shared = data_dir();
+    vpslam()
+        .args(["inspect", "--data"])
+        .arg(&shared)
+        .assert()
+        .success()
+        .stdout(
+            predicate::str::contains("61945")
+                .and(predicate::str::contains("52974"))
+                .and(predicate::str::contains("4466"))
+                .and(predicate::str::contains("missing LASER.txt"))
+                .and(predicate::str::contains("missing aa3_lsr2.mat")),
+        );
+    let out = vpslam()
+        .args(["inspect", "--json", "--data"])
+        .arg(&shared)
+        .assert()
+        .success()
+        .get_output()
+        .stdout
+        .clone();
+    let v: Value = serde_json::from_slice(&out).expect("json");
+    assert_eq!(v["selected"], "detections");
+}
+
+#[test]
+fn detect_reproduces_measurements_dat_rows() {
+    // A laser sample file holds raw scans; the detector's rows must be exactly the
+    // measurements.dat rows with the same times.
+    let vp = data_dir();
+    let truth = fs::read_to_string(vp.join("measurements.dat")).expect("measurements.dat");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("m.dat");
+    vpslam()
+        .arg("detect")
+        .arg(vp.join("laser-samples/scans_08.txt"))
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
+    let got = fs::read_to_string(&out).expect("detections");
+    let times: std::collections::BTreeSet<&str> =
+        got.lines().filter_map(|l| l.split_whitespace().next()).collect();
+    assert!(!times.is_empty());
+    let expected: Vec<&str> = truth
+        .lines()
+        .filter(|l| l.split_whitespace().next().is_some_and(|t| times.contains(t)))
+        .collect();
+    assert_eq!(got.lines().collect::<Vec<_>>(), expected);
+}

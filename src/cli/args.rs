@@ -28,6 +28,10 @@ pub enum Command {
     Plot(PlotArgs),
     /// Associate one frame given as JSON (predictions or state form) and print the answer.
     Associate(AssociateArgs),
+    /// Run the ACFR tree detector over raw scans (LASER.txt format or a .mat with LASER/TLsr).
+    Detect(DetectArgs),
+    /// Report the dataset distributions found in a data folder.
+    Inspect(InspectArgs),
 }
 
 /// Options shared by the commands that replay.
@@ -137,4 +141,24 @@ pub struct AssociateArgs {
     /// Pretty-print (single problem only).
     #[arg(long)]
     pub pretty: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct DetectArgs {
+    /// Raw scans: a file in the LASER.txt format (time, 361 ranges) or a .mat holding
+    /// LASER and TLsr.
+    pub file: PathBuf,
+    /// Write the detections here (measurements.dat format) instead of stdout.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct InspectArgs {
+    /// Data folder.
+    #[arg(long, default_value = "data/victoria-park")]
+    pub data: PathBuf,
+    /// Print the inventory as JSON.
+    #[arg(long)]
+    pub json: bool,
 }

@@ -22,6 +22,8 @@ pub fn dispatch(cli: Cli) -> Result<Outcome> {
         Command::Audit(a) => cmd_audit(a),
         Command::Plot(a) => cmd_plot(a),
         Command::Associate(a) => cmd_associate(a),
+        Command::Detect(a) => cmd_detect(a),
+        Command::Inspect(a) => cmd_inspect(a),
     }
 }
 
@@ -296,6 +298,50 @@ fn cmd_associate(a: AssociateArgs) -> Result<Outcome> {
         for o in &answers {
             println!("{}", serde_json::to_string(o)?);
         }
+    }
+    Ok(Outcome::Success)
+}
+
+fn cmd_detect(a: DetectArgs) -> Result<Outcome> {
+    let frames = crate::detect::detect_file(&a.file)?;
+    let text = crate::detect::format_measurements(&frames);
+    match &a.out {
+        Some(p) => {
+            let mut o = Outputs::new();
+            let name = p
+                .file_name()
+                .map(PathBuf::from)
+                .unwrap_or_else(|| PathBuf::from("measurements.dat"));
+            o.add(name, text.into_bytes());
+            o.commit(
+                p.parent()
+                    .filter(|d| !d.as_os_str().is_empty())
+                    .unwrap_or(Path::new(".")),
+            )?;
+            let n: usize = frames.iter().map(|f| f.detections.len()).sum();
+            eprintln!(
+                "{} scans, {n} detections written to {}",
+                frames.len(),
+                p.display()
+            );
+        }
+        None => print!("{text}"),
+    }
+    Ok(Outcome::Success)
+}
+
+fn cmd_inspect(a: InspectArgs) -> Result<Outcome> {
+    if !a.data.is_dir() {
+        bail!(
+            "data folder {} does not exist: run `./data-fetch.sh` first, or pass --data DIR",
+            a.data.display()
+        );
+    }
+    let inv = data::inspect(&a.data)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&inv)?);
+    } else {
+        print!("{inv}");
     }
     Ok(Outcome::Success)
 }
