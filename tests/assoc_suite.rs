@@ -5,6 +5,8 @@
 //! and each asserts only what any correct method must do. Maps are laid out in front of
 //! the sensor and within its range so that local-region methods see them.
 
+#![allow(non_snake_case)]
+
 use nalgebra::{DMatrix, DVector, Matrix3, Vector2, Vector3};
 use vpslam::assoc::problem::StateProblem;
 use vpslam::assoc::{build, AssocConfig, Association, Decision};
@@ -48,7 +50,10 @@ pub fn grid_map() -> Vec<Vector2<f64>> {
     for row in 0..4 {
         for col in 0..5 {
             let stagger = if row % 2 == 1 { 3.0 } else { 0.0 };
-            m.push(Vector2::new(-12.0 + 6.0 * col as f64 + stagger, 8.0 + 6.0 * row as f64));
+            m.push(Vector2::new(
+                -12.0 + 6.0 * col as f64 + stagger,
+                8.0 + 6.0 * row as f64,
+            ));
         }
     }
     m
@@ -83,8 +88,16 @@ pub fn no_feature_twice(a: &Association) -> bool {
 pub fn run(name: &str, p: &StateProblem) -> Association {
     let assoc = build(name, &p.cfg).expect("known method");
     let a = assoc.associate(&p.frame()).expect("association succeeds");
-    assert_eq!(a.decisions.len(), p.z.len(), "{name}: one decision per measurement");
-    assert!(no_feature_twice(&a), "{name}: a feature used twice: {:?}", a.decisions);
+    assert_eq!(
+        a.decisions.len(),
+        p.z.len(),
+        "{name}: one decision per measurement"
+    );
+    assert!(
+        no_feature_twice(&a),
+        "{name}: a feature used twice: {:?}",
+        a.decisions
+    );
     assert_eq!(
         a.diag.pairings,
         matched(&a).iter().flatten().count(),
@@ -107,7 +120,11 @@ macro_rules! assoc_suite {
                 let a = run(NAME, &p);
                 let expected: Vec<Option<usize>> = (0..map.len()).map(Some).collect();
                 assert_eq!(matched(&a), expected);
-                assert!(a.diag.joint_nis < 1e-6, "exact observations: joint NIS {}", a.diag.joint_nis);
+                assert!(
+                    a.diag.joint_nis < 1e-6,
+                    "exact observations: joint NIS {}",
+                    a.diag.joint_nis
+                );
             }
 
             #[test]
@@ -115,9 +132,19 @@ macro_rules! assoc_suite {
                 let map = grid_map();
                 let order = [7usize, 2, 13, 0, 18, 9, 4];
                 let seen: Vec<Vector2<f64>> = order.iter().map(|&j| map[j]).collect();
-                let p = frame(heading_y(), small_pose_cov(), heading_y(), &map, 0.01, &seen);
+                let p = frame(
+                    heading_y(),
+                    small_pose_cov(),
+                    heading_y(),
+                    &map,
+                    0.01,
+                    &seen,
+                );
                 let a = run(NAME, &p);
-                assert_eq!(matched(&a), order.iter().map(|&j| Some(j)).collect::<Vec<_>>());
+                assert_eq!(
+                    matched(&a),
+                    order.iter().map(|&j| Some(j)).collect::<Vec<_>>()
+                );
             }
 
             #[test]
@@ -129,7 +156,10 @@ macro_rules! assoc_suite {
                 let seen: Vec<Vector2<f64>> = [1usize, 6, 8, 12, 15, 17].iter().map(|&j| map[j]).collect();
                 let p = frame(heading_y(), P_vv, truth, &map, 0.01, &seen);
                 let a = run(NAME, &p);
-                assert_eq!(matched(&a), vec![Some(1), Some(6), Some(8), Some(12), Some(15), Some(17)]);
+                assert_eq!(
+                    matched(&a),
+                    vec![Some(1), Some(6), Some(8), Some(12), Some(15), Some(17)]
+                );
             }
 
             #[test]
@@ -139,7 +169,14 @@ macro_rules! assoc_suite {
                 // the hundreds, beyond any reasonable noise threshold).
                 let fresh = [Vector2::new(-25.0, 15.0), Vector2::new(22.0, 30.0)];
                 let seen = vec![map[0], fresh[0], map[11], fresh[1], map[3]];
-                let p = frame(heading_y(), small_pose_cov(), heading_y(), &map, 0.01, &seen);
+                let p = frame(
+                    heading_y(),
+                    small_pose_cov(),
+                    heading_y(),
+                    &map,
+                    0.01,
+                    &seen,
+                );
                 let a = run(NAME, &p);
                 assert_eq!(matched(&a), vec![Some(0), None, Some(11), None, Some(3)]);
                 assert_eq!(a.decisions[1], Decision::New);
@@ -150,8 +187,19 @@ macro_rules! assoc_suite {
             fn nothing_compatible_leaves_everything_new() {
                 let map = grid_map();
                 // Far from every landmark (more than 10 m) but in front and in range.
-                let seen = [Vector2::new(-30.0, 20.0), Vector2::new(30.0, 25.0), Vector2::new(25.0, 5.0)];
-                let p = frame(heading_y(), small_pose_cov(), heading_y(), &map, 0.01, &seen);
+                let seen = [
+                    Vector2::new(-30.0, 20.0),
+                    Vector2::new(30.0, 25.0),
+                    Vector2::new(25.0, 5.0),
+                ];
+                let p = frame(
+                    heading_y(),
+                    small_pose_cov(),
+                    heading_y(),
+                    &map,
+                    0.01,
+                    &seen,
+                );
                 let a = run(NAME, &p);
                 assert_eq!(a.decisions, vec![Decision::New; 3]);
                 assert_eq!(a.diag.pairings, 0);
@@ -180,10 +228,21 @@ macro_rules! assoc_suite {
                 let map = vec![Vector2::new(0.0, 12.0), Vector2::new(10.0, 20.0)];
                 // Both 0.15 m from landmark 0, on either side; nothing else near.
                 let seen = [Vector2::new(-0.15, 12.0), Vector2::new(0.15, 12.0)];
-                let p = frame(heading_y(), small_pose_cov(), heading_y(), &map, 0.01, &seen);
+                let p = frame(
+                    heading_y(),
+                    small_pose_cov(),
+                    heading_y(),
+                    &map,
+                    0.01,
+                    &seen,
+                );
                 let a = run(NAME, &p);
                 let m = matched(&a);
-                assert!(m.iter().filter(|j| **j == Some(0)).count() <= 1, "{:?}", a.decisions);
+                assert!(
+                    m.iter().filter(|j| **j == Some(0)).count() <= 1,
+                    "{:?}",
+                    a.decisions
+                );
                 assert!(!m.contains(&Some(1)), "{:?}", a.decisions);
             }
 
@@ -201,7 +260,14 @@ macro_rules! assoc_suite {
             fn diagnostics_are_filled() {
                 let map = grid_map();
                 let seen = vec![map[5], map[6], Vector2::new(-30.0, 20.0)];
-                let p = frame(heading_y(), small_pose_cov(), heading_y(), &map, 0.01, &seen);
+                let p = frame(
+                    heading_y(),
+                    small_pose_cov(),
+                    heading_y(),
+                    &map,
+                    0.01,
+                    &seen,
+                );
                 let a = run(NAME, &p);
                 assert_eq!(a.diag.individual_nis.len(), 3);
                 assert!(a.diag.individual_nis[0] < 1e-6);
