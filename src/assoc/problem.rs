@@ -240,72 +240,110 @@ pub fn parse(json: &str, cfg: &AssocConfig) -> Result<Problem, ProblemError> {
     }
 }
 
-/// Solves a parsed problem with `method`.
+/// Solves a parsed problem with `method` (shorthand for `problem.solver(method)?.run()`).
 pub fn solve(problem: &Problem, method: &str) -> Result<ProblemOutput, ProblemError> {
-    let name = method.trim().to_ascii_lowercase();
-    let assoc = match problem {
-        Problem::State(p) => super::build(&name, &p.cfg)
-            .map_err(|e| match e {
-                AssocError::UnknownMethod(m) => ProblemError::UnknownMethod(m),
-                e => ProblemError::Assoc(e),
-            })?
-            .associate(&p.frame())?,
-        Problem::Predictions(p) => solve_predictions(p, &name)?,
-    };
-    Ok(output(name, &assoc))
+    problem.solver(method)?.run()
 }
 
-fn solve_predictions(p: &PredictionsProblem, name: &str) -> Result<Association, ProblemError> {
-    if !matches!(name, "icnn" | "scnn" | "jcbb") {
-        return Err(if METHOD_NAMES.contains(&name) {
-            ProblemError::NeedsStateForm(name.to_string())
-        } else {
-            ProblemError::UnknownMethod(name.to_string())
-        });
+impl Problem {
+    /// Sets up `method` for this problem: checks the method against the form and builds
+    /// the associator (χ² tables and the like), so that [`Solver::run`] does the
+    /// association and nothing else (time that call for `micros`).
+    pub fn solver(&self, method: &str) -> Result<Solver<'_>, ProblemError> {
+        let name = method.trim().to_ascii_lowercase();
+        let kind = match self {
+            Problem::State(p) => SolverKind::State(
+                p,
+                super::build(&name, &p.cfg).map_err(|e| match e {
+                    AssocError::UnknownMethod(m) => ProblemError::UnknownMethod(m),
+                    e => ProblemError::Assoc(e),
+                })?,
+            ),
+            Problem::Predictions(p) => {
+                if !matches!(name.as_str(), "icnn" | "scnn" | "jcbb") {
+                    return Err(if METHOD_NAMES.contains(&name.as_str()) {
+                        ProblemError::NeedsStateForm(name)
+                    } else {
+                        ProblemError::UnknownMethod(name)
+                    });
+                }
+                SolverKind::Predictions {
+                    p,
+                    gate: gating::chi2_quantile(p.cfg.individual_confidence, 2),
+                    chi2: Chi2Table::new(p.cfg.joint_confidence, 2 * p.z.len()),
+                    order: scnn::order(p.z.len(), p.cfg.scnn_shuffle_seed),
+                }
+            }
+        };
+        Ok(Solver { name, kind })
     }
-    let gate = gating::chi2_quantile(p.cfg.individual_confidence, 2);
-    let compat = gating::individual(p, &p.z, gate)?;
-    let chi2 = Chi2Table::new(p.cfg.joint_confidence, 2 * p.z.len());
-    let h: Hypothesis = match name {
-        "icnn" => icnn::solve(p, &p.z, &compat)?,
-        "scnn" => scnn::solve(
-            p,
-            &p.z,
-            &compat,
-            &chi2,
-            &scnn::order(p.z.len(), p.cfg.scnn_shuffle_seed),
-        )?,
-        _ => jcbb::search(p, &p.z, &compat, &chi2, p.cfg.jcbb_max_nodes)?,
-    };
-    Ok(whole_frame_association(p, &h, &compat, &p.cfg))
 }
 
-fn output(method: String, a: &Association) -> ProblemOutput {
-    ProblemOutput {
-        method,
-        associations: a
-            .decisions
-            .iter()
-            .map(|d| match d {
-                Decision::Matched(j) => Some(*j),
-                _ => None,
-            })
-            .collect(),
-        decisions: a
-            .decisions
-            .iter()
-            .map(|d| match d {
-                Decision::Matched(_) => DecisionKind::Matched,
-                Decision::New => DecisionKind::New,
-                Decision::Rejected => DecisionKind::Rejected,
-            })
-            .collect(),
-        pairings: a.diag.pairings,
-        joint_nis: a.diag.joint_nis,
-        nodes: a.diag.nodes,
-        groups: a.diag.groups,
-        local_features: a.diag.local_features,
-        micros: None,
+/// A problem with its method set up; see [`Problem::solver`].
+pub struct Solver<'p> {
+    name: String,
+    kind: SolverKind<'p>,
+}
+
+enum SolverKind<'p> {
+    State(&'p StateProblem, Box<dyn super::Associator>),
+    Predictions {
+        p: &'p PredictionsProblem,
+        gate: f64,
+        chi2: Chi2Table,
+        order: Vec<usize>,
+    },
+}
+
+impl Solver<'_> {
+    /// Runs the association (`micros` is left `None`).
+    pub fn run(&self) -> Result<ProblemOutput, ProblemError> {
+        let a = match &self.kind {
+            SolverKind::State(p, assoc) => assoc.associate(&p.frame())?,
+            SolverKind::Predictions { p, gate, chi2, order } => {
+                let p: &PredictionsProblem = p;
+                let compat = gating::individual(p, &p.z, *gate)?;
+                let h: Hypothesis = match self.name.as_str() {
+                    "icnn" => icnn::solve(p, &p.z, &compat)?,
+                    "scnn" => scnn::solve(p, &p.z, &compat, chi2, order)?,
+                    _ => jcbb::search(p, &p.z, &compat, chi2, p.cfg.jcbb_max_nodes)?,
+                };
+                whole_frame_association(p, &h, &compat, &p.cfg)
+            }
+        };
+        Ok(ProblemOutput::from_association(self.name.clone(), &a))
+    }
+}
+
+impl ProblemOutput {
+    /// The output for association `a` made by `method`.
+    pub fn from_association(method: String, a: &Association) -> ProblemOutput {
+        ProblemOutput {
+            method,
+            associations: a
+                .decisions
+                .iter()
+                .map(|d| match d {
+                    Decision::Matched(j) => Some(*j),
+                    _ => None,
+                })
+                .collect(),
+            decisions: a
+                .decisions
+                .iter()
+                .map(|d| match d {
+                    Decision::Matched(_) => DecisionKind::Matched,
+                    Decision::New => DecisionKind::New,
+                    Decision::Rejected => DecisionKind::Rejected,
+                })
+                .collect(),
+            pairings: a.diag.pairings,
+            joint_nis: a.diag.joint_nis,
+            nodes: a.diag.nodes,
+            groups: a.diag.groups,
+            local_features: a.diag.local_features,
+            micros: None,
+        }
     }
 }
 
@@ -674,7 +712,7 @@ mod tests {
                     .expect("known")
                     .associate(&o.frame())
                     .expect("associates");
-                assert_eq!(out, output(method.to_string(), &direct));
+                assert_eq!(out, ProblemOutput::from_association(method.to_string(), &direct));
                 assert_eq!(out.decisions.len(), o.z.len());
             }
         }
