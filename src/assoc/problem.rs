@@ -188,6 +188,19 @@ const STATE_KEYS: &[&str] = &[
 
 /// Parses and solves a problem with `method`; `cfg` is the configuration the problem's own
 /// overrides apply to.
+///
+/// ```
+/// use vpslam::assoc::{problem, AssocConfig};
+/// // Two predictions 1 m apart with independent unit-variance innovations.
+/// let json = r#"{
+///     "observations": [[0.9, 0.1], [0.1, 0.0]],
+///     "predictions": [[0.0, 0.0], [1.0, 0.0]],
+///     "innovation_covariance": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+/// }"#;
+/// let out = problem::solve_json(json, "jcbb", &AssocConfig::default())?;
+/// assert_eq!(out.associations, vec![Some(1), Some(0)]);
+/// # Ok::<(), problem::ProblemError>(())
+/// ```
 pub fn solve_json(json: &str, method: &str, cfg: &AssocConfig) -> Result<ProblemOutput, ProblemError> {
     solve(&parse(json, cfg)?, method)
 }

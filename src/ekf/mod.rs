@@ -11,6 +11,22 @@
 //!
 //! `x` and `P` are stored with spare capacity (grown by doubling) so that adding a landmark
 //! does not reallocate `P`; [`Ekf::x`] and [`Ekf::P`] return views of the used part.
+//!
+//! ```
+//! use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+//! use vpslam::ekf::Ekf;
+//! use vpslam::model::{BearingConvention, RangeBearing, VictoriaPark};
+//!
+//! let sensor = RangeBearing::new(BearingConvention::Laser, 0.3, 0.02, 30.0);
+//! let mut ekf = Ekf::new(Vector3::zeros(), Matrix3::zeros());
+//! let j = ekf.augment(&sensor, &Vector2::new(10.0, 1.5)); // a tree 10 m away
+//! let Q = Matrix2::from_diagonal(&Vector2::new(0.1, 0.001));
+//! ekf.predict(&VictoriaPark::default(), &Vector2::new(2.0, 0.0), &Q, 0.5);
+//! let zhat = sensor.predict(&ekf.pose(), &ekf.landmark(j));
+//! ekf.update(&sensor, &[(j, zhat + Vector2::new(0.1, 0.0))])?;
+//! ekf.check_health(1e-9)?;
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
 
 use nalgebra::{
     Cholesky, DMatrix, DMatrixView, DVector, DVectorView, Matrix2, Matrix2x3, Matrix3, Vector2, Vector3,
