@@ -42,7 +42,7 @@ pub struct EkfModel<'a> {
 impl<'a> EkfModel<'a> {
     /// The model of map features `features` (map indices, any order, no repeats) of `frame`.
     ///
-    /// Errors: an index out of range, a state/covariance size mismatch, a non-finite
+    /// Errors: an index out of range or repeated, a state/covariance size mismatch, a non-finite
     /// prediction, or a landmark on top of the sensor (range below 1e-9 m, where the
     /// Jacobians are undefined).
     pub fn new(frame: &Frame<'a>, features: &[usize]) -> Result<EkfModel<'a>, AssocError> {
@@ -75,11 +75,15 @@ impl<'a> EkfModel<'a> {
             W: Vec::with_capacity(k),
             S_diag: Vec::with_capacity(k),
         };
+        let mut seen = vec![false; n_map];
         for &f in features {
             if f >= n_map {
                 return Err(AssocError::Invalid(format!(
                     "feature index {f} out of range: the map has {n_map} features"
                 )));
+            }
+            if std::mem::replace(&mut seen[f], true) {
+                return Err(AssocError::Invalid(format!("feature index {f} listed twice")));
             }
             let c = 3 + 2 * f;
             let lm = Vector2::new(frame.x[c], frame.x[c + 1]);
@@ -445,6 +449,10 @@ mod tests {
         assert!(matches!(EkfModel::new(&frame, &[1]), Err(AssocError::Invalid(_))));
         assert!(EkfModel::new(&frame, &[0]).is_ok());
         assert!(matches!(EkfModel::new(&frame, &[2]), Err(AssocError::Invalid(_))));
+        assert!(matches!(
+            EkfModel::new(&frame, &[0, 0]),
+            Err(AssocError::Invalid(_))
+        ));
     }
 
     #[test]
