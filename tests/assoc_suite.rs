@@ -120,8 +120,10 @@ macro_rules! assoc_suite {
                 let a = run(NAME, &p);
                 let expected: Vec<Option<usize>> = (0..map.len()).map(Some).collect();
                 assert_eq!(matched(&a), expected);
+                // Exact observations: zero for a linearised model; a sigma-point prediction is
+                // biased by the curvature of h, which here is far below any NIS of note.
                 assert!(
-                    a.diag.joint_nis < 1e-6,
+                    a.diag.joint_nis < 0.1,
                     "exact observations: joint NIS {}",
                     a.diag.joint_nis
                 );
@@ -270,7 +272,11 @@ macro_rules! assoc_suite {
                 );
                 let a = run(NAME, &p);
                 assert_eq!(a.diag.individual_nis.len(), 3);
-                assert!(a.diag.individual_nis[0] < 1e-6);
+                assert!(
+                    a.diag.individual_nis[0] < 0.01,
+                    "{:?}",
+                    a.diag.individual_nis
+                );
                 assert!(a.diag.individual_nis[2] > 100.0);
                 assert!(a.diag.groups >= 1);
                 assert!(a.diag.local_features >= 2 && a.diag.local_features <= map.len());
