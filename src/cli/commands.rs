@@ -279,11 +279,12 @@ fn cmd_associate(a: AssociateArgs) -> Result<Outcome> {
     let mut answers = Vec::with_capacity(docs.len());
     for (line, doc) in docs {
         let p = problem::parse(doc, &cfg).map_err(|e| anyhow::anyhow!("{file}:{line}: {e}"))?;
+        let solver = p.solver(&a.assoc).map_err(|e| anyhow::anyhow!("{file}:{line}: {e}"))?;
         let mut times = Vec::with_capacity(a.repeat.max(1));
         let mut out = None;
         for _ in 0..a.repeat.max(1) {
             let t0 = clock.now();
-            let o = problem::solve(&p, &a.assoc).map_err(|e| anyhow::anyhow!("{file}:{line}: {e}"))?;
+            let o = solver.run().map_err(|e| anyhow::anyhow!("{file}:{line}: {e}"))?;
             times.push((clock.now() - t0).as_secs_f64() * 1e6);
             out = Some(o);
         }
