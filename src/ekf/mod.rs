@@ -263,11 +263,15 @@ impl Ekf {
         }
         let chol = Cholesky::new(S).ok_or(EkfError::NotPositiveDefinite)?;
         let L = chol.l_dirty();
-        let mut W = PHt.transpose();
-        let mut e = nu;
-        if !(L.solve_lower_triangular_mut(&mut W) && L.solve_lower_triangular_mut(&mut e)) {
+        // L⁻¹ explicitly (2k × 2k, cheap) so that W = L⁻¹ (P Hᵀ)ᵀ is one GEMM instead of d
+        // small triangular solves.
+        let mut Linv = DMatrix::identity(2 * k, 2 * k);
+        if !L.solve_lower_triangular_mut(&mut Linv) {
             return Err(EkfError::NotPositiveDefinite);
         }
+        let Wt = &PHt * Linv.transpose();
+        let W = Wt.transpose();
+        let e = &Linv * nu;
         if !(W.iter().all(|v| v.is_finite()) && e.iter().all(|v| v.is_finite())) {
             return Err(EkfError::NotPositiveDefinite);
         }
@@ -276,16 +280,11 @@ impl Ekf {
         let mut xs = self.x.rows_mut(0, d);
         xs += dx;
         self.x[2] = wrap_angle(self.x[2]);
-        let Wt = W.transpose();
         let mut Pm = self.P.view_mut((0, 0), (d, d));
+        // P − Wᵀ W keeps P exactly symmetric: entry (r, c) and (c, r) accumulate the same
+        // products in the same order (tested bit for bit below), so no O(n²)
+        // re-symmetrisation pass is needed.
         Pm.gemm(-1.0, &Wt, &W, 1.0);
-        for c in 0..d {
-            for r in (c + 1)..d {
-                let a = 0.5 * (Pm[(r, c)] + Pm[(c, r)]);
-                Pm[(r, c)] = a;
-                Pm[(c, r)] = a;
-            }
-        }
         Ok(())
     }
 
@@ -403,6 +402,29 @@ mod tests {
             assert_eq!(e.augment(&sensor(), &z), j);
         }
         e
+    }
+
+    #[test]
+    fn covariance_stays_exactly_symmetric_on_large_maps() {
+        // Large enough for the blocked GEMM kernels: symmetry must hold bit for bit.
+        let s = crate::assoc::synthetic::scene(300, 12, 60.0, 5);
+        let mut e = s.ekf.clone();
+        let model = crate::model::VictoriaPark::default();
+        let Q = Matrix2::new(0.64, 0.0, 0.0, 1e-3);
+        let pairs: Vec<(usize, Vector2<f64>)> = s.truth.iter().copied().zip(s.z.iter().copied()).collect();
+        for k in 0..20 {
+            e.predict(&model, &Vector2::new(2.0, 0.01), &Q, 0.025);
+            e.update(&s.sensor, &pairs).expect("update");
+            if k % 5 == 0 {
+                e.augment(&s.sensor, &Vector2::new(12.0 + k as f64, 1.0));
+            }
+            let P = e.P();
+            for c in 0..e.dim() {
+                for r in 0..c {
+                    assert_eq!(P[(r, c)].to_bits(), P[(c, r)].to_bits(), "P[{r},{c}] after step {k}");
+                }
+            }
+        }
     }
 
     #[test]
@@ -553,3 +575,4 @@ mod tests {
         ));
     }
 }
+
