@@ -14,22 +14,102 @@ const F: &str = "fixture.mat";
 #[test]
 fn every_class_and_storage_round_trips_in_both_byte_orders() {
     let cases: &[(u8, Storage, &[f64], MatClass)] = &[
-        (class::DOUBLE, Storage::Double, &[0.5, -1.25e300, 3.0, 7.0, -0.0, 1e-300], MatClass::Double),
-        (class::DOUBLE, Storage::Int8, &[-128.0, 127.0, 0.0, 1.0, -1.0, 5.0], MatClass::Double),
-        (class::DOUBLE, Storage::UInt8, &[0.0, 255.0, 1.0, 2.0, 3.0, 4.0], MatClass::Double),
-        (class::DOUBLE, Storage::Int16, &[-32768.0, 32767.0, 0.0, 1.0, 2.0, 3.0], MatClass::Double),
-        (class::DOUBLE, Storage::UInt16, &[65535.0, 0.0, 1.0, 2.0, 3.0, 4.0], MatClass::Double),
-        (class::DOUBLE, Storage::Int32, &[-2147483648.0, 2147483647.0, 21940.0, 0.0, 1.0, 2.0], MatClass::Double),
-        (class::DOUBLE, Storage::UInt32, &[4294967295.0, 0.0, 1.0, 2.0, 3.0, 4.0], MatClass::Double),
-        (class::SINGLE, Storage::Single, &[0.5, -2.0, 1267650600228229401496703205376.0, 0.0, 3.0, 4.0], MatClass::Single),
-        (class::INT8, Storage::Int8, &[-128.0, 127.0, 0.0, 1.0, 2.0, 3.0], MatClass::Int8),
-        (class::UINT8, Storage::UInt8, &[255.0, 0.0, 1.0, 2.0, 3.0, 4.0], MatClass::UInt8),
-        (class::INT16, Storage::Int16, &[-32768.0, 32767.0, 0.0, 1.0, 2.0, 3.0], MatClass::Int16),
-        (class::UINT16, Storage::UInt16, &[65535.0, 8191.0, 8192.0 + 50.0, 2.0, 3.0, 4.0], MatClass::UInt16),
-        (class::INT32, Storage::Int32, &[-2147483648.0, 2147483647.0, 973.0, 0.0, 1.0, 2.0], MatClass::Int32),
-        (class::UINT32, Storage::UInt32, &[4294967295.0, 0.0, 1.0, 2.0, 3.0, 4.0], MatClass::UInt32),
-        (class::INT64, Storage::Int64, &[-9007199254740992.0, 9007199254740992.0, 0.0, 1.0, 2.0, 3.0], MatClass::Int64),
-        (class::UINT64, Storage::UInt64, &[9007199254740992.0, 0.0, 1.0, 2.0, 3.0, 4.0], MatClass::UInt64),
+        (
+            class::DOUBLE,
+            Storage::Double,
+            &[0.5, -1.25e300, 3.0, 7.0, -0.0, 1e-300],
+            MatClass::Double,
+        ),
+        (
+            class::DOUBLE,
+            Storage::Int8,
+            &[-128.0, 127.0, 0.0, 1.0, -1.0, 5.0],
+            MatClass::Double,
+        ),
+        (
+            class::DOUBLE,
+            Storage::UInt8,
+            &[0.0, 255.0, 1.0, 2.0, 3.0, 4.0],
+            MatClass::Double,
+        ),
+        (
+            class::DOUBLE,
+            Storage::Int16,
+            &[-32768.0, 32767.0, 0.0, 1.0, 2.0, 3.0],
+            MatClass::Double,
+        ),
+        (
+            class::DOUBLE,
+            Storage::UInt16,
+            &[65535.0, 0.0, 1.0, 2.0, 3.0, 4.0],
+            MatClass::Double,
+        ),
+        (
+            class::DOUBLE,
+            Storage::Int32,
+            &[-2147483648.0, 2147483647.0, 21940.0, 0.0, 1.0, 2.0],
+            MatClass::Double,
+        ),
+        (
+            class::DOUBLE,
+            Storage::UInt32,
+            &[4294967295.0, 0.0, 1.0, 2.0, 3.0, 4.0],
+            MatClass::Double,
+        ),
+        (
+            class::SINGLE,
+            Storage::Single,
+            &[0.5, -2.0, 1267650600228229401496703205376.0, 0.0, 3.0, 4.0],
+            MatClass::Single,
+        ),
+        (
+            class::INT8,
+            Storage::Int8,
+            &[-128.0, 127.0, 0.0, 1.0, 2.0, 3.0],
+            MatClass::Int8,
+        ),
+        (
+            class::UINT8,
+            Storage::UInt8,
+            &[255.0, 0.0, 1.0, 2.0, 3.0, 4.0],
+            MatClass::UInt8,
+        ),
+        (
+            class::INT16,
+            Storage::Int16,
+            &[-32768.0, 32767.0, 0.0, 1.0, 2.0, 3.0],
+            MatClass::Int16,
+        ),
+        (
+            class::UINT16,
+            Storage::UInt16,
+            &[65535.0, 8191.0, 8192.0 + 50.0, 2.0, 3.0, 4.0],
+            MatClass::UInt16,
+        ),
+        (
+            class::INT32,
+            Storage::Int32,
+            &[-2147483648.0, 2147483647.0, 973.0, 0.0, 1.0, 2.0],
+            MatClass::Int32,
+        ),
+        (
+            class::UINT32,
+            Storage::UInt32,
+            &[4294967295.0, 0.0, 1.0, 2.0, 3.0, 4.0],
+            MatClass::UInt32,
+        ),
+        (
+            class::INT64,
+            Storage::Int64,
+            &[-9007199254740992.0, 9007199254740992.0, 0.0, 1.0, 2.0, 3.0],
+            MatClass::Int64,
+        ),
+        (
+            class::UINT64,
+            Storage::UInt64,
+            &[9007199254740992.0, 0.0, 1.0, 2.0, 3.0, 4.0],
+            MatClass::UInt64,
+        ),
     ];
     for big in [false, true] {
         for (k, &(cls, storage, values, want_class)) in cases.iter().enumerate() {
@@ -38,7 +118,11 @@ fn every_class_and_storage_round_trips_in_both_byte_orders() {
             w.variable(&format!("v{k}"), cls, 2, 3, storage, values);
             let bytes = w.finish();
             let a = parse_numeric(&bytes, Path::new(F), &format!("v{k}")).unwrap();
-            assert_eq!((a.rows, a.cols, a.class), (2, 3, want_class), "case {k} big={big}");
+            assert_eq!(
+                (a.rows, a.cols, a.class),
+                (2, 3, want_class),
+                "case {k} big={big}"
+            );
             assert_eq!(a.data, values, "case {k} big={big}");
             // Column-major: element (1, 2) is the last one.
             assert_eq!(a.get(1, 2), values[5]);
@@ -53,15 +137,32 @@ fn small_data_elements() {
     let mut w = MatWriter::new(false);
     w.variable("a", class::INT32, 1, 1, Storage::Int32, &[-7.0]);
     w.variable("bb", class::UINT16, 1, 2, Storage::UInt16, &[1.0, 65535.0]);
-    w.variable("cccc", class::DOUBLE, 2, 2, Storage::Int8, &[-1.0, 2.0, -3.0, 4.0]);
+    w.variable(
+        "cccc",
+        class::DOUBLE,
+        2,
+        2,
+        Storage::Int8,
+        &[-1.0, 2.0, -3.0, 4.0],
+    );
     w.variable("e", class::DOUBLE, 0, 0, Storage::Double, &[]);
     let bytes = w.finish();
     let file = Path::new(F);
     assert_eq!(parse_numeric(&bytes, file, "a").unwrap().data, vec![-7.0]);
-    assert_eq!(parse_numeric(&bytes, file, "bb").unwrap().data, vec![1.0, 65535.0]);
-    assert_eq!(parse_numeric(&bytes, file, "cccc").unwrap().data, vec![-1.0, 2.0, -3.0, 4.0]);
+    assert_eq!(
+        parse_numeric(&bytes, file, "bb").unwrap().data,
+        vec![1.0, 65535.0]
+    );
+    assert_eq!(
+        parse_numeric(&bytes, file, "cccc").unwrap().data,
+        vec![-1.0, 2.0, -3.0, 4.0]
+    );
     assert!(parse_numeric(&bytes, file, "e").unwrap().data.is_empty());
-    let names: Vec<String> = parse_variables(&bytes, file).unwrap().into_iter().map(|v| v.name).collect();
+    let names: Vec<String> = parse_variables(&bytes, file)
+        .unwrap()
+        .into_iter()
+        .map(|v| v.name)
+        .collect();
     assert_eq!(names, ["a", "bb", "cccc", "e"]);
 }
 
@@ -71,7 +172,9 @@ fn real_aa3_files() {
     let vars = list_variables(&dir.join("aa3_dr.mat")).unwrap();
     let names: Vec<&str> = vars.iter().map(|v| v.name.as_str()).collect();
     assert_eq!(names, ["steering", "speed", "time"]);
-    assert!(vars.iter().all(|v| v.dims == [61_945, 1] && v.class == MatClass::Double && !v.complex));
+    assert!(vars
+        .iter()
+        .all(|v| v.dims == [61_945, 1] && v.class == MatClass::Double && !v.complex));
     // `time` is class double stored as miINT32 milliseconds.
     let time = read_numeric(&dir.join("aa3_dr.mat"), "time").unwrap();
     assert_eq!((time.rows, time.cols), (61_945, 1));
@@ -94,13 +197,21 @@ fn unsupported_variables_are_rejected_clearly() {
     let mut w = MatWriter::new(false);
     let data = w.encode(Storage::Double, &[1.0, 2.0]);
     w.raw_variable("z", class::DOUBLE as u32 | complex_flag, &[2, 1], 9, &data, false);
-    reject(&w.finish(), "z", "variable `z`: is complex, expected a real array");
+    reject(
+        &w.finish(),
+        "z",
+        "variable `z`: is complex, expected a real array",
+    );
 
     for (cls, what) in [(class::CELL, "cell"), (class::SPARSE, "sparse"), (2, "struct")] {
         let mut w = MatWriter::new(false);
         let data = w.encode(Storage::Double, &[1.0]);
         w.raw_variable("c", cls as u32, &[1, 1], 9, &data, false);
-        reject(&w.finish(), "c", &format!("is a {what} array, expected a numeric array"));
+        reject(
+            &w.finish(),
+            "c",
+            &format!("is a {what} array, expected a numeric array"),
+        );
     }
 
     let mut w = MatWriter::new(false);
@@ -112,7 +223,11 @@ fn unsupported_variables_are_rejected_clearly() {
     let mut w = MatWriter::new(false);
     let data = w.encode(Storage::Double, &[1.0; 3]);
     w.raw_variable("s", class::DOUBLE as u32, &[2, 2], 9, &data, false);
-    reject(&w.finish(), "s", "2×2 needs 4 values, the data holds 24 bytes of 8-byte values");
+    reject(
+        &w.finish(),
+        "s",
+        "2×2 needs 4 values, the data holds 24 bytes of 8-byte values",
+    );
 
     // A compressed element (MATLAB 7 default).
     let mut w = MatWriter::new(false);
@@ -127,7 +242,14 @@ fn unsupported_variables_are_rejected_clearly() {
 fn map_files_in_either_orientation() {
     let d = tempfile::tempdir().unwrap();
     let mut w = MatWriter::new(false);
-    w.variable("lm", class::DOUBLE, 2, 3, Storage::Double, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
+    w.variable(
+        "lm",
+        class::DOUBLE,
+        2,
+        3,
+        Storage::Double,
+        &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
+    );
     w.variable("wp", class::DOUBLE, 2, 2, Storage::Int16, &[0.0, 0.0, 10.0, -5.0]);
     let p = d.path().join("m.mat");
     std::fs::write(&p, w.finish()).unwrap();
@@ -136,7 +258,14 @@ fn map_files_in_either_orientation() {
     assert_eq!(wp, vec![[0.0, 0.0], [10.0, -5.0]]);
     // N×2 (one point per row) is accepted too; 3×3 is not.
     let mut w = MatWriter::new(true);
-    w.variable("lm", class::DOUBLE, 3, 2, Storage::Double, &[1.0, 3.0, 5.0, 2.0, 4.0, 6.0]);
+    w.variable(
+        "lm",
+        class::DOUBLE,
+        3,
+        2,
+        Storage::Double,
+        &[1.0, 3.0, 5.0, 2.0, 4.0, 6.0],
+    );
     w.variable("wp", class::DOUBLE, 3, 3, Storage::Double, &[0.0; 9]);
     std::fs::write(&p, w.finish()).unwrap();
     let e = vpslam::data::read_map_mat(&p).unwrap_err().to_string();
@@ -146,11 +275,20 @@ fn map_files_in_either_orientation() {
 
     let p = d.path().join("m.csv");
     std::fs::write(&p, "x,y\n1.5,2\n -3 , 4e1\n").unwrap();
-    assert_eq!(vpslam::data::read_map_csv(&p).unwrap(), vec![[1.5, 2.0], [-3.0, 40.0]]);
+    assert_eq!(
+        vpslam::data::read_map_csv(&p).unwrap(),
+        vec![[1.5, 2.0], [-3.0, 40.0]]
+    );
     std::fs::write(&p, "a,b\n1,2\n").unwrap();
     let e = vpslam::data::read_map_csv(&p).unwrap_err().to_string();
-    assert!(e.ends_with("m.csv:1: expected a header with columns `x` and `y`, found `a,b`"), "{e}");
+    assert!(
+        e.ends_with("m.csv:1: expected a header with columns `x` and `y`, found `a,b`"),
+        "{e}"
+    );
     std::fs::write(&p, "x,y\n1,2\n3,nan\n").unwrap();
     let e = vpslam::data::read_map_csv(&p).unwrap_err().to_string();
-    assert!(e.ends_with("m.csv:3: y: expected a finite number, found `nan`"), "{e}");
+    assert!(
+        e.ends_with("m.csv:3: y: expected a finite number, found `nan`"),
+        "{e}"
+    );
 }

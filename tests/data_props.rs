@@ -20,7 +20,10 @@ fn all_parsers(bytes: &[u8]) -> usize {
     count(ascii::parse_gps(bytes, f).map(|v| assert!(v.iter().all(|g| g.x.is_finite() && g.y.is_finite()))));
     count(ascii::parse_laser(bytes, f).map(|_| ()));
     count(detections::parse_inputs(bytes, f).map(|v| assert!(v.iter().all(|o| o.speed.is_finite()))));
-    count(detections::parse_measurements(bytes, f).map(|v| assert!(v.iter().all(|fr| !fr.detections.is_empty()))));
+    count(
+        detections::parse_measurements(bytes, f)
+            .map(|v| assert!(v.iter().all(|fr| !fr.detections.is_empty()))),
+    );
     count(detections::parse_gps(bytes, f).map(|_| ()));
     count(matlab::parse_variables(bytes, f).map(|_| ()));
     count(matlab::parse_numeric(bytes, f, "x").map(|_| ()));
@@ -47,7 +50,14 @@ fn valid_mat() -> Vec<u8> {
     w.variable("speed", class::DOUBLE, 3, 1, Storage::Double, &[1.0, 2.0, 3.0]);
     w.variable("steering", class::DOUBLE, 3, 1, Storage::Int8, &[1.0, 2.0, 3.0]);
     w.variable("TLsr", class::UINT32, 1, 1, Storage::UInt32, &[5.0]);
-    w.variable("LASER", class::UINT16, 1, BEAMS, Storage::UInt16, &[1000.0; BEAMS]);
+    w.variable(
+        "LASER",
+        class::UINT16,
+        1,
+        BEAMS,
+        Storage::UInt16,
+        &[1000.0; BEAMS],
+    );
     w.variable("lm", class::DOUBLE, 2, 1, Storage::Double, &[1.0, 2.0]);
     w.variable("wp", class::DOUBLE, 2, 1, Storage::Double, &[1.0, 2.0]);
     w.finish()
@@ -154,7 +164,10 @@ proptest! {
 fn the_valid_fixtures_are_valid() {
     // Guards the mutation tests: their seeds must parse before mutation.
     assert_eq!(matlab::parse_dr(&valid_mat(), Path::new("f")).unwrap().len(), 3);
-    assert_eq!(matlab::parse_laser(&valid_mat(), Path::new("f")).unwrap().len(), 1);
+    assert_eq!(
+        matlab::parse_laser(&valid_mat(), Path::new("f")).unwrap().len(),
+        1
+    );
     assert!(maps::parse_map_mat(&valid_mat(), Path::new("f")).is_ok());
     assert!(ascii::parse_drs(VALID_LINES[0].as_bytes(), Path::new("f")).is_ok());
     assert!(detections::parse_measurements(VALID_LINES[1].as_bytes(), Path::new("f")).is_ok());

@@ -26,7 +26,9 @@ fn inspect_counts_match_the_documentation() {
     assert_eq!(records(DataFormat::Ascii, "DRS.txt"), 61_763);
     assert_eq!(records(DataFormat::Ascii, "GPS.txt"), 948);
     assert_eq!(records(DataFormat::Ascii, "Sensors_manager.txt"), 69_941);
-    let sm = summary(&inv, DataFormat::Ascii, "Sensors_manager.txt").per_sensor.unwrap();
+    let sm = summary(&inv, DataFormat::Ascii, "Sensors_manager.txt")
+        .per_sensor
+        .unwrap();
     assert_eq!((sm.gps, sm.drs, sm.laser), (948, 61_763, 7_230));
     assert_eq!(records(DataFormat::Detections, "inputs.dat"), 61_945);
     let m = summary(&inv, DataFormat::Detections, "measurements.dat");
@@ -35,7 +37,9 @@ fn inspect_counts_match_the_documentation() {
     assert_eq!(records(DataFormat::Matlab, "aa3_dr.mat"), 61_945);
     assert_eq!(records(DataFormat::Matlab, "aa3_gpsx.mat"), 4_466);
     // Odometry at 40 Hz, laser frames near the 4.7 Hz scan rate.
-    let odo = summary(&inv, DataFormat::Detections, "inputs.dat").mean_rate_hz.unwrap();
+    let odo = summary(&inv, DataFormat::Detections, "inputs.dat")
+        .mean_rate_hz
+        .unwrap();
     assert!((odo - 40.0).abs() < 0.1, "{odo}");
 
     // The shared folder lacks the two laser files: both sets say so and still report.
@@ -47,8 +51,14 @@ fn inspect_counts_match_the_documentation() {
     assert_eq!(inv.selected, Some(DataFormat::Detections));
 
     let text = inv.to_string();
-    assert!(text.contains("ascii set: incomplete, missing LASER.txt"), "{text}");
-    assert!(text.contains("69941 entries (GPS 948, DRS 61763, LASER 7230)"), "{text}");
+    assert!(
+        text.contains("ascii set: incomplete, missing LASER.txt"),
+        "{text}"
+    );
+    assert!(
+        text.contains("69941 entries (GPS 948, DRS 61763, LASER 7230)"),
+        "{text}"
+    );
     let json = serde_json::to_value(&inv).unwrap();
     assert_eq!(json["selected"], "detections");
     assert_eq!(json["sets"][0]["files"][1]["summary"]["detections"], 52_974);
@@ -73,7 +83,10 @@ fn detections_set_loads_in_time_order_with_documented_ties() {
             ties += 1;
         }
     }
-    assert!(ties > 0, "the real data has equal-time events of different sensors");
+    assert!(
+        ties > 0,
+        "the real data has equal-time events of different sensors"
+    );
     let frames = ds.events.iter().filter(|e| matches!(e, Event::Laser(_))).count();
     assert_eq!(frames, 7_230);
 }
@@ -100,7 +113,10 @@ fn matlab_and_detections_sets_agree() {
     for (a, b) in gpsx.iter().zip(&gps) {
         let (x, y) = (a.x + 67.0, a.y + 39.0);
         let (u, v) = (c * x - s * y, s * x + c * y);
-        assert!((u - b.x).abs() < 2e-3 && (v - b.y).abs() < 2e-3, "{a:?} -> ({u}, {v}) vs {b:?}");
+        assert!(
+            (u - b.x).abs() < 2e-3 && (v - b.y).abs() < 2e-3,
+            "{a:?} -> ({u}, {v}) vs {b:?}"
+        );
         assert!((a.time - offset - b.time).abs() < 1e-6);
     }
 }
@@ -146,7 +162,9 @@ fn ascii_set_follows_sensors_manager_order() {
     for (e, ev) in entries.iter().zip(&ds.events) {
         let ok = matches!(
             (e.sensor, ev),
-            (ascii::Sensor::Gps, Event::Gps(_)) | (ascii::Sensor::Drs, Event::Odometry(_)) | (ascii::Sensor::Laser, Event::Laser(_))
+            (ascii::Sensor::Gps, Event::Gps(_))
+                | (ascii::Sensor::Drs, Event::Odometry(_))
+                | (ascii::Sensor::Laser, Event::Laser(_))
         );
         assert!(ok && (e.time - ev.time()).abs() < 1e-9, "{e:?} vs {ev:?}");
     }
@@ -177,8 +195,22 @@ fn ascii_set_follows_sensors_manager_order() {
     let inv = inspect(tmp.path()).unwrap();
     let laser = summary(&inv, DataFormat::Ascii, "LASER.txt");
     assert_eq!(laser.records, 7_230);
-    assert!(inv.sets.iter().find(|s| s.format == DataFormat::Ascii).unwrap().complete);
-    assert_eq!(inv.sets.iter().find(|s| s.format == DataFormat::Ascii).unwrap().files[3].stream, Stream::Laser);
+    assert!(
+        inv.sets
+            .iter()
+            .find(|s| s.format == DataFormat::Ascii)
+            .unwrap()
+            .complete
+    );
+    assert_eq!(
+        inv.sets
+            .iter()
+            .find(|s| s.format == DataFormat::Ascii)
+            .unwrap()
+            .files[3]
+            .stream,
+        Stream::Laser
+    );
 }
 
 #[test]
@@ -197,7 +229,10 @@ fn matlab_set_loads_with_a_laser_mat() {
         }
     }
     // aa3 times are 20.967 s later than the text sets'.
-    let times: Vec<f64> = samples.iter().map(|(t, _)| (t * 1000.0).round() + 20_967.0).collect();
+    let times: Vec<f64> = samples
+        .iter()
+        .map(|(t, _)| (t * 1000.0).round() + 20_967.0)
+        .collect();
     let mut w = MatWriter::new(false);
     w.variable("LASER", class::UINT16, n, BEAMS, Storage::UInt16, &laser);
     w.variable("TLsr", class::UINT32, n, 1, Storage::UInt32, &times);
@@ -223,9 +258,16 @@ fn matlab_set_loads_with_a_laser_mat() {
 
 #[test]
 fn requested_incomplete_set_names_the_missing_file() {
-    let err = load(&victoria_park_dir(), Some(DataFormat::Ascii)).unwrap_err().to_string();
-    assert!(err.contains("missing LASER.txt") && err.contains("--set ascii"), "{err}");
-    let err = load(&victoria_park_dir(), Some(DataFormat::Matlab)).unwrap_err().to_string();
+    let err = load(&victoria_park_dir(), Some(DataFormat::Ascii))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("missing LASER.txt") && err.contains("--set ascii"),
+        "{err}"
+    );
+    let err = load(&victoria_park_dir(), Some(DataFormat::Matlab))
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("missing aa3_lsr2.mat"), "{err}");
     let empty = tempfile::tempdir().unwrap();
     let err = load(empty.path(), None).unwrap_err().to_string();

@@ -32,12 +32,32 @@ fn reference() -> BTreeMap<i64, LaserFrame> {
 
 fn assert_matches(got: &LaserFrame, reference: &BTreeMap<i64, LaserFrame>, what: &str) {
     let key = (got.time * 1000.0).round() as i64;
-    let empty = LaserFrame { time: got.time, detections: vec![] };
+    let empty = LaserFrame {
+        time: got.time,
+        detections: vec![],
+    };
     let want = reference.get(&key).unwrap_or(&empty);
-    assert_eq!(got.detections.len(), want.detections.len(), "{what} t={}: count\n got {:?}\nwant {:?}", got.time, got.detections, want.detections);
+    assert_eq!(
+        got.detections.len(),
+        want.detections.len(),
+        "{what} t={}: count\n got {:?}\nwant {:?}",
+        got.time,
+        got.detections,
+        want.detections
+    );
     for (g, w) in got.detections.iter().zip(&want.detections) {
-        for (a, b, name) in [(g.range, w.range, "range"), (g.bearing, w.bearing, "bearing"), (g.diameter, w.diameter, "diameter")] {
-            assert!((a - b).abs() <= 1e-4, "{what} t={}: {name} {a} vs {b}\n got {:?}\nwant {:?}", got.time, got.detections, want.detections);
+        for (a, b, name) in [
+            (g.range, w.range, "range"),
+            (g.bearing, w.bearing, "bearing"),
+            (g.diameter, w.diameter, "diameter"),
+        ] {
+            assert!(
+                (a - b).abs() <= 1e-4,
+                "{what} t={}: {name} {a} vs {b}\n got {:?}\nwant {:?}",
+                got.time,
+                got.detections,
+                want.detections
+            );
         }
     }
 }
@@ -51,7 +71,11 @@ fn every_laser_sample_matches_measurements_dat() {
         for (time, ranges) in read_scans(&file) {
             let detections = detect(&ranges).unwrap();
             trees += detections.len();
-            assert_matches(&LaserFrame { time, detections }, &reference, &file.display().to_string());
+            assert_matches(
+                &LaserFrame { time, detections },
+                &reference,
+                &file.display().to_string(),
+            );
             scans += 1;
         }
     }
@@ -71,7 +95,10 @@ fn detect_file_on_text_samples_matches_and_formats_like_measurements_dat() {
         }
         // The printed rows are the very lines of measurements.dat for those times.
         for line in format_measurements(&frames).lines() {
-            assert!(text.contains(&format!("{line}\n")), "{line:?} is not a row of measurements.dat");
+            assert!(
+                text.contains(&format!("{line}\n")),
+                "{line:?} is not a row of measurements.dat"
+            );
         }
     }
 }
@@ -116,5 +143,8 @@ fn detect_file_reports_bad_scan_lines() {
     let ranges = vec!["81.91"; 360].join("\t");
     std::fs::write(&path, format!("1.0\t{ranges}\n")).unwrap();
     let err = detect_file(Path::new(&path)).unwrap_err().to_string();
-    assert!(err.contains("scan.txt:1:") && err.contains("expected 362 columns"), "{err}");
+    assert!(
+        err.contains("scan.txt:1:") && err.contains("expected 362 columns"),
+        "{err}"
+    );
 }

@@ -20,7 +20,11 @@ fn script() -> PathBuf {
 }
 
 fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
 }
 
 /// A `python3 -m http.server` serving a folder; killed on drop.
@@ -42,7 +46,10 @@ impl Server {
         let server = Server { child, port };
         let deadline = Instant::now() + Duration::from_secs(20);
         while TcpStream::connect(("127.0.0.1", port)).is_err() {
-            assert!(Instant::now() < deadline, "http.server did not start on port {port}");
+            assert!(
+                Instant::now() < deadline,
+                "http.server did not start on port {port}"
+            );
             std::thread::sleep(Duration::from_millis(50));
         }
         server
@@ -72,13 +79,19 @@ fn run(args: &[&str]) -> Output {
 }
 
 fn text(out: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
 }
 
 /// File names in `dir`, sorted (dot files included).
 fn listing(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = match std::fs::read_dir(dir) {
-        Ok(rd) => rd.map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect(),
+        Ok(rd) => rd
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect(),
         Err(_) => Vec::new(),
     };
     v.sort();
@@ -106,18 +119,28 @@ fn downloads_verify_and_reruns_skip() {
     let dest_s = dest.path().to_str().unwrap();
     let out = run(&["--base-url", &server.url(), "--dest", dest_s]);
     assert!(out.status.success(), "{}", text(&out));
-    assert_eq!(listing(dest.path()), ["gps.dat", "inputs.dat", "measurements.dat"]);
+    assert_eq!(
+        listing(dest.path()),
+        ["gps.dat", "inputs.dat", "measurements.dat"]
+    );
     for f in DETECTIONS {
         assert!(same_bytes(&dest.path().join(f), &victoria_park_dir().join(f)));
         assert!(text(&out).contains(&format!("ok     {f}")));
     }
     // The result loads.
-    assert_eq!(vpslam::data::load(dest.path(), None).unwrap().events.len(), 61_945 + 7_230 + 4_466);
+    assert_eq!(
+        vpslam::data::load(dest.path(), None).unwrap().events.len(),
+        61_945 + 7_230 + 4_466
+    );
 
     let again = run(&["--base-url", &server.url(), "--dest", dest_s]);
     assert!(again.status.success());
     for f in DETECTIONS {
-        assert!(text(&again).contains(&format!("skip   {f} (present, verified)")), "{}", text(&again));
+        assert!(
+            text(&again).contains(&format!("skip   {f} (present, verified)")),
+            "{}",
+            text(&again)
+        );
     }
     assert!(!text(&again).contains("get "));
 }
@@ -131,16 +154,29 @@ fn corrupted_file_is_rejected_and_deleted() {
     std::fs::write(&path, &bytes).unwrap();
     let server = Server::start(mirror.path());
     let dest = tempfile::tempdir().unwrap();
-    let out = run(&["--base-url", &server.url(), "--dest", dest.path().to_str().unwrap()]);
+    let out = run(&[
+        "--base-url",
+        &server.url(),
+        "--dest",
+        dest.path().to_str().unwrap(),
+    ]);
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
     let url = format!("{}/measurements.dat", server.url());
-    assert!(stderr.contains(&format!("measurements.dat from {url} does not verify")), "{stderr}");
     assert!(
-        stderr.contains("sha256 expected b0737e2d312cbb80d466a8f1d6048e11dd06939a5ffb63becc8b954cde149746, got "),
+        stderr.contains(&format!("measurements.dat from {url} does not verify")),
         "{stderr}"
     );
-    assert!(stderr.contains("git blob id expected 080b7a2ed09e4a5604e5c2749634423f83e8599f, got "), "{stderr}");
+    assert!(
+        stderr.contains(
+            "sha256 expected b0737e2d312cbb80d466a8f1d6048e11dd06939a5ffb63becc8b954cde149746, got "
+        ),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("git blob id expected 080b7a2ed09e4a5604e5c2749634423f83e8599f, got "),
+        "{stderr}"
+    );
     // Only the file verified before it is there; nothing partial.
     assert_eq!(listing(dest.path()), ["inputs.dat"]);
 }
@@ -151,10 +187,21 @@ fn missing_file_and_unreachable_mirror_fail_cleanly() {
     std::fs::remove_file(mirror.path().join("gps.dat")).unwrap();
     let server = Server::start(mirror.path());
     let dest = tempfile::tempdir().unwrap();
-    let out = run(&["--base-url", &server.url(), "--dest", dest.path().to_str().unwrap()]);
+    let out = run(&[
+        "--base-url",
+        &server.url(),
+        "--dest",
+        dest.path().to_str().unwrap(),
+    ]);
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains(&format!("could not download gps.dat from {}/gps.dat", server.url())), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "could not download gps.dat from {}/gps.dat",
+            server.url()
+        )),
+        "{stderr}"
+    );
     assert_eq!(listing(dest.path()), ["inputs.dat", "measurements.dat"]);
 
     let dest = tempfile::tempdir().unwrap();
@@ -162,7 +209,10 @@ fn missing_file_and_unreachable_mirror_fail_cleanly() {
     let out = run(&["--base-url", &url, "--dest", dest.path().to_str().unwrap()]);
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("could not download inputs.dat") && stderr.contains("--from DIR"), "{stderr}");
+    assert!(
+        stderr.contains("could not download inputs.dat") && stderr.contains("--from DIR"),
+        "{stderr}"
+    );
     assert!(listing(dest.path()).is_empty());
 }
 
@@ -191,7 +241,12 @@ fn interrupted_download_leaves_nothing() {
     let dest = tempfile::tempdir().unwrap();
     let mut child = Command::new("bash")
         .arg(script())
-        .args(["--base-url", &format!("http://127.0.0.1:{port}"), "--dest", dest.path().to_str().unwrap()])
+        .args([
+            "--base-url",
+            &format!("http://127.0.0.1:{port}"),
+            "--dest",
+            dest.path().to_str().unwrap(),
+        ])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .process_group(0)
@@ -204,7 +259,10 @@ fn interrupted_download_leaves_nothing() {
     }
     // Like Ctrl-C: signal the script's own process group (the script and its curl).
     let pgid = format!("-{}", child.id());
-    let status = Command::new("kill").args(["-TERM", "--", &pgid]).status().unwrap();
+    let status = Command::new("kill")
+        .args(["-TERM", "--", &pgid])
+        .status()
+        .unwrap();
     assert!(status.success());
     let exit = child.wait().unwrap();
     assert!(!exit.success());
@@ -222,12 +280,27 @@ fn from_copies_verifies_and_names_missing_files() {
     let dest_s = dest_s.to_str().unwrap();
     let maps = dest.path().join("sim");
     let maps_s = maps.to_str().unwrap();
-    let out = run(&["--from", shared_s, "--dest", dest_s, "--maps", "--maps-dest", maps_s]);
+    let out = run(&[
+        "--from",
+        shared_s,
+        "--dest",
+        dest_s,
+        "--maps",
+        "--maps-dest",
+        maps_s,
+    ]);
     assert!(out.status.success(), "{}", text(&out));
-    assert_eq!(listing(Path::new(dest_s)), ["gps.dat", "inputs.dat", "measurements.dat"]);
+    assert_eq!(
+        listing(Path::new(dest_s)),
+        ["gps.dat", "inputs.dat", "measurements.dat"]
+    );
     // Maps found next to the --from folder, CSVs included.
     let sim = shared_data_dir().join("simulator");
-    for f in ["example_webmap.mat", "example_densemap.mat", "example_densemap_landmarks.csv"] {
+    for f in [
+        "example_webmap.mat",
+        "example_densemap.mat",
+        "example_densemap_landmarks.csv",
+    ] {
         assert!(same_bytes(&maps.join(f), &sim.join(f)), "{f}");
     }
     assert_eq!(listing(&maps).len(), 6);
@@ -236,7 +309,10 @@ fn from_copies_verifies_and_names_missing_files() {
     let out = run(&["--from", shared_s, "--dest", dest_s, "--set", "detections,ascii"]);
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains(&format!("LASER.txt is missing from {shared_s}")), "{stderr}");
+    assert!(
+        stderr.contains(&format!("LASER.txt is missing from {shared_s}")),
+        "{stderr}"
+    );
     assert!(text(&out).contains("skip   inputs.dat") && text(&out).contains("ok     DRS.txt"));
     assert!(!listing(Path::new(dest_s)).iter().any(|f| f.starts_with('.')));
 
@@ -245,14 +321,23 @@ fn from_copies_verifies_and_names_missing_files() {
     std::fs::write(&target, b"damaged").unwrap();
     let out = run(&["--from", shared_s, "--dest", dest_s]);
     assert!(out.status.success());
-    assert!(text(&out).contains("redo   gps.dat: present but does not verify (size expected 147378 bytes, got 7"));
+    assert!(
+        text(&out).contains("redo   gps.dat: present but does not verify (size expected 147378 bytes, got 7")
+    );
     assert!(same_bytes(&target, &shared.join("gps.dat")));
 
     // A damaged local copy is rejected like a download.
     let local = tempfile::tempdir().unwrap();
     std::fs::write(local.path().join("aa3_dr.mat"), b"MATLAB 5.0 MAT-file").unwrap();
     std::fs::copy(shared.join("aa3_gpsx.mat"), local.path().join("aa3_gpsx.mat")).unwrap();
-    let out = run(&["--from", local.path().to_str().unwrap(), "--dest", dest_s, "--set", "matlab"]);
+    let out = run(&[
+        "--from",
+        local.path().to_str().unwrap(),
+        "--dest",
+        dest_s,
+        "--set",
+        "matlab",
+    ]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("aa3_dr.mat from"));
     assert!(!Path::new(dest_s).join("aa3_dr.mat").exists());

@@ -87,10 +87,19 @@ pub fn parse_sensors_manager<R: BufRead>(reader: R, file: &Path) -> Result<Vec<S
         order.check(time, &row, time_column)?;
         // An index beyond usize is past the end of any file; saturate and let the merge say so.
         let index = usize::try_from(index).unwrap_or(usize::MAX);
-        out.push(SensorEntry { time, sensor, index, line: line_no, index_column });
+        out.push(SensorEntry {
+            time,
+            sensor,
+            index,
+            line: line_no,
+            index_column,
+        });
     }
     if out.is_empty() {
-        return Err(DataError::Empty { file: file.to_path_buf(), expected: columns.describe() });
+        return Err(DataError::Empty {
+            file: file.to_path_buf(),
+            expected: columns.describe(),
+        });
     }
     Ok(out)
 }
@@ -103,7 +112,13 @@ pub fn read_sensors_manager(path: &Path) -> Result<Vec<SensorEntry>, DataError> 
 /// Parses `DRS.txt` (time s, speed m/s, steering rad).
 pub fn parse_drs<R: BufRead>(reader: R, file: &Path) -> Result<Vec<Odometry>, DataError> {
     let mut out = Vec::new();
-    read_rows(reader, file, DRS_COLUMNS, |[time, speed, steering]| out.push(Odometry { time, speed, steering }))?;
+    read_rows(reader, file, DRS_COLUMNS, |[time, speed, steering]| {
+        out.push(Odometry {
+            time,
+            speed,
+            steering,
+        })
+    })?;
     Ok(out)
 }
 
@@ -115,7 +130,9 @@ pub fn read_drs(path: &Path) -> Result<Vec<Odometry>, DataError> {
 /// Parses `GPS.txt` (time s, x m, y m).
 pub fn parse_gps<R: BufRead>(reader: R, file: &Path) -> Result<Vec<GpsFix>, DataError> {
     let mut out = Vec::new();
-    read_rows(reader, file, GPS_COLUMNS, |[time, x, y]| out.push(GpsFix { time, x, y }))?;
+    read_rows(reader, file, GPS_COLUMNS, |[time, x, y]| {
+        out.push(GpsFix { time, x, y })
+    })?;
     Ok(out)
 }
 
@@ -143,7 +160,12 @@ pub fn for_each_scan<R: BufRead>(
         for (k, range) in ranges.iter_mut().enumerate() {
             let (v, column) = row.float(k + 1)?;
             if v < 0.0 {
-                return Err(row.bad(k + 1, column, "a non-negative range", text::quote(&line[column - 1..])));
+                return Err(row.bad(
+                    k + 1,
+                    column,
+                    "a non-negative range",
+                    text::quote(&line[column - 1..]),
+                ));
             }
             *range = v;
         }
@@ -153,7 +175,10 @@ pub fn for_each_scan<R: BufRead>(
         scans += 1;
     }
     if scans == 0 {
-        return Err(DataError::Empty { file: file.to_path_buf(), expected: columns.describe() });
+        return Err(DataError::Empty {
+            file: file.to_path_buf(),
+            expected: columns.describe(),
+        });
     }
     Ok(scans)
 }
@@ -163,8 +188,11 @@ pub fn for_each_scan<R: BufRead>(
 pub fn parse_laser<R: BufRead>(reader: R, file: &Path) -> Result<Vec<LaserFrame>, DataError> {
     let mut frames = Vec::new();
     for_each_scan(reader, file, |line, time, ranges| {
-        let detections = detect::detect(ranges)
-            .map_err(|source| DataError::Scan { file: file.to_path_buf(), scan: line, source })?;
+        let detections = detect::detect(ranges).map_err(|source| DataError::Scan {
+            file: file.to_path_buf(),
+            scan: line,
+            source,
+        })?;
         frames.push(LaserFrame { time, detections });
         Ok(())
     })?;
@@ -190,9 +218,21 @@ pub fn merge_in_order(
     for entry in entries {
         let k = entry.index - 1;
         let (event, time, rows) = match entry.sensor {
-            Sensor::Drs => (drs.get(k).map(|o| Event::Odometry(*o)), drs.get(k).map(|o| o.time), drs.len()),
-            Sensor::Gps => (gps.get(k).map(|g| Event::Gps(*g)), gps.get(k).map(|g| g.time), gps.len()),
-            Sensor::Laser => (laser.get(k).map(|l| Event::Laser(l.clone())), laser.get(k).map(|l| l.time), laser.len()),
+            Sensor::Drs => (
+                drs.get(k).map(|o| Event::Odometry(*o)),
+                drs.get(k).map(|o| o.time),
+                drs.len(),
+            ),
+            Sensor::Gps => (
+                gps.get(k).map(|g| Event::Gps(*g)),
+                gps.get(k).map(|g| g.time),
+                gps.len(),
+            ),
+            Sensor::Laser => (
+                laser.get(k).map(|l| Event::Laser(l.clone())),
+                laser.get(k).map(|l| l.time),
+                laser.len(),
+            ),
         };
         let (Some(event), Some(time)) = (event, time) else {
             return Err(past_end(order_file, entry, rows));
@@ -217,9 +257,15 @@ pub fn merge_in_order(
 
 /// Checks that every `Sensors_manager.txt` index exists in its file, given each file's
 /// row count (`[GPS, DRS, LASER]`; `None` for a file that is absent, not checked).
-pub fn check_indices(order_file: &Path, entries: &[SensorEntry], rows: [Option<usize>; 3]) -> Result<(), DataError> {
+pub fn check_indices(
+    order_file: &Path,
+    entries: &[SensorEntry],
+    rows: [Option<usize>; 3],
+) -> Result<(), DataError> {
     for entry in entries {
-        let Some(n) = rows[entry.sensor as usize - 1] else { continue };
+        let Some(n) = rows[entry.sensor as usize - 1] else {
+            continue;
+        };
         if entry.index > n {
             return Err(past_end(order_file, entry, n));
         }
@@ -232,6 +278,10 @@ fn past_end(order_file: &Path, entry: &SensorEntry, rows: usize) -> DataError {
         file: order_file.to_path_buf(),
         line: entry.line,
         column: entry.index_column,
-        message: format!("index {} is past the end of {} ({rows} rows)", entry.index, entry.sensor.file_name()),
+        message: format!(
+            "index {} is past the end of {} ({rows} rows)",
+            entry.index,
+            entry.sensor.file_name()
+        ),
     }
 }

@@ -21,7 +21,11 @@ pub const GPS_COLUMNS: &[&str; 3] = &["time", "x", "y"];
 pub fn parse_inputs<R: BufRead>(reader: R, file: &Path) -> Result<Vec<Odometry>, DataError> {
     let mut out = Vec::new();
     read_rows(reader, file, INPUTS_COLUMNS, |[time, speed, steering]| {
-        out.push(Odometry { time, speed, steering })
+        out.push(Odometry {
+            time,
+            speed,
+            steering,
+        })
     })?;
     Ok(out)
 }
@@ -36,13 +40,25 @@ pub fn read_inputs(path: &Path) -> Result<Vec<Odometry>, DataError> {
 /// every frame returned has at least one detection.
 pub fn parse_measurements<R: BufRead>(reader: R, file: &Path) -> Result<Vec<LaserFrame>, DataError> {
     let mut frames: Vec<LaserFrame> = Vec::new();
-    read_rows(reader, file, MEASUREMENTS_COLUMNS, |[time, range, bearing, diameter]| {
-        let detection = Detection { range, bearing, diameter };
-        match frames.last_mut() {
-            Some(frame) if frame.time == time => frame.detections.push(detection),
-            _ => frames.push(LaserFrame { time, detections: vec![detection] }),
-        }
-    })?;
+    read_rows(
+        reader,
+        file,
+        MEASUREMENTS_COLUMNS,
+        |[time, range, bearing, diameter]| {
+            let detection = Detection {
+                range,
+                bearing,
+                diameter,
+            };
+            match frames.last_mut() {
+                Some(frame) if frame.time == time => frame.detections.push(detection),
+                _ => frames.push(LaserFrame {
+                    time,
+                    detections: vec![detection],
+                }),
+            }
+        },
+    )?;
     Ok(frames)
 }
 
@@ -54,7 +70,9 @@ pub fn read_measurements(path: &Path) -> Result<Vec<LaserFrame>, DataError> {
 /// Parses `gps.dat` rows (time s, x m, y m).
 pub fn parse_gps<R: BufRead>(reader: R, file: &Path) -> Result<Vec<GpsFix>, DataError> {
     let mut out = Vec::new();
-    read_rows(reader, file, GPS_COLUMNS, |[time, x, y]| out.push(GpsFix { time, x, y }))?;
+    read_rows(reader, file, GPS_COLUMNS, |[time, x, y]| {
+        out.push(GpsFix { time, x, y })
+    })?;
     Ok(out)
 }
 
@@ -64,18 +82,27 @@ pub fn read_gps(path: &Path) -> Result<Vec<GpsFix>, DataError> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 
     #[test]
     fn measurements_group_by_time() {
-        let text = "     0.852   20.46202    0.88575    0.35404\n     0.852   29.59859    1.02102    0.25717\n\
+        let text =
+            "     0.852   20.46202    0.88575    0.35404\n     0.852   29.59859    1.02102    0.25717\n\
                     1.920   10.00000    1.00000    0.20000\n";
         let frames = parse_measurements(text.as_bytes(), Path::new("measurements.dat")).unwrap();
         assert_eq!(frames.len(), 2);
         assert_eq!(frames[0].time, 0.852);
         assert_eq!(frames[0].detections.len(), 2);
-        assert_eq!(frames[0].detections[1], Detection { range: 29.59859, bearing: 1.02102, diameter: 0.25717 });
+        assert_eq!(
+            frames[0].detections[1],
+            Detection {
+                range: 29.59859,
+                bearing: 1.02102,
+                diameter: 0.25717
+            }
+        );
         assert_eq!(frames[1].detections.len(), 1);
     }
 }

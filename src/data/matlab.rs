@@ -189,7 +189,10 @@ fn element_tag(endian: Endianness, pad_tolerant: bool) -> impl Fn(&[u8]) -> Res<
             let (ty, n) = (first & 0xFFFF, (first >> 16) as usize);
             let (i, data) = take(4usize)(i)?;
             if n > 4 {
-                return Err(nom::Err::Failure(nom::error::Error::new(input, nom::error::ErrorKind::Verify)));
+                return Err(nom::Err::Failure(nom::error::Error::new(
+                    input,
+                    nom::error::ErrorKind::Verify,
+                )));
             }
             return Ok((i, (ty, &data[..n])));
         }
@@ -212,15 +215,25 @@ struct MatrixHead<'a> {
 
 impl<'a> Reader<'a> {
     fn new(bytes: &'a [u8], file: &'a Path) -> Result<Self, DataError> {
-        let err = |offset: usize, message: String| DataError::Mat { file: file.to_path_buf(), offset, message };
+        let err = |offset: usize, message: String| DataError::Mat {
+            file: file.to_path_buf(),
+            offset,
+            message,
+        };
         if bytes.len() < HEADER_BYTES {
             if bytes.starts_with(b"MATLAB") || bytes.len() < 6 {
                 return Err(err(
                     bytes.len(),
-                    format!("truncated header: a MAT 5 file starts with 128 header bytes, found {}", bytes.len()),
+                    format!(
+                        "truncated header: a MAT 5 file starts with 128 header bytes, found {}",
+                        bytes.len()
+                    ),
                 ));
             }
-            return Err(err(0, "not a MAT 5 file (no `MATLAB 5.0 MAT-file` header)".into()));
+            return Err(err(
+                0,
+                "not a MAT 5 file (no `MATLAB 5.0 MAT-file` header)".into(),
+            ));
         }
         if bytes.starts_with(b"MATLAB 7.3") {
             return Err(err(
@@ -244,7 +257,10 @@ impl<'a> Reader<'a> {
             _ => u16::from_le_bytes([bytes[124], bytes[125]]),
         };
         if version != 0x0100 {
-            return Err(err(124, format!("unsupported MAT-file version {version:#06x}, expected 0x0100")));
+            return Err(err(
+                124,
+                format!("unsupported MAT-file version {version:#06x}, expected 0x0100"),
+            ));
         }
         Ok(Reader { file, bytes, endian })
     }
@@ -254,13 +270,24 @@ impl<'a> Reader<'a> {
     }
 
     fn err(&self, at: &[u8], message: impl Into<String>) -> DataError {
-        DataError::Mat { file: self.file.to_path_buf(), offset: self.offset_of(at), message: message.into() }
+        DataError::Mat {
+            file: self.file.to_path_buf(),
+            offset: self.offset_of(at),
+            message: message.into(),
+        }
     }
 
     /// Reads the element at the start of `input` (an element inside `self.bytes`).
     fn element(&self, input: &'a [u8], top_level: bool) -> Result<(Element<'a>, &'a [u8]), DataError> {
         match element_tag(self.endian, top_level)(input) {
-            Ok((rest, (ty, data))) => Ok((Element { ty, data, offset: self.offset_of(input) }, rest)),
+            Ok((rest, (ty, data))) => Ok((
+                Element {
+                    ty,
+                    data,
+                    offset: self.offset_of(input),
+                },
+                rest,
+            )),
             Err(_) => {
                 let declared = if input.len() >= 8 {
                     let b = [input[4], input[5], input[6], input[7]];
@@ -274,7 +301,10 @@ impl<'a> Reader<'a> {
                 };
                 Err(self.err(
                     input,
-                    format!("truncated data element ({} bytes left in the file{declared})", input.len()),
+                    format!(
+                        "truncated data element ({} bytes left in the file{declared})",
+                        input.len()
+                    ),
                 ))
             }
         }
@@ -311,12 +341,20 @@ impl<'a> Reader<'a> {
         let class = MatClass::from_code((word & 0xFF) as u8);
         let complex = word & FLAG_COMPLEX != 0;
         if let MatClass::Other(_) = class {
-            let info = VariableInfo { name: String::new(), class, dims: Vec::new(), complex };
+            let info = VariableInfo {
+                name: String::new(),
+                class,
+                dims: Vec::new(),
+                complex,
+            };
             return Ok(MatrixHead { info, rest: &[] });
         }
         let (dims_el, rest2) = self.element(rest, false)?;
         if dims_el.ty != mi::INT32 || dims_el.data.len() % 4 != 0 || dims_el.data.len() < 8 {
-            return Err(self.err(rest, "malformed dimensions (expected at least two miINT32 values)"));
+            return Err(self.err(
+                rest,
+                "malformed dimensions (expected at least two miINT32 values)",
+            ));
         }
         let mut dims = Vec::with_capacity(dims_el.data.len() / 4);
         for k in 0..dims_el.data.len() / 4 {
@@ -331,7 +369,15 @@ impl<'a> Reader<'a> {
             return Err(self.err(rest2, "malformed array name (expected miINT8 text)"));
         }
         let name = String::from_utf8_lossy(name_el.data).into_owned();
-        Ok(MatrixHead { info: VariableInfo { name, class, dims, complex }, rest: rest3 })
+        Ok(MatrixHead {
+            info: VariableInfo {
+                name,
+                class,
+                dims,
+                complex,
+            },
+            rest: rest3,
+        })
     }
 
     fn compressed_error(&self, element: &Element<'_>) -> DataError {
@@ -368,11 +414,19 @@ impl<'a> Reader<'a> {
     fn numeric(&self, name: &str) -> Result<NumericArray, DataError> {
         let vars = self.variables()?;
         let Some((info, rest)) = vars.iter().find(|(info, _)| info.name == name) else {
-            let available = vars.iter().map(|(v, _)| v.name.as_str()).collect::<Vec<_>>().join(", ");
+            let available = vars
+                .iter()
+                .map(|(v, _)| v.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ");
             return Err(DataError::MissingVariable {
                 file: self.file.to_path_buf(),
                 name: name.to_string(),
-                available: if available.is_empty() { "none".into() } else { available },
+                available: if available.is_empty() {
+                    "none".into()
+                } else {
+                    available
+                },
             });
         };
         let var_err = |message: String| DataError::Variable {
@@ -381,7 +435,10 @@ impl<'a> Reader<'a> {
             message,
         };
         if !info.class.is_numeric() {
-            return Err(var_err(format!("is a {} array, expected a numeric array", info.class.name())));
+            return Err(var_err(format!(
+                "is a {} array, expected a numeric array",
+                info.class.name()
+            )));
         }
         if info.complex {
             return Err(var_err("is complex, expected a real array".into()));
@@ -403,7 +460,9 @@ impl<'a> Reader<'a> {
                 return Err(DataError::Mat {
                     file: self.file.to_path_buf(),
                     offset: real.offset,
-                    message: format!("variable `{name}`: data stored as type {other}, expected a numeric type"),
+                    message: format!(
+                        "variable `{name}`: data stored as type {other}, expected a numeric type"
+                    ),
                 })
             }
         };
@@ -418,7 +477,12 @@ impl<'a> Reader<'a> {
             });
         }
         let data = convert(real.ty, real.data, self.endian);
-        Ok(NumericArray { rows, cols, data, class: info.class })
+        Ok(NumericArray {
+            rows,
+            cols,
+            data,
+            class: info.class,
+        })
     }
 }
 
@@ -431,7 +495,11 @@ fn convert(ty: u32, data: &[u8], endian: Endianness) -> Vec<f64> {
                 .map(|c| {
                     let mut b = [0u8; $n];
                     b.copy_from_slice(c);
-                    (if big { <$t>::from_be_bytes(b) } else { <$t>::from_le_bytes(b) }) as f64
+                    (if big {
+                        <$t>::from_be_bytes(b)
+                    } else {
+                        <$t>::from_le_bytes(b)
+                    }) as f64
                 })
                 .collect()
         };
@@ -451,7 +519,10 @@ fn convert(ty: u32, data: &[u8], endian: Endianness) -> Vec<f64> {
 }
 
 fn read_bytes(path: &Path) -> Result<Vec<u8>, DataError> {
-    std::fs::read(path).map_err(|source| DataError::Io { file: path.to_path_buf(), source })
+    std::fs::read(path).map_err(|source| DataError::Io {
+        file: path.to_path_buf(),
+        source,
+    })
 }
 
 /// Whether `path` should be read as a MAT-file: its name ends in `.mat` or it starts
@@ -462,14 +533,22 @@ pub fn is_mat_file(path: &Path) -> Result<bool, DataError> {
     }
     use std::io::Read;
     let mut head = [0u8; 6];
-    let mut file = std::fs::File::open(path).map_err(|source| DataError::Io { file: path.to_path_buf(), source })?;
+    let mut file = std::fs::File::open(path).map_err(|source| DataError::Io {
+        file: path.to_path_buf(),
+        source,
+    })?;
     let mut n = 0;
     while n < head.len() {
         match file.read(&mut head[n..]) {
             Ok(0) => break,
             Ok(k) => n += k,
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(source) => return Err(DataError::Io { file: path.to_path_buf(), source }),
+            Err(source) => {
+                return Err(DataError::Io {
+                    file: path.to_path_buf(),
+                    source,
+                })
+            }
         }
     }
     Ok(&head[..n] == b"MATLAB")
@@ -497,7 +576,11 @@ pub fn read_numeric(path: &Path, name: &str) -> Result<NumericArray, DataError> 
 }
 
 fn variable_error(file: &Path, name: &str, message: String) -> DataError {
-    DataError::Variable { file: file.to_path_buf(), name: name.to_string(), message }
+    DataError::Variable {
+        file: file.to_path_buf(),
+        name: name.to_string(),
+        message,
+    }
 }
 
 /// Reads vector `name` and checks its length (`None`: any) and that it is finite.
@@ -515,12 +598,19 @@ fn vector(reader: &Reader<'_>, name: &str, len: Option<usize>) -> Result<Vec<f64
             return Err(variable_error(
                 reader.file,
                 name,
-                format!("has {} elements, expected {len} like the time vector", array.data.len()),
+                format!(
+                    "has {} elements, expected {len} like the time vector",
+                    array.data.len()
+                ),
             ));
         }
     }
     if let Some(k) = array.data.iter().position(|v| !v.is_finite()) {
-        return Err(variable_error(reader.file, name, format!("element {} is {}", k + 1, array.data[k])));
+        return Err(variable_error(
+            reader.file,
+            name,
+            format!("element {} is {}", k + 1, array.data[k]),
+        ));
     }
     Ok(array.data)
 }
@@ -535,7 +625,13 @@ fn times_ms(reader: &Reader<'_>, name: &str) -> Result<Vec<f64>, DataError> {
         return Err(variable_error(
             reader.file,
             name,
-            format!("element {} ({} ms) is earlier than element {} ({} ms)", k + 2, t[k + 1], k + 1, t[k]),
+            format!(
+                "element {} ({} ms) is earlier than element {} ({} ms)",
+                k + 2,
+                t[k + 1],
+                k + 1,
+                t[k]
+            ),
         ));
     }
     for v in &mut t {
@@ -553,7 +649,11 @@ pub fn parse_dr(bytes: &[u8], file: &Path) -> Result<Vec<Odometry>, DataError> {
     Ok(time
         .iter()
         .zip(speed.iter().zip(&steering))
-        .map(|(&time, (&speed, &steering))| Odometry { time, speed, steering })
+        .map(|(&time, (&speed, &steering))| Odometry {
+            time,
+            speed,
+            steering,
+        })
         .collect())
 }
 
@@ -571,7 +671,11 @@ pub fn parse_gpsx(bytes: &[u8], file: &Path) -> Result<Vec<GpsFix>, DataError> {
     let time = times_ms(&reader, "timeGps")?;
     let x = vector(&reader, "Lo_m", Some(time.len()))?;
     let y = vector(&reader, "La_m", Some(time.len()))?;
-    Ok(time.iter().zip(x.iter().zip(&y)).map(|(&time, (&x, &y))| GpsFix { time, x, y }).collect())
+    Ok(time
+        .iter()
+        .zip(x.iter().zip(&y))
+        .map(|(&time, (&x, &y))| GpsFix { time, x, y })
+        .collect())
 }
 
 /// Reads `aa3_gpsx.mat`.
@@ -602,18 +706,28 @@ pub fn for_each_scan(
         return Err(variable_error(
             file,
             "LASER",
-            format!("is {}×{}, expected {scans}×{BEAMS} (one row per TLsr time)", laser.rows, laser.cols),
+            format!(
+                "is {}×{}, expected {scans}×{BEAMS} (one row per TLsr time)",
+                laser.rows, laser.cols
+            ),
         ));
     };
     let mut ranges = vec![0.0; BEAMS];
     for (scan, &t) in time.iter().enumerate() {
         for (beam, range) in ranges.iter_mut().enumerate() {
-            let v = if transposed { laser.get(beam, scan) } else { laser.get(scan, beam) };
+            let v = if transposed {
+                laser.get(beam, scan)
+            } else {
+                laser.get(scan, beam)
+            };
             if !(v.fract() == 0.0 && (0.0..=u32::MAX as f64).contains(&v)) {
                 return Err(variable_error(
                     file,
                     "LASER",
-                    format!("scan {} beam {beam}: {v} is not a non-negative integer (cm)", scan + 1),
+                    format!(
+                        "scan {} beam {beam}: {v} is not a non-negative integer (cm)",
+                        scan + 1
+                    ),
                 ));
             }
             *range = ((v as u32) & RANGE_MASK) as f64 / 100.0;
@@ -628,8 +742,11 @@ pub fn for_each_scan(
 pub fn parse_laser(bytes: &[u8], file: &Path) -> Result<Vec<LaserFrame>, DataError> {
     let mut frames = Vec::new();
     for_each_scan(bytes, file, |scan, time, ranges| {
-        let detections = detect::detect(ranges)
-            .map_err(|source| DataError::Scan { file: file.to_path_buf(), scan, source })?;
+        let detections = detect::detect(ranges).map_err(|source| DataError::Scan {
+            file: file.to_path_buf(),
+            scan,
+            source,
+        })?;
         frames.push(LaserFrame { time, detections });
         Ok(())
     })?;
@@ -649,6 +766,10 @@ pub(crate) fn points(bytes: &[u8], file: &Path, name: &str) -> Result<Vec<[f64; 
     } else if a.cols == 2 {
         Ok((0..a.rows).map(|r| [a.get(r, 0), a.get(r, 1)]).collect())
     } else {
-        Err(variable_error(file, name, format!("is {}×{}, expected 2×N (x; y)", a.rows, a.cols)))
+        Err(variable_error(
+            file,
+            name,
+            format!("is {}×{}, expected 2×N (x; y)", a.rows, a.cols),
+        ))
     }
 }

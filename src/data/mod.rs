@@ -92,26 +92,56 @@ pub enum DataError {
     Empty { file: PathBuf, expected: String },
     /// A field is not what its column must hold.
     #[error("{}:{line}:{column}: {field}: expected {expected}, found `{found}`", file.display())]
-    Parse { file: PathBuf, line: usize, column: usize, field: String, expected: String, found: String },
+    Parse {
+        file: PathBuf,
+        line: usize,
+        column: usize,
+        field: String,
+        expected: String,
+        found: String,
+    },
     /// A row has too few or too many fields.
     #[error(
         "{}:{line}:{column}: expected {expected} columns ({names}), found {found}",
         file.display()
     )]
-    ColumnCount { file: PathBuf, line: usize, column: usize, expected: usize, found: usize, names: String },
+    ColumnCount {
+        file: PathBuf,
+        line: usize,
+        column: usize,
+        expected: usize,
+        found: usize,
+        names: String,
+    },
     /// A line exceeds [`text::MAX_LINE_BYTES`] (usually a binary file or missing line breaks).
     #[error("{}:{line}: line longer than {limit} bytes (not a text data file?)", file.display())]
-    LineTooLong { file: PathBuf, line: usize, limit: usize },
+    LineTooLong {
+        file: PathBuf,
+        line: usize,
+        limit: usize,
+    },
     /// A time is smaller than the one on an earlier line.
     #[error(
         "{}:{line}:{column}: time: {time} is earlier than {previous} on line {previous_line} \
          (times must not decrease)",
         file.display()
     )]
-    TimeBackwards { file: PathBuf, line: usize, column: usize, time: f64, previous: f64, previous_line: usize },
+    TimeBackwards {
+        file: PathBuf,
+        line: usize,
+        column: usize,
+        time: f64,
+        previous: f64,
+        previous_line: usize,
+    },
     /// A `Sensors_manager.txt` entry is inconsistent with the sensor file it points into.
     #[error("{}:{line}:{column}: {message}", file.display())]
-    Order { file: PathBuf, line: usize, column: usize, message: String },
+    Order {
+        file: PathBuf,
+        line: usize,
+        column: usize,
+        message: String,
+    },
     /// A laser scan the tree detector rejects.
     #[error("{}: scan {scan}: {source}", file.display())]
     Scan {
@@ -123,16 +153,32 @@ pub enum DataError {
     },
     /// A MAT-file that is malformed or uses a feature this reader does not support.
     #[error("{}: byte {offset}: {message}", file.display())]
-    Mat { file: PathBuf, offset: usize, message: String },
+    Mat {
+        file: PathBuf,
+        offset: usize,
+        message: String,
+    },
     /// A MAT-file variable that is absent.
     #[error("{}: no variable `{name}` (variables: {available})", file.display())]
-    MissingVariable { file: PathBuf, name: String, available: String },
+    MissingVariable {
+        file: PathBuf,
+        name: String,
+        available: String,
+    },
     /// A MAT-file variable of the wrong class, shape or contents.
     #[error("{}: variable `{name}`: {message}", file.display())]
-    Variable { file: PathBuf, name: String, message: String },
+    Variable {
+        file: PathBuf,
+        name: String,
+        message: String,
+    },
     /// A CSV map file that cannot be read.
     #[error("{}:{line}: {message}", file.display())]
-    Csv { file: PathBuf, line: usize, message: String },
+    Csv {
+        file: PathBuf,
+        line: usize,
+        message: String,
+    },
     /// No complete data set in a folder (or not the requested one).
     #[error("{}: {message}", dir.display())]
     NoDataset { dir: PathBuf, message: String },
@@ -176,7 +222,9 @@ impl std::str::FromStr for DataFormat {
             "detections" => Ok(DataFormat::Detections),
             "ascii" => Ok(DataFormat::Ascii),
             "matlab" => Ok(DataFormat::Matlab),
-            _ => Err(format!("unknown data format `{s}` (expected detections, ascii or matlab)")),
+            _ => Err(format!(
+                "unknown data format `{s}` (expected detections, ascii or matlab)"
+            )),
         }
     }
 }
@@ -193,7 +241,12 @@ impl Event {
 }
 
 fn missing_files(dir: &Path, format: DataFormat) -> Vec<&'static str> {
-    format.files().iter().copied().filter(|f| !dir.join(f).is_file()).collect()
+    format
+        .files()
+        .iter()
+        .copied()
+        .filter(|f| !dir.join(f).is_file())
+        .collect()
 }
 
 /// Loads the data set in `dir` as one event stream in processing order.
@@ -205,7 +258,10 @@ fn missing_files(dir: &Path, format: DataFormat) -> Vec<&'static str> {
 /// ASCII and MATLAB sets give a frame (possibly empty) for every scan. Times in seconds.
 pub fn load(dir: &Path, format: Option<DataFormat>) -> Result<Dataset, DataError> {
     if !dir.is_dir() {
-        return Err(DataError::NoDataset { dir: dir.to_path_buf(), message: "not a folder".into() });
+        return Err(DataError::NoDataset {
+            dir: dir.to_path_buf(),
+            message: "not a folder".into(),
+        });
     }
     let format = match format {
         Some(format) => {
@@ -221,7 +277,10 @@ pub fn load(dir: &Path, format: Option<DataFormat>) -> Result<Dataset, DataError
             }
             format
         }
-        None => match DataFormat::PRIORITY.into_iter().find(|f| missing_files(dir, *f).is_empty()) {
+        None => match DataFormat::PRIORITY
+            .into_iter()
+            .find(|f| missing_files(dir, *f).is_empty())
+        {
             Some(format) => format,
             None => return Err(no_complete_set(dir)),
         },
@@ -247,7 +306,11 @@ pub fn load(dir: &Path, format: Option<DataFormat>) -> Result<Dataset, DataError
             matlab::read_gpsx(&file("aa3_gpsx.mat"))?,
         ),
     };
-    Ok(Dataset { format, dir: dir.to_path_buf(), events })
+    Ok(Dataset {
+        format,
+        dir: dir.to_path_buf(),
+        events,
+    })
 }
 
 fn no_complete_set(dir: &Path) -> DataError {
@@ -261,7 +324,10 @@ fn no_complete_set(dir: &Path) -> DataError {
     } else {
         format!("no complete data set: {}", partial.join("; "))
     };
-    DataError::NoDataset { dir: dir.to_path_buf(), message }
+    DataError::NoDataset {
+        dir: dir.to_path_buf(),
+        message,
+    }
 }
 
 /// Merges time-sorted streams into one event stream ordered by time. At equal times the
@@ -422,7 +488,13 @@ fn file_inventory<T>(
     summarize: impl FnOnce(&T) -> StreamSummary,
 ) -> (FileInventory, Option<T>) {
     let path = dir.join(name);
-    let mut inv = FileInventory { file: name.to_string(), stream, present: path.is_file(), summary: None, error: None };
+    let mut inv = FileInventory {
+        file: name.to_string(),
+        stream,
+        present: path.is_file(),
+        summary: None,
+        error: None,
+    };
     if !inv.present {
         return (inv, None);
     }
@@ -438,33 +510,51 @@ fn file_inventory<T>(
     }
 }
 
-fn odometry_summary(v: &Vec<Odometry>) -> StreamSummary {
+fn odometry_summary(v: &[Odometry]) -> StreamSummary {
     StreamSummary::new(v.len(), v.iter().map(|o| o.time))
 }
 
-fn gps_summary(v: &Vec<GpsFix>) -> StreamSummary {
+fn gps_summary(v: &[GpsFix]) -> StreamSummary {
     StreamSummary::new(v.len(), v.iter().map(|g| g.time))
 }
 
-fn laser_summary(v: &Vec<LaserFrame>) -> StreamSummary {
+fn laser_summary(v: &[LaserFrame]) -> StreamSummary {
     StreamSummary::laser(v)
 }
 
 fn inspect_set(dir: &Path, format: DataFormat) -> SetInventory {
     let files = match format {
         DataFormat::Detections => {
-            let (a, _) = file_inventory(dir, "inputs.dat", Stream::Odometry, detections::read_inputs, odometry_summary);
-            let (b, _) = file_inventory(dir, "measurements.dat", Stream::Laser, detections::read_measurements, |v| {
-                let mut s = StreamSummary::laser(v);
-                s.rows = s.detections.unwrap_or(0);
-                s
+            let (a, _) = file_inventory(
+                dir,
+                "inputs.dat",
+                Stream::Odometry,
+                detections::read_inputs,
+                |v| odometry_summary(v),
+            );
+            let (b, _) = file_inventory(
+                dir,
+                "measurements.dat",
+                Stream::Laser,
+                detections::read_measurements,
+                |v| {
+                    let mut s = StreamSummary::laser(v);
+                    s.rows = s.detections.unwrap_or(0);
+                    s
+                },
+            );
+            let (c, _) = file_inventory(dir, "gps.dat", Stream::Gps, detections::read_gps, |v| {
+                gps_summary(v)
             });
-            let (c, _) = file_inventory(dir, "gps.dat", Stream::Gps, detections::read_gps, gps_summary);
             vec![a, b, c]
         }
         DataFormat::Ascii => {
-            let (mut sm, entries) =
-                file_inventory(dir, "Sensors_manager.txt", Stream::Order, ascii::read_sensors_manager, |v| {
+            let (mut sm, entries) = file_inventory(
+                dir,
+                "Sensors_manager.txt",
+                Stream::Order,
+                ascii::read_sensors_manager,
+                |v| {
                     let mut s = StreamSummary::new(v.len(), v.iter().map(|e| e.time));
                     let mut c = SensorCounts::default();
                     for e in v {
@@ -476,12 +566,23 @@ fn inspect_set(dir: &Path, format: DataFormat) -> SetInventory {
                     }
                     s.per_sensor = Some(c);
                     s
+                },
+            );
+            let (drs_inv, drs) = file_inventory(dir, "DRS.txt", Stream::Odometry, ascii::read_drs, |v| {
+                odometry_summary(v)
+            });
+            let (gps_inv, gps) =
+                file_inventory(dir, "GPS.txt", Stream::Gps, ascii::read_gps, |v| gps_summary(v));
+            let (laser_inv, laser) =
+                file_inventory(dir, "LASER.txt", Stream::Laser, ascii::read_laser, |v| {
+                    laser_summary(v)
                 });
-            let (drs_inv, drs) = file_inventory(dir, "DRS.txt", Stream::Odometry, ascii::read_drs, odometry_summary);
-            let (gps_inv, gps) = file_inventory(dir, "GPS.txt", Stream::Gps, ascii::read_gps, gps_summary);
-            let (laser_inv, laser) = file_inventory(dir, "LASER.txt", Stream::Laser, ascii::read_laser, laser_summary);
             if let Some(entries) = &entries {
-                let lens = [gps.as_ref().map(Vec::len), drs.as_ref().map(Vec::len), laser.as_ref().map(Vec::len)];
+                let lens = [
+                    gps.as_ref().map(Vec::len),
+                    drs.as_ref().map(Vec::len),
+                    laser.as_ref().map(Vec::len),
+                ];
                 if let Err(e) = ascii::check_indices(&dir.join("Sensors_manager.txt"), entries, lens) {
                     sm.error = Some(e.to_string());
                 }
@@ -489,15 +590,30 @@ fn inspect_set(dir: &Path, format: DataFormat) -> SetInventory {
             vec![sm, drs_inv, gps_inv, laser_inv]
         }
         DataFormat::Matlab => {
-            let (a, _) = file_inventory(dir, "aa3_dr.mat", Stream::Odometry, matlab::read_dr, odometry_summary);
-            let (b, _) = file_inventory(dir, "aa3_gpsx.mat", Stream::Gps, matlab::read_gpsx, gps_summary);
-            let (c, _) = file_inventory(dir, "aa3_lsr2.mat", Stream::Laser, matlab::read_laser, laser_summary);
+            let (a, _) = file_inventory(dir, "aa3_dr.mat", Stream::Odometry, matlab::read_dr, |v| {
+                odometry_summary(v)
+            });
+            let (b, _) = file_inventory(dir, "aa3_gpsx.mat", Stream::Gps, matlab::read_gpsx, |v| {
+                gps_summary(v)
+            });
+            let (c, _) = file_inventory(dir, "aa3_lsr2.mat", Stream::Laser, matlab::read_laser, |v| {
+                laser_summary(v)
+            });
             vec![a, b, c]
         }
     };
-    let missing: Vec<String> = files.iter().filter(|f| !f.present).map(|f| f.file.clone()).collect();
+    let missing: Vec<String> = files
+        .iter()
+        .filter(|f| !f.present)
+        .map(|f| f.file.clone())
+        .collect();
     let complete = files.iter().all(|f| f.present && f.error.is_none());
-    SetInventory { format, complete, missing, files }
+    SetInventory {
+        format,
+        complete,
+        missing,
+        files,
+    }
 }
 
 /// Reports every set found in `dir` (complete or not): per file, record counts, time span
@@ -505,7 +621,10 @@ fn inspect_set(dir: &Path, format: DataFormat) -> SetInventory {
 /// `dir` is not a folder.
 pub fn inspect(dir: &Path) -> Result<Inventory, DataError> {
     if !dir.is_dir() {
-        return Err(DataError::NoDataset { dir: dir.to_path_buf(), message: "not a folder".into() });
+        return Err(DataError::NoDataset {
+            dir: dir.to_path_buf(),
+            message: "not a folder".into(),
+        });
     }
     let sets: Vec<SetInventory> = DataFormat::PRIORITY
         .into_iter()
@@ -513,7 +632,11 @@ pub fn inspect(dir: &Path) -> Result<Inventory, DataError> {
         .map(|f| inspect_set(dir, f))
         .collect();
     let selected = sets.iter().find(|s| s.complete).map(|s| s.format);
-    Ok(Inventory { dir: dir.to_path_buf(), sets, selected })
+    Ok(Inventory {
+        dir: dir.to_path_buf(),
+        sets,
+        selected,
+    })
 }
 
 impl fmt::Display for Inventory {
@@ -534,7 +657,11 @@ impl fmt::Display for Inventory {
             } else {
                 "unreadable (see errors)".to_string()
             };
-            let used = if self.selected == Some(set.format) { ", used by default" } else { "" };
+            let used = if self.selected == Some(set.format) {
+                ", used by default"
+            } else {
+                ""
+            };
             writeln!(f, "{} set: {state}{used}", set.format)?;
             for file in &set.files {
                 write!(f, "  {:<20} {:<9}", file.file, file.stream.name())?;
@@ -546,7 +673,10 @@ impl fmt::Display for Inventory {
                     let what = match file.stream {
                         Stream::Order => {
                             let c = s.per_sensor.unwrap_or_default();
-                            format!("{} entries (GPS {}, DRS {}, LASER {})", s.records, c.gps, c.drs, c.laser)
+                            format!(
+                                "{} entries (GPS {}, DRS {}, LASER {})",
+                                s.records, c.gps, c.drs, c.laser
+                            )
                         }
                         Stream::Odometry => format!("{} samples", s.records),
                         Stream::Gps => format!("{} fixes", s.records),
@@ -567,7 +697,10 @@ impl fmt::Display for Inventory {
             }
         }
         match self.selected {
-            Some(format) => writeln!(f, "load uses the {format} set (priority: detections > ascii > matlab)"),
+            Some(format) => writeln!(
+                f,
+                "load uses the {format} set (priority: detections > ascii > matlab)"
+            ),
             None => writeln!(f, "no complete set: load will fail"),
         }
     }

@@ -32,7 +32,12 @@ pub(crate) struct LineReader<'p, R> {
 
 impl<'p, R: BufRead> LineReader<'p, R> {
     pub(crate) fn new(reader: R, file: &'p Path) -> Self {
-        LineReader { reader, buf: Vec::with_capacity(4096), line_no: 0, file }
+        LineReader {
+            reader,
+            buf: Vec::with_capacity(4096),
+            line_no: 0,
+            file,
+        }
     }
 
     /// The next line without its `\n` / `\r\n`, and its 1-based number; `None` at the end.
@@ -41,7 +46,10 @@ impl<'p, R: BufRead> LineReader<'p, R> {
         let limit = MAX_LINE_BYTES as u64 + 2; // room for "\r\n"
         let n = Read::take(&mut self.reader, limit)
             .read_until(b'\n', &mut self.buf)
-            .map_err(|source| DataError::Io { file: self.file.to_path_buf(), source })?;
+            .map_err(|source| DataError::Io {
+                file: self.file.to_path_buf(),
+                source,
+            })?;
         if n == 0 {
             return Ok(None);
         }
@@ -66,7 +74,10 @@ impl<'p, R: BufRead> LineReader<'p, R> {
 
 /// Opens `path` for buffered line reading.
 pub(crate) fn open(path: &Path) -> Result<std::io::BufReader<std::fs::File>, DataError> {
-    let file = std::fs::File::open(path).map_err(|source| DataError::Io { file: path.to_path_buf(), source })?;
+    let file = std::fs::File::open(path).map_err(|source| DataError::Io {
+        file: path.to_path_buf(),
+        source,
+    })?;
     Ok(std::io::BufReader::with_capacity(1 << 16, file))
 }
 
@@ -130,7 +141,13 @@ pub(crate) struct Row<'a> {
 
 impl<'a> Row<'a> {
     pub(crate) fn new(line: &'a [u8], line_no: usize, file: &'a Path, columns: Columns) -> Self {
-        Row { line, pos: 0, line_no, file, columns }
+        Row {
+            line,
+            pos: 0,
+            line_no,
+            file,
+            columns,
+        }
     }
 
     fn skip_space(&mut self) {
@@ -186,7 +203,9 @@ impl<'a> Row<'a> {
             return Err(self.bad(k, column, "a number", quote(rest)));
         }
         // recognize_float only accepts ASCII sign, digits, '.', 'e'/'E'.
-        let value = std::str::from_utf8(digits).ok().and_then(|s| s.parse::<f64>().ok());
+        let value = std::str::from_utf8(digits)
+            .ok()
+            .and_then(|s| s.parse::<f64>().ok());
         match value {
             Some(v) if v.is_finite() => {
                 self.pos += digits.len();
@@ -300,12 +319,16 @@ pub(crate) fn read_rows<const N: usize, R: BufRead>(
         emit(values);
     }
     if !any {
-        return Err(DataError::Empty { file: file.to_path_buf(), expected: columns.describe() });
+        return Err(DataError::Empty {
+            file: file.to_path_buf(),
+            expected: columns.describe(),
+        });
     }
     Ok(())
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 
@@ -326,19 +349,28 @@ mod tests {
     #[test]
     fn nan_is_reported_with_location() {
         let err = parse("1\t2\t3\n2\t0.5\tnan\n").unwrap_err();
-        assert_eq!(err.to_string(), "DRS.txt:2:7: steering: expected a number, found `nan`");
+        assert_eq!(
+            err.to_string(),
+            "DRS.txt:2:7: steering: expected a number, found `nan`"
+        );
     }
 
     #[test]
     fn overflow_is_not_finite() {
         let err = parse("1 2 1e999\n").unwrap_err();
-        assert_eq!(err.to_string(), "DRS.txt:1:5: steering: expected a finite number, found `1e999`");
+        assert_eq!(
+            err.to_string(),
+            "DRS.txt:1:5: steering: expected a finite number, found `1e999`"
+        );
     }
 
     #[test]
     fn number_glued_to_text() {
         let err = parse("1 2.5x 3\n").unwrap_err();
-        assert_eq!(err.to_string(), "DRS.txt:1:3: speed: expected a number, found `2.5x`");
+        assert_eq!(
+            err.to_string(),
+            "DRS.txt:1:3: speed: expected a number, found `2.5x`"
+        );
     }
 
     #[test]

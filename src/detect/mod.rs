@@ -150,7 +150,11 @@ pub fn detect(ranges: &[f64]) -> Result<Vec<Detection>, DetectError> {
         let mid = (s + e) as f64 / 2.0;
         let (lo, hi) = (mid.floor() as usize, mid.ceil() as usize);
         let r_mid = (range[lo] + range[hi]) / 2.0;
-        out.push(Detection { range: r_mid + d / 2.0, bearing: (a_s + a_e) / 2.0, diameter: d });
+        out.push(Detection {
+            range: r_mid + d / 2.0,
+            bearing: (a_s + a_e) / 2.0,
+            diameter: d,
+        });
     }
     Ok(out)
 }
@@ -173,7 +177,11 @@ pub fn detect_file(path: &Path) -> Result<Vec<LaserFrame>, DataError> {
 pub fn write_measurements<W: Write>(mut out: W, frames: &[LaserFrame]) -> std::io::Result<()> {
     for frame in frames {
         for d in &frame.detections {
-            writeln!(out, "{:10.3} {:10.5} {:10.5} {:10.5}", frame.time, d.range, d.bearing, d.diameter)?;
+            writeln!(
+                out,
+                "{:10.3} {:10.5} {:10.5} {:10.5}",
+                frame.time, d.range, d.bearing, d.diameter
+            )?;
         }
     }
     Ok(())
@@ -190,6 +198,7 @@ pub fn format_measurements(frames: &[LaserFrame]) -> String {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 
@@ -199,9 +208,7 @@ mod tests {
 
     /// A flat patch of `width` beams at `r` metres, starting at beam `k0`.
     fn with_patch(mut scan: Vec<f64>, k0: usize, width: usize, r: f64) -> Vec<f64> {
-        for k in k0..k0 + width {
-            scan[k] = r;
-        }
+        scan[k0..k0 + width].fill(r);
         scan
     }
 
@@ -241,7 +248,9 @@ mod tests {
     #[test]
     fn edges_and_close_objects_are_dropped() {
         assert!(detect(&with_patch(empty_scan(), 2, 3, 10.0)).unwrap().is_empty());
-        assert!(detect(&with_patch(empty_scan(), 356, 3, 10.0)).unwrap().is_empty());
+        assert!(detect(&with_patch(empty_scan(), 356, 3, 10.0))
+            .unwrap()
+            .is_empty());
         assert!(detect(&with_patch(empty_scan(), 170, 3, 0.9)).unwrap().is_empty());
     }
 
@@ -265,9 +274,26 @@ mod tests {
     #[test]
     fn format_matches_measurements_dat() {
         let frames = vec![
-            LaserFrame { time: 0.852, detections: vec![Detection { range: 20.462021, bearing: 0.885749, diameter: 0.354042 }] },
-            LaserFrame { time: 1.0, detections: vec![] },
-            LaserFrame { time: 1549.241, detections: vec![Detection { range: 28.587309, bearing: 2.66599, diameter: 0.49463 }] },
+            LaserFrame {
+                time: 0.852,
+                detections: vec![Detection {
+                    range: 20.462021,
+                    bearing: 0.885749,
+                    diameter: 0.354042,
+                }],
+            },
+            LaserFrame {
+                time: 1.0,
+                detections: vec![],
+            },
+            LaserFrame {
+                time: 1549.241,
+                detections: vec![Detection {
+                    range: 28.587309,
+                    bearing: 2.66599,
+                    diameter: 0.49463,
+                }],
+            },
         ];
         assert_eq!(
             format_measurements(&frames),

@@ -155,7 +155,15 @@ impl MatWriter {
     }
 
     /// Adds a matrix variable with raw flags word, dims and pre-encoded real data.
-    pub fn raw_variable(&mut self, name: &str, flags: u32, dims: &[i32], storage_code: u32, data: &[u8], small: bool) {
+    pub fn raw_variable(
+        &mut self,
+        name: &str,
+        flags: u32,
+        dims: &[i32],
+        storage_code: u32,
+        data: &[u8],
+        small: bool,
+    ) {
         let mut body = Vec::new();
         let mut f = self.u32b(flags).to_vec();
         f.extend_from_slice(&[0; 4]);
@@ -169,10 +177,25 @@ impl MatWriter {
     }
 
     /// Adds a real numeric variable of class `class` stored as `storage`.
-    pub fn variable(&mut self, name: &str, class: u8, rows: usize, cols: usize, storage: Storage, values: &[f64]) {
+    pub fn variable(
+        &mut self,
+        name: &str,
+        class: u8,
+        rows: usize,
+        cols: usize,
+        storage: Storage,
+        values: &[f64],
+    ) {
         assert_eq!(values.len(), rows * cols);
         let data = self.encode(storage, values);
-        self.raw_variable(name, class as u32, &[rows as i32, cols as i32], storage.code(), &data, true);
+        self.raw_variable(
+            name,
+            class as u32,
+            &[rows as i32, cols as i32],
+            storage.code(),
+            &data,
+            true,
+        );
     }
 
     /// Appends raw bytes (e.g. a foreign top-level element).
