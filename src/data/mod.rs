@@ -1,4 +1,32 @@
-//! The Victoria Park dataset in its three distributions.
+//! The Victoria Park dataset in its three distributions, read into one event stream.
+//!
+//! | set | files | module |
+//! |---|---|---|
+//! | detections (RFS-SLAM) | `inputs.dat`, `measurements.dat`, `gps.dat` | [`detections`] |
+//! | ACFR ASCII | `Sensors_manager.txt`, `DRS.txt`, `GPS.txt`, `LASER.txt` | [`ascii`] |
+//! | MATLAB | `aa3_dr.mat`, `aa3_gpsx.mat`, `aa3_lsr2.mat` | [`matlab`] |
+//!
+//! [`load`] recognises a folder by its files and, unless told which, uses the first
+//! complete set in the order detections > ascii > matlab (the detections set is complete
+//! and needs no laser file; the raw sets need the tree detector run on every scan).
+//! Events come in processing order: `Sensors_manager.txt` order for the ASCII set, else
+//! merged by time with ties broken GPS, odometry, laser ([`merge_by_time`]). Times are
+//! in seconds (the MATLAB set's milliseconds are converted); each set keeps its own
+//! time origin (the MATLAB set's clock is 20.967 s ahead of the text sets').
+//!
+//! [`inspect`] reports what a folder holds (per file counts, time span, mean rate, or the
+//! error), complete or not; [`Inventory`] prints as a table and serializes to JSON.
+//!
+//! Parsers never panic: bad input is a [`DataError`] naming the file as given, the
+//! 1-based line and byte column, the field, what was expected and what was found, e.g.
+//! ``DRS.txt:1207:14: steering: expected a number, found `nan` ``. Text rules: fields
+//! separated by spaces/tabs, LF or CRLF, no header, exactly the set's column count,
+//! finite decimal numbers, times never decreasing (equal times are kept in file order;
+//! `measurements.dat` relies on them to group the detections of one scan).
+//! Every `parse_*` entry point reads bytes (`&[u8]` or any `BufRead`) plus a file name
+//! for messages; every `read_*` opens a path.
+//!
+//! The simulator's landmark maps are read by [`read_map_mat`] and [`read_map_csv`].
 
 pub mod ascii;
 pub mod detections;

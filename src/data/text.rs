@@ -130,6 +130,57 @@ pub(crate) fn quote(rest: &[u8]) -> String {
     out
 }
 
+/// Exact powers of ten (all representable in f64).
+const POW10: [f64; 16] = [
+    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
+];
+
+/// Fast path for plain decimals (`-12.345`: sign, ≤ 15 digits, optional point, no
+/// exponent) followed by a space or the end: `m / 10^k` with `m < 2^53` and `10^k`
+/// exact is one correctly rounded division, so the result equals `str::parse` bit for
+/// bit (Clinger 1990). Returns the value and the token length, or `None` to fall back
+/// to the general parser.
+fn plain_decimal(rest: &[u8]) -> Option<(f64, usize)> {
+    let mut i = 0;
+    let negative = match rest.first() {
+        Some(b'-') => {
+            i = 1;
+            true
+        }
+        Some(b'+') => {
+            i = 1;
+            false
+        }
+        _ => false,
+    };
+    let mut mantissa: u64 = 0;
+    let mut digits = 0;
+    let mut decimals = 0;
+    let mut seen_point = false;
+    while let Some(&b) = rest.get(i) {
+        match b {
+            b'0'..=b'9' => {
+                mantissa = mantissa * 10 + u64::from(b - b'0');
+                digits += 1;
+                if seen_point {
+                    decimals += 1;
+                }
+                if digits > 15 {
+                    return None;
+                }
+            }
+            b'.' if !seen_point => seen_point = true,
+            _ => break,
+        }
+        i += 1;
+    }
+    if digits == 0 || rest.get(i).is_some_and(|&b| !is_space(b)) {
+        return None;
+    }
+    let value = mantissa as f64 / POW10[decimals];
+    Some((if negative { -value } else { value }, i))
+}
+
 /// Reads the fields of one line in order.
 pub(crate) struct Row<'a> {
     line: &'a [u8],
@@ -195,6 +246,10 @@ impl<'a> Row<'a> {
         }
         let column = self.column();
         let rest = &self.line[self.pos..];
+        if let Some((v, len)) = plain_decimal(rest) {
+            self.pos += len;
+            return Ok((v, column));
+        }
         let parsed = recognize_float::<_, nom::error::Error<&[u8]>>(rest);
         let Ok((after, digits)) = parsed else {
             return Err(self.bad(k, column, "a number", quote(rest)));
@@ -371,6 +426,33 @@ mod tests {
             err.to_string(),
             "DRS.txt:1:3: speed: expected a number, found `2.5x`"
         );
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn fast_path_equals_std_parse(m in 0u64..1_000_000_000_000_000, decimals in 0usize..16, neg in proptest::bool::ANY) {
+            let digits = format!("{m:0>width$}", width = decimals + 1);
+            let (int, frac) = digits.split_at(digits.len() - decimals);
+            let text = format!("{}{int}{}{frac}", if neg { "-" } else { "" }, if decimals > 0 { "." } else { "" });
+            let want: f64 = text.parse().unwrap();
+            let line = format!("{text} 1 2");
+            let mut row = Row::new(line.as_bytes(), 1, Path::new("f"), Columns::Fixed(NAMES));
+            let (got, _) = row.float(0).unwrap();
+            proptest::prop_assert_eq!(got.to_bits(), want.to_bits(), "{}", text);
+        }
+    }
+
+    #[test]
+    fn fast_path_declines_what_it_cannot_do_exactly() {
+        assert_eq!(plain_decimal(b"1.5 x"), Some((1.5, 3)));
+        assert_eq!(plain_decimal(b"1e5"), None);
+        assert_eq!(plain_decimal(b"1234567890123456"), None);
+        assert_eq!(plain_decimal(b"."), None);
+        assert_eq!(plain_decimal(b"1.2.3"), None);
+        assert_eq!(plain_decimal(b"-"), None);
+        // The general path still takes them.
+        let rows = parse("1e1 1234567890123456.5 .5\n").unwrap();
+        assert_eq!(rows, vec![[10.0, 1234567890123456.5, 0.5]]);
     }
 
     #[test]
