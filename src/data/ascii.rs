@@ -216,7 +216,8 @@ pub fn merge_in_order(
 ) -> Result<Vec<Event>, DataError> {
     let mut events = Vec::with_capacity(entries.len());
     for entry in entries {
-        let k = entry.index - 1;
+        // Indices are 1-based; 0 (only possible in a hand-made entry) is past any end.
+        let k = entry.index.checked_sub(1).unwrap_or(usize::MAX);
         let (event, time, rows) = match entry.sensor {
             Sensor::Drs => (
                 drs.get(k).map(|o| Event::Odometry(*o)),

@@ -2,9 +2,16 @@
 //! Park laser scans (the steps of `docs/victoria-park.md`, after ACFR's `detectTreesI16`).
 //!
 //! A scan is [`BEAMS`] ranges in metres, beam `k` at angle `k·π/360` in the laser frame
-//! (0 = right, π/2 = ahead, π = left). Angles are computed as `(k·π)/360` and all
-//! thresholds are compared in floating point exactly as the original does, so that
-//! results agree with `measurements.dat` to its printed 5 decimals.
+//! (0 = right, π/2 = ahead, π = left).
+//!
+//! Floating point matters here. Angles are computed as `(k·π)/360` and the angular tests
+//! of steps 2 and 5 compare differences of those angles with `10π/360` and `2π/360` in
+//! floating point, as the original MATLAB does (`(0:360)*pi/360`). A gap of exactly 10
+//! (step 2) or 2 (step 5) beams then sits on the threshold and is decided by rounding:
+//! "more than 10π/360" holds for 170 of the 351 beam positions, "below 2π/360" for 158
+//! of 359. Comparing beam counts exactly, or computing angles as `k·(π/360)`, changes
+//! the output of laser-sample scans 399.271 s and 994.444 s; this formulation
+//! reproduces `measurements.dat` on all 33 sample scans (tests/detect.rs).
 //!
 //! Besides the pure [`detect`], this module offers [`detect_file`] (a `LASER.txt`-format
 //! text file or an `aa3_lsr2.mat`-style MAT-file) and [`format_measurements`] /
@@ -59,6 +66,21 @@ fn beam_angle(k: usize) -> f64 {
 
 /// Detects tree trunks in one scan (steps 1–9 of the ACFR detector), in increasing
 /// bearing order. `ranges` holds [`BEAMS`] ranges in metres.
+///
+/// ```
+/// use vpslam::detect::{detect, format_measurements, BEAMS};
+/// use vpslam::data::LaserFrame;
+///
+/// // No returns except a 3-beam trunk 10 m away, straight ahead.
+/// let mut ranges = vec![81.91; BEAMS];
+/// ranges[179..182].fill(10.0);
+/// let trees = detect(&ranges)?;
+/// assert_eq!(trees.len(), 1);
+/// assert!((trees[0].bearing - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+/// let rows = format_measurements(&[LaserFrame { time: 1.5, detections: trees }]);
+/// assert_eq!(rows, "     1.500   10.13090    1.57080    0.26180\n");
+/// # Ok::<(), vpslam::detect::DetectError>(())
+/// ```
 pub fn detect(ranges: &[f64]) -> Result<Vec<Detection>, DetectError> {
     if ranges.len() != BEAMS {
         return Err(DetectError::WrongLength(ranges.len()));
