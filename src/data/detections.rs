@@ -82,6 +82,7 @@ pub fn read_gps(path: &Path) -> Result<Vec<GpsFix>, DataError> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

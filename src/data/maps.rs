@@ -5,9 +5,12 @@ use std::path::Path;
 
 use super::{matlab, DataError};
 
+/// Points `[x, y]` in metres.
+pub type Points = Vec<[f64; 2]>;
+
 /// Reads a simulator map MAT-file: returns (landmarks `lm`, way points `wp`), each point
 /// `[x, y]` in metres, in file order.
-pub fn read_map_mat(path: &Path) -> Result<(Vec<[f64; 2]>, Vec<[f64; 2]>), DataError> {
+pub fn read_map_mat(path: &Path) -> Result<(Points, Points), DataError> {
     let bytes = std::fs::read(path).map_err(|source| DataError::Io {
         file: path.to_path_buf(),
         source,
@@ -16,7 +19,7 @@ pub fn read_map_mat(path: &Path) -> Result<(Vec<[f64; 2]>, Vec<[f64; 2]>), DataE
 }
 
 /// [`read_map_mat`] on bytes in memory (`file` names them in messages).
-pub fn parse_map_mat(bytes: &[u8], file: &Path) -> Result<(Vec<[f64; 2]>, Vec<[f64; 2]>), DataError> {
+pub fn parse_map_mat(bytes: &[u8], file: &Path) -> Result<(Points, Points), DataError> {
     let landmarks = matlab::points(bytes, file, "lm")?;
     let waypoints = matlab::points(bytes, file, "wp")?;
     for (name, points) in [("lm", &landmarks), ("wp", &waypoints)] {
@@ -36,7 +39,7 @@ pub fn parse_map_mat(bytes: &[u8], file: &Path) -> Result<(Vec<[f64; 2]>, Vec<[f
 
 /// Reads a CSV file of points with a header naming columns `x` and `y` (other columns
 /// are ignored); every value must be a finite number.
-pub fn read_map_csv(path: &Path) -> Result<Vec<[f64; 2]>, DataError> {
+pub fn read_map_csv(path: &Path) -> Result<Points, DataError> {
     let file = std::fs::File::open(path).map_err(|source| DataError::Io {
         file: path.to_path_buf(),
         source,
@@ -45,7 +48,7 @@ pub fn read_map_csv(path: &Path) -> Result<Vec<[f64; 2]>, DataError> {
 }
 
 /// [`read_map_csv`] on any reader (`file` names it in messages).
-pub fn parse_map_csv<R: std::io::Read>(reader: R, file: &Path) -> Result<Vec<[f64; 2]>, DataError> {
+pub fn parse_map_csv<R: std::io::Read>(reader: R, file: &Path) -> Result<Points, DataError> {
     let csv_err = |line: usize, message: String| DataError::Csv {
         file: file.to_path_buf(),
         line,

@@ -1,4 +1,32 @@
-//! The Victoria Park dataset in its three distributions.
+//! The Victoria Park dataset in its three distributions, read into one event stream.
+//!
+//! | set | files | module |
+//! |---|---|---|
+//! | detections (RFS-SLAM) | `inputs.dat`, `measurements.dat`, `gps.dat` | [`detections`] |
+//! | ACFR ASCII | `Sensors_manager.txt`, `DRS.txt`, `GPS.txt`, `LASER.txt` | [`ascii`] |
+//! | MATLAB | `aa3_dr.mat`, `aa3_gpsx.mat`, `aa3_lsr2.mat` | [`matlab`] |
+//!
+//! [`load`] recognises a folder by its files and, unless told which, uses the first
+//! complete set in the order detections > ascii > matlab (the detections set is complete
+//! and needs no laser file; the raw sets need the tree detector run on every scan).
+//! Events come in processing order: `Sensors_manager.txt` order for the ASCII set, else
+//! merged by time with ties broken GPS, odometry, laser ([`merge_by_time`]). Times are
+//! in seconds (the MATLAB set's milliseconds are converted); each set keeps its own
+//! time origin (the MATLAB set's clock is 20.967 s ahead of the text sets').
+//!
+//! [`inspect`] reports what a folder holds (per file counts, time span, mean rate, or the
+//! error), complete or not; [`Inventory`] prints as a table and serializes to JSON.
+//!
+//! Parsers never panic: bad input is a [`DataError`] naming the file as given, the
+//! 1-based line and byte column, the field, what was expected and what was found, e.g.
+//! ``DRS.txt:1207:14: steering: expected a number, found `nan` ``. Text rules: fields
+//! separated by spaces/tabs, LF or CRLF, no header, exactly the set's column count,
+//! finite decimal numbers, times never decreasing (equal times are kept in file order;
+//! `measurements.dat` relies on them to group the detections of one scan).
+//! Every `parse_*` entry point reads bytes (`&[u8]` or any `BufRead`) plus a file name
+//! for messages; every `read_*` opens a path.
+//!
+//! The simulator's landmark maps are read by [`read_map_mat`] and [`read_map_csv`].
 
 pub mod ascii;
 pub mod detections;
@@ -510,15 +538,15 @@ fn file_inventory<T>(
     }
 }
 
-fn odometry_summary(v: &Vec<Odometry>) -> StreamSummary {
+fn odometry_summary(v: &[Odometry]) -> StreamSummary {
     StreamSummary::new(v.len(), v.iter().map(|o| o.time))
 }
 
-fn gps_summary(v: &Vec<GpsFix>) -> StreamSummary {
+fn gps_summary(v: &[GpsFix]) -> StreamSummary {
     StreamSummary::new(v.len(), v.iter().map(|g| g.time))
 }
 
-fn laser_summary(v: &Vec<LaserFrame>) -> StreamSummary {
+fn laser_summary(v: &[LaserFrame]) -> StreamSummary {
     StreamSummary::laser(v)
 }
 
@@ -530,7 +558,7 @@ fn inspect_set(dir: &Path, format: DataFormat) -> SetInventory {
                 "inputs.dat",
                 Stream::Odometry,
                 detections::read_inputs,
-                odometry_summary,
+                |v| odometry_summary(v),
             );
             let (b, _) = file_inventory(
                 dir,
@@ -543,7 +571,9 @@ fn inspect_set(dir: &Path, format: DataFormat) -> SetInventory {
                     s
                 },
             );
-            let (c, _) = file_inventory(dir, "gps.dat", Stream::Gps, detections::read_gps, gps_summary);
+            let (c, _) = file_inventory(dir, "gps.dat", Stream::Gps, detections::read_gps, |v| {
+                gps_summary(v)
+            });
             vec![a, b, c]
         }
         DataFormat::Ascii => {
@@ -566,16 +596,15 @@ fn inspect_set(dir: &Path, format: DataFormat) -> SetInventory {
                     s
                 },
             );
-            let (drs_inv, drs) = file_inventory(
-                dir,
-                "DRS.txt",
-                Stream::Odometry,
-                ascii::read_drs,
-                odometry_summary,
-            );
-            let (gps_inv, gps) = file_inventory(dir, "GPS.txt", Stream::Gps, ascii::read_gps, gps_summary);
+            let (drs_inv, drs) = file_inventory(dir, "DRS.txt", Stream::Odometry, ascii::read_drs, |v| {
+                odometry_summary(v)
+            });
+            let (gps_inv, gps) =
+                file_inventory(dir, "GPS.txt", Stream::Gps, ascii::read_gps, |v| gps_summary(v));
             let (laser_inv, laser) =
-                file_inventory(dir, "LASER.txt", Stream::Laser, ascii::read_laser, laser_summary);
+                file_inventory(dir, "LASER.txt", Stream::Laser, ascii::read_laser, |v| {
+                    laser_summary(v)
+                });
             if let Some(entries) = &entries {
                 let lens = [
                     gps.as_ref().map(Vec::len),
@@ -589,21 +618,15 @@ fn inspect_set(dir: &Path, format: DataFormat) -> SetInventory {
             vec![sm, drs_inv, gps_inv, laser_inv]
         }
         DataFormat::Matlab => {
-            let (a, _) = file_inventory(
-                dir,
-                "aa3_dr.mat",
-                Stream::Odometry,
-                matlab::read_dr,
-                odometry_summary,
-            );
-            let (b, _) = file_inventory(dir, "aa3_gpsx.mat", Stream::Gps, matlab::read_gpsx, gps_summary);
-            let (c, _) = file_inventory(
-                dir,
-                "aa3_lsr2.mat",
-                Stream::Laser,
-                matlab::read_laser,
-                laser_summary,
-            );
+            let (a, _) = file_inventory(dir, "aa3_dr.mat", Stream::Odometry, matlab::read_dr, |v| {
+                odometry_summary(v)
+            });
+            let (b, _) = file_inventory(dir, "aa3_gpsx.mat", Stream::Gps, matlab::read_gpsx, |v| {
+                gps_summary(v)
+            });
+            let (c, _) = file_inventory(dir, "aa3_lsr2.mat", Stream::Laser, matlab::read_laser, |v| {
+                laser_summary(v)
+            });
             vec![a, b, c]
         }
     };
