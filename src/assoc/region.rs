@@ -1,1 +1,104 @@
-//! TODO(helper-ocd): implement.
+//! The local association region of OCDJCBB (Section 3.1, Eq. 7 of the paper).
+//!
+//! A map feature `(x_i, y_i)` takes part in the association of a frame iff, with the
+//! sensor pose `(x_v, y_v, θ)`, the sensor range `r` and the compensation distance `d`,
+//!
+//! ```text
+//! |x_i − x_v| < r + d,   |y_i − y_v| < r + d,                    (bounding box)
+//! (x_i − x_v)·cos θ + (y_i − y_v)·sin θ > 0,                     (ahead of the sensor)
+//! (x_i − x_v)² + (y_i − y_v)² < (r + d)²                         (inside the circle)
+//! ```
+//!
+//! i.e. the open half disc of radius `r + d` ahead of the sensor (all inequalities
+//! strict, as in Eq. 7).
+//!
+//! **Which heading.** The filter state holds the *laser* pose `[x, y, φ]`. With both bearing
+//! conventions of [`crate::model::BearingConvention`] the sensor's "straight ahead" is the
+//! world direction `φ`: in the Victoria Park laser frame straight ahead is bearing π/2,
+//! and `bearing = atan2(Δy, Δx) − φ + π/2 = π/2` exactly when `atan2(Δy, Δx) = φ`; in the
+//! vehicle convention straight ahead is bearing 0, again direction `φ`. So `θ = φ` (the
+//! state's third component) and the half plane is the one the 180° laser scans.
+//!
+//! The bounding-box tests come first because they are the cheapest and reject most of a
+//! large map; the whole selection is one O(n) pass over the state.
+
+use nalgebra::{Vector2, Vector3};
+
+use super::Frame;
+
+/// Whether landmark `lm` lies in the local association region (Eq. 7) of a sensor at
+/// `pose = [x, y, φ]` with radius `radius = r + d`.
+#[inline]
+pub fn in_region(pose: &Vector3<f64>, cos_phi: f64, sin_phi: f64, radius: f64, lm: &Vector2<f64>) -> bool {
+    let dx = lm.x - pose.x;
+    let dy = lm.y - pose.y;
+    dx.abs() < radius
+        && dy.abs() < radius
+        && dx * cos_phi + dy * sin_phi > 0.0
+        && dx * dx + dy * dy < radius * radius
+}
+
+/// Indices (0-based, in state order, ascending) of the map features of `frame` inside the
+/// local association region of Eq. 7 with sensor range `r` (usually
+/// `frame.sensor.max_range`) and compensation distance `d`.
+///
+/// A non-finite or negative `r + d` selects nothing except that `+∞` selects the whole
+/// half plane ahead.
+pub fn local_features(frame: &Frame<'_>, r: f64, d: f64) -> Vec<usize> {
+    let radius = r + d;
+    let n = frame.n_features();
+    if n == 0 || radius.is_nan() || radius <= 0.0 {
+        return Vec::new();
+    }
+    let x = &frame.x;
+    let pose = Vector3::new(x[0], x[1], x[2]);
+    let (sin_phi, cos_phi) = pose.z.sin_cos();
+    (0..n)
+        .filter(|&j| {
+            let lm = Vector2::new(x[3 + 2 * j], x[4 + 2 * j]);
+            in_region(&pose, cos_phi, sin_phi, radius, &lm)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{BearingConvention, RangeBearing};
+    use nalgebra::{DMatrix, DVector};
+
+    fn select(pose: [f64; 3], lms: &[[f64; 2]], r: f64, d: f64) -> Vec<usize> {
+        let mut x = vec![pose[0], pose[1], pose[2]];
+        for l in lms {
+            x.extend_from_slice(l);
+        }
+        let x = DVector::from_vec(x);
+        let P = DMatrix::<f64>::identity(x.len(), x.len());
+        let sensor = RangeBearing::new(BearingConvention::Laser, 0.1, 0.01, r);
+        let frame = Frame {
+            x: x.as_view(),
+            P: P.as_view(),
+            z: &[],
+            sensor: &sensor,
+        };
+        local_features(&frame, r, d)
+    }
+
+    #[test]
+    fn heading_rotates_the_half_plane() {
+        // Landmark 10 m along +y: ahead for φ = π/2, behind for φ = −π/2, on the
+        // dividing line (excluded, strict) for φ = 0.
+        let lms = [[0.0, 10.0]];
+        assert_eq!(select([0.0, 0.0, std::f64::consts::FRAC_PI_2], &lms, 30.0, 5.0), vec![0]);
+        assert!(select([0.0, 0.0, -std::f64::consts::FRAC_PI_2], &lms, 30.0, 5.0).is_empty());
+        assert!(select([0.0, 0.0, 0.0], &lms, 30.0, 5.0).is_empty());
+    }
+
+    #[test]
+    fn empty_map_and_degenerate_radius() {
+        assert!(select([0.0, 0.0, 0.0], &[], 30.0, 5.0).is_empty());
+        assert!(select([0.0, 0.0, 0.0], &[[1.0, 0.0]], 0.0, 0.0).is_empty());
+        assert!(select([0.0, 0.0, 0.0], &[[1.0, 0.0]], f64::NAN, 0.0).is_empty());
+        assert_eq!(select([0.0, 0.0, 0.0], &[[1e9, 1.0]], f64::INFINITY, 0.0), vec![0]);
+    }
+}
