@@ -1,1 +1,427 @@
-//! TODO(helper-ocd): implement.
+//! Central-difference joint compatibility (Section 3.2, Eqs. 8–20 of the paper).
+//!
+//! For candidate features `F_1 … F_N` the augmented state is `x_a = [x_v; f_1; …; f_N]`
+//! (`L = 3 + 2N`, Eq. 8 for all N features at once) with covariance `P_a`: by default the
+//! matching submatrix of the joint `P` (pose–feature and feature–feature correlations
+//! kept), or, with [`CovarianceMode::BlockDiagonal`], the paper's Eq. 9 generalised to N
+//! features, `blockdiag(P_V, P_F1, …, P_FN)`. With a square root `A Aᵀ = P_a` the
+//! `2L + 1` sigma points are (Eq. 11)
+//!
+//! ```text
+//! χ_0 = x_a,   χ_i = x_a + h·A_i,   χ_{i+L} = x_a − h·A_i   (i = 1 … L)
+//! ```
+//!
+//! and each is passed through the observation model of **all** N features,
+//! `N̄_i = [h(χ_V, χ_F1); …; h(χ_V, χ_FN)]` (the intended reading of the garbled Eq. 12).
+//! With the weights of Eqs. 16–17
+//! `w_0^m = (h² − L)/h²`, `w_i^m = 1/(2h²)`, `w^{c1} = 1/(4h²)`, `w^{c2} = (h² − 1)/(4h⁴)`:
+//!
+//! ```text
+//! ẑ    = Σ_i w_i^m N̄_i                                           (Eq. 13)
+//! ξ1_i = √w^{c1} (N̄_i − N̄_{i+L}),  ξ2_i = √w^{c2} (N̄_i + N̄_{i+L} − 2 N̄_0)   (Eq. 14)
+//! C = [ξ1_1 … ξ1_L],  D = [ξ2_1 … ξ2_L]                              (Eq. 15)
+//! S = C Cᵀ + D Dᵀ + blockdiag(R, …, R)                              (Eq. 19)
+//! ```
+//!
+//! `S` is the full `2N × 2N` joint innovation covariance, so one transform per group of
+//! measurements serves every node of the branch and bound (which reads 2×2 blocks); the
+//! CDJC test (Eq. 20) is `νᵀ S⁻¹ ν` on the selected blocks.
+//!
+//! Implementation notes (departures that do not change the result):
+//! - Bearings: every `N̄_i` enters only through `δ_i = N̄_i − N̄_0` with the bearing
+//!   component wrapped to (−π, π]; `ẑ = N̄_0 + Σ_{i≥1} w_i^m δ_i` (equal to Eq. 13 because
+//!   the weights sum to one) and the `ξ` use `δ` (the `N̄_0` terms cancel).
+//! - Square root: Cholesky (lower triangular). A matrix that is positive *semi*-definite
+//!   but singular (e.g. a zero pose covariance at start-up) falls back to the symmetric
+//!   eigen-decomposition `A = V √Λ` with eigenvalues in `[−10⁻⁹ λ_max, 0]` set to zero;
+//!   clearly negative eigenvalues or non-finite entries are an
+//!   [`AssocError::NotPositiveDefinite`].
+//! - Sparsity: a column of `A` that is zero in the pose rows and in feature k's rows
+//!   leaves feature k's prediction unchanged, so its `ξ` entries are exactly zero and the
+//!   model is not evaluated. With the lower-triangular Cholesky the feature columns never
+//!   touch the pose and feature `k` only sees columns of the pose and of features `≤ k`;
+//!   with the block-diagonal covariance each feature sees only the pose columns and its
+//!   own. The cost is `O(L³)` for the factorisation, about `L·N` model evaluations and
+//!   `O(N²·L)` for `S`.
+//!
+//! Because the central-difference `S` depends (beyond first order) on the square root,
+//! the diagonal block of a feature in a joint transform differs slightly from the
+//! transform of that feature alone ([`individual`]); both are exact for a linear model.
+
+use nalgebra::{DMatrix, DVector, Matrix2, SymmetricEigen, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::{AssocError, Frame, JointModel};
+use crate::geometry::wrap_angle;
+
+/// Which covariance of the augmented state the transform uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CovarianceMode {
+    /// The submatrix of the joint `P` (default): keeps the pose–feature and
+    /// feature–feature correlations that EKF-SLAM builds up; dropping them overstates
+    /// the innovation covariance of revisited, well-correlated features.
+    #[default]
+    Joint,
+    /// The paper's Eq. 9: `blockdiag(P_V, P_F1, …, P_FN)`, cross terms dropped.
+    BlockDiagonal,
+}
+
+/// Parameters of the central-difference transform.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CdtConfig {
+    /// Central-difference half step `h`. Default `√3`, the optimum for Gaussian priors
+    /// (the paper, after Nørgaard et al. 2000). Must be > 1 (`w^{c2} ≥ 0`).
+    pub h: f64,
+    /// Covariance of the augmented state. Default [`CovarianceMode::Joint`].
+    pub covariance: CovarianceMode,
+}
+
+impl Default for CdtConfig {
+    fn default() -> Self {
+        CdtConfig {
+            h: 3f64.sqrt(),
+            covariance: CovarianceMode::Joint,
+        }
+    }
+}
+
+impl CdtConfig {
+    /// Checks `h`.
+    pub fn validate(&self) -> Result<(), AssocError> {
+        if !(self.h.is_finite() && self.h > 1.0) {
+            return Err(AssocError::Invalid(format!(
+                "central-difference step h must be a finite number > 1, got {}",
+                self.h
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Result of [`transform`]: predicted outputs and the factors of Eq. 15.
+#[derive(Clone, Debug, Default)]
+pub struct Transformed {
+    /// `ẑ_k` per output block (Eq. 13), angular components wrapped.
+    pub zhat: Vec<Vector2<f64>>,
+    /// `[C D]`, `2N × 2L`: `C Cᵀ + D Dᵀ = M Mᵀ`.
+    pub M: DMatrix<f64>,
+}
+
+/// The central-difference transform (Eqs. 11–17) of `y = [g(x_v, f_1); …; g(x_v, f_N)]`
+/// for `x = [x_v (3); f_1 (2); …; f_N (2)]` with mean `mean` and a square root `root`
+/// (`root·rootᵀ = P_a`, `L × L`) of its covariance. `angular` marks the output components
+/// that are angles. Generic over the observation function `g` so that it can be checked
+/// on models with known answers.
+pub fn transform<G>(mean: &DVector<f64>, root: &DMatrix<f64>, h: f64, angular: [bool; 2], g: G) -> Transformed
+where
+    G: Fn(&Vector3<f64>, &Vector2<f64>) -> Vector2<f64>,
+{
+    let L = mean.len();
+    let n = L.saturating_sub(3) / 2;
+    let pose0 = Vector3::new(mean[0], mean[1], mean[2]);
+    let lm0 = |k: usize| Vector2::new(mean[3 + 2 * k], mean[4 + 2 * k]);
+    let diff = |a: Vector2<f64>, b: &Vector2<f64>| {
+        let mut d = a - b;
+        for (c, ang) in angular.iter().enumerate() {
+            if *ang {
+                d[c] = wrap_angle(d[c]);
+            }
+        }
+        d
+    };
+    let nbar0: Vec<Vector2<f64>> = (0..n).map(|k| g(&pose0, &lm0(k))).collect();
+    let mut acc = vec![Vector2::zeros(); n];
+    let mut M = DMatrix::zeros(2 * n, 2 * L);
+    let (s1, s2) = ((0.25 / (h * h)).sqrt(), ((h * h - 1.0) / (4.0 * h.powi(4))).sqrt());
+    for c in 0..L {
+        let a = root.column(c);
+        let pose_hit = a[0] != 0.0 || a[1] != 0.0 || a[2] != 0.0;
+        let dp = Vector3::new(a[0], a[1], a[2]) * h;
+        let (pp, pm) = (pose0 + dp, pose0 - dp);
+        for k in 0..n {
+            let (r0, r1) = (3 + 2 * k, 4 + 2 * k);
+            if !(pose_hit || a[r0] != 0.0 || a[r1] != 0.0) {
+                continue;
+            }
+            let df = Vector2::new(a[r0], a[r1]) * h;
+            let f = lm0(k);
+            let dplus = diff(g(&pp, &(f + df)), &nbar0[k]);
+            let dminus = diff(g(&pm, &(f - df)), &nbar0[k]);
+            acc[k] += dplus + dminus;
+            let x1 = (dplus - dminus) * s1;
+            let x2 = (dplus + dminus) * s2;
+            M[(2 * k, c)] = x1.x;
+            M[(2 * k + 1, c)] = x1.y;
+            M[(2 * k, L + c)] = x2.x;
+            M[(2 * k + 1, L + c)] = x2.y;
+        }
+    }
+    let wm = 0.5 / (h * h);
+    let zhat = (0..n)
+        .map(|k| {
+            let mut z = nbar0[k] + acc[k] * wm;
+            for (c, ang) in angular.iter().enumerate() {
+                if *ang {
+                    z[c] = wrap_angle(z[c]);
+                }
+            }
+            z
+        })
+        .collect();
+    Transformed { zhat, M }
+}
+
+/// In-place lower Cholesky factor of the symmetric matrix `a` (upper part zeroed).
+/// `false` when a pivot is not clearly positive (≤ 10⁻¹⁴ of its diagonal entry).
+fn cholesky_in_place(a: &mut DMatrix<f64>) -> bool {
+    let n = a.nrows();
+    for j in 0..n {
+        let mut d = a[(j, j)];
+        for k in 0..j {
+            d -= a[(j, k)] * a[(j, k)];
+        }
+        let scale = a[(j, j)].abs();
+        if !(d > 1e-14 * scale && d.is_finite()) {
+            return false;
+        }
+        let l = d.sqrt();
+        a[(j, j)] = l;
+        for i in j + 1..n {
+            let mut s = a[(i, j)];
+            for k in 0..j {
+                s -= a[(i, k)] * a[(j, k)];
+            }
+            a[(i, j)] = s / l;
+        }
+        for i in 0..j {
+            a[(i, j)] = 0.0;
+        }
+    }
+    true
+}
+
+/// A square root `A` with `A Aᵀ = P` of a symmetric positive semi-definite `P`: the
+/// Cholesky factor when `P` is positive definite, else `V √Λ` (module docs).
+pub fn sqrt_psd(P: &DMatrix<f64>, what: &dyn Fn() -> String) -> Result<DMatrix<f64>, AssocError> {
+    if P.iter().any(|v| !v.is_finite()) {
+        return Err(AssocError::NotPositiveDefinite(format!("{} has non-finite entries", what())));
+    }
+    let mut a = P.clone();
+    if cholesky_in_place(&mut a) {
+        return Ok(a);
+    }
+    let sym = (P + P.transpose()) * 0.5;
+    let eig = SymmetricEigen::new(sym);
+    let lmax = eig.eigenvalues.max();
+    let lmin = eig.eigenvalues.min();
+    let tol = 1e-9 * lmax.max(0.0);
+    if lmin < -tol || (lmax <= 0.0 && lmin < 0.0) {
+        return Err(AssocError::NotPositiveDefinite(format!(
+            "{} is not positive semi-definite (eigenvalues from {lmin:e} to {lmax:e})",
+            what()
+        )));
+    }
+    let mut root = eig.eigenvectors;
+    for (c, lam) in eig.eigenvalues.iter().enumerate() {
+        let s = lam.max(0.0).sqrt();
+        root.column_mut(c).scale_mut(s);
+    }
+    Ok(root)
+}
+
+/// Mean and square root of the augmented state `[x_v; f_j for j in features]`.
+fn augmented(frame: &Frame<'_>, features: &[usize], mode: CovarianceMode) -> Result<(DVector<f64>, DMatrix<f64>), AssocError> {
+    let nf = frame.n_features();
+    if let Some(&bad) = features.iter().find(|&&j| j >= nf) {
+        return Err(AssocError::Invalid(format!("feature {bad} is not in the map ({nf} features)")));
+    }
+    let idx: Vec<usize> = (0..3).chain(features.iter().flat_map(|&j| [3 + 2 * j, 4 + 2 * j])).collect();
+    let L = idx.len();
+    let mean = DVector::from_iterator(L, idx.iter().map(|&i| frame.x[i]));
+    let what = || format!("augmented covariance of the pose and features {features:?}");
+    let root = match mode {
+        CovarianceMode::Joint => {
+            let Pa = DMatrix::from_fn(L, L, |r, c| frame.P[(idx[r], idx[c])]);
+            sqrt_psd(&Pa, &what)?
+        }
+        CovarianceMode::BlockDiagonal => {
+            let mut root = DMatrix::zeros(L, L);
+            let mut start = 0;
+            while start < L {
+                let len = if start == 0 { 3 } else { 2 };
+                let B = DMatrix::from_fn(len, len, |r, c| frame.P[(idx[start + r], idx[start + c])]);
+                let rb = sqrt_psd(&B, &what)?;
+                root.view_mut((start, start), (len, len)).copy_from(&rb);
+                start += len;
+            }
+            root
+        }
+    };
+    Ok((mean, root))
+}
+
+/// The CDT joint model of a set of candidate features: every `ẑ_j` and the full joint
+/// innovation covariance `S` (Eq. 19) from one transform.
+#[derive(Clone, Debug)]
+pub struct CdtModel {
+    features: Vec<usize>,
+    zhat: Vec<Vector2<f64>>,
+    S: DMatrix<f64>,
+}
+
+impl CdtModel {
+    /// Transform of the pose and the map features `features` (state order indices) of
+    /// `frame` with the sensor of the frame.
+    pub fn new(frame: &Frame<'_>, features: &[usize], cfg: &CdtConfig) -> Result<CdtModel, AssocError> {
+        cfg.validate()?;
+        let (mean, root) = augmented(frame, features, cfg.covariance)?;
+        let sensor = frame.sensor;
+        let t = transform(&mean, &root, cfg.h, [false, true], |p, l| sensor.predict(p, l));
+        let mut S = &t.M * t.M.transpose();
+        let n = features.len();
+        for k in 0..n {
+            for r in 0..2 {
+                for c in 0..2 {
+                    S[(2 * k + r, 2 * k + c)] += sensor.R[(r, c)];
+                }
+            }
+        }
+        // Exact symmetry (the product is symmetric up to rounding).
+        for r in 0..2 * n {
+            for c in 0..r {
+                let v = 0.5 * (S[(r, c)] + S[(c, r)]);
+                S[(r, c)] = v;
+                S[(c, r)] = v;
+            }
+        }
+        if S.iter().any(|v| !v.is_finite()) || t.zhat.iter().any(|z| !(z.x.is_finite() && z.y.is_finite())) {
+            return Err(AssocError::NotPositiveDefinite(format!(
+                "central-difference transform of features {features:?} gave non-finite values"
+            )));
+        }
+        Ok(CdtModel {
+            features: features.to_vec(),
+            zhat: t.zhat,
+            S,
+        })
+    }
+
+    /// The joint innovation covariance `S` (`2N × 2N`, `R` included).
+    pub fn S(&self) -> &DMatrix<f64> {
+        &self.S
+    }
+
+    /// Map-feature indices in model order.
+    pub fn features(&self) -> &[usize] {
+        &self.features
+    }
+}
+
+impl JointModel for CdtModel {
+    fn len(&self) -> usize {
+        self.features.len()
+    }
+    fn feature(&self, j: usize) -> usize {
+        self.features[j]
+    }
+    fn zhat(&self, j: usize) -> Vector2<f64> {
+        self.zhat[j]
+    }
+    fn s_block(&self, j: usize, l: usize) -> Matrix2<f64> {
+        self.S.fixed_view::<2, 2>(2 * j, 2 * l).into_owned()
+    }
+    fn angular(&self) -> [bool; 2] {
+        [false, true]
+    }
+}
+
+/// Per feature of `features`, its own transform (`L = 5`: the pose and that feature,
+/// Eqs. 8–9 as written): `(ẑ_j, S_jj)` with `R` included. Used for individual gating and
+/// the augmented threshold; `O(N)` for N features.
+pub fn individual(frame: &Frame<'_>, features: &[usize], cfg: &CdtConfig) -> Result<Vec<(Vector2<f64>, Matrix2<f64>)>, AssocError> {
+    cfg.validate()?;
+    let sensor = frame.sensor;
+    features
+        .iter()
+        .map(|&j| {
+            let (mean, root) = augmented(frame, &[j], cfg.covariance)?;
+            let t = transform(&mean, &root, cfg.h, [false, true], |p, l| sensor.predict(p, l));
+            let mut S = t.M.fixed_rows::<2>(0) * t.M.fixed_rows::<2>(0).transpose() + sensor.R;
+            let off = 0.5 * (S[(0, 1)] + S[(1, 0)]);
+            S[(0, 1)] = off;
+            S[(1, 0)] = off;
+            if S.iter().any(|v| !v.is_finite()) || !(t.zhat[0].x.is_finite() && t.zhat[0].y.is_finite()) {
+                return Err(AssocError::NotPositiveDefinite(format!(
+                    "central-difference transform of feature {j} gave non-finite values"
+                )));
+            }
+            Ok((t.zhat[0], S))
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn weights_reproduce_a_linear_map_exactly() {
+        // y_k = A_k [pose; f_k] + b_k: CDT gives ẑ = A x̄ + b and C Cᵀ + D Dᵀ = A P Aᵀ.
+        let mean = DVector::from_vec(vec![1.0, -2.0, 0.3, 4.0, 5.0, -1.0, 2.0]);
+        let B = DMatrix::from_fn(7, 7, |r, c| ((r * 7 + c) as f64 * 0.37).sin());
+        let P = &B * B.transpose() + DMatrix::identity(7, 7) * 0.1;
+        let A = nalgebra::Matrix2x5::new(0.5, -1.0, 2.0, 0.7, 0.1, 0.3, 0.2, -0.4, 1.1, -0.9);
+        let g = |p: &Vector3<f64>, f: &Vector2<f64>| {
+            A * nalgebra::Vector5::new(p.x, p.y, p.z, f.x, f.y) + Vector2::new(1.0, -0.5)
+        };
+        let root = sqrt_psd(&P, &|| "P".into()).unwrap_or_else(|e| panic!("{e}"));
+        let t = transform(&mean, &root, 3f64.sqrt(), [false, false], g);
+        let mut H = DMatrix::zeros(4, 7);
+        for k in 0..2 {
+            for r in 0..2 {
+                for c in 0..3 {
+                    H[(2 * k + r, c)] = A[(r, c)];
+                }
+                for c in 0..2 {
+                    H[(2 * k + r, 3 + 2 * k + c)] = A[(r, 3 + c)];
+                }
+            }
+        }
+        let S = &t.M * t.M.transpose();
+        assert_relative_eq!(S, &H * &P * H.transpose(), epsilon = 1e-10);
+        let y = &H * &mean;
+        for k in 0..2 {
+            assert_relative_eq!(t.zhat[k], Vector2::new(y[2 * k] + 1.0, y[2 * k + 1] - 0.5), epsilon = 1e-12);
+        }
+    }
+
+    #[test]
+    fn sqrt_of_singular_psd_and_rejection_of_indefinite() {
+        let P = DMatrix::from_row_slice(3, 3, &[1.0, 1.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0]);
+        let A = sqrt_psd(&P, &|| "P".into()).unwrap_or_else(|e| panic!("{e}"));
+        assert_relative_eq!(&A * A.transpose(), P, epsilon = 1e-12);
+        let Z = DMatrix::zeros(2, 2);
+        assert_relative_eq!(sqrt_psd(&Z, &|| "Z".into()).unwrap_or_else(|e| panic!("{e}")), Z);
+        let bad = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+        assert!(matches!(sqrt_psd(&bad, &|| "bad".into()), Err(AssocError::NotPositiveDefinite(_))));
+        let nan = DMatrix::from_row_slice(1, 1, &[f64::NAN]);
+        assert!(sqrt_psd(&nan, &|| "nan".into()).is_err());
+    }
+
+    #[test]
+    fn cholesky_keeps_block_structure_zeros() {
+        let mut P = DMatrix::zeros(5, 5);
+        P.view_mut((0, 0), (3, 3)).copy_from(&DMatrix::from_row_slice(3, 3, &[2.0, 0.3, 0.1, 0.3, 1.0, 0.2, 0.1, 0.2, 0.5]));
+        P.view_mut((3, 3), (2, 2)).copy_from(&DMatrix::from_row_slice(2, 2, &[1.0, 0.4, 0.4, 2.0]));
+        let A = sqrt_psd(&P, &|| "P".into()).unwrap_or_else(|e| panic!("{e}"));
+        for r in 3..5 {
+            for c in 0..3 {
+                assert_eq!(A[(r, c)], 0.0);
+            }
+        }
+        assert_relative_eq!(&A * A.transpose(), P, epsilon = 1e-12);
+    }
+}
