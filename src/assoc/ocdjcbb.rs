@@ -1,21 +1,159 @@
-//! OCDJCBB (the paper's Section 3). TODO(helper-ocd): implement.
+//! OCDJCBB: the paper's Section 3 (Fig. 3) as one [`Associator`] with each of its four parts
+//! switchable.
+//!
+//! Per frame:
+//!
+//! 1. **Local region** ([`super::region`], Eq. 7): the map features in the half disc of
+//!    radius `r + d` ahead of the sensor (`r = frame.sensor.max_range`,
+//!    `d = compensation_distance`). Switched off (`ocdjcbb-noregion`): the whole map.
+//! 2. **Individual compatibility** of every measurement with every local feature, with the
+//!    model in use: one central-difference transform per feature of the pose and that
+//!    feature ([`cdt::individual`], `L = 5`), or the EKF linearisation
+//!    (`ocdjcbb-ekf`). Gate `G_d = χ²(2, individual_confidence)`. The smallest NIS of each
+//!    measurement over the local map is kept for the augmented threshold.
+//! 3. **Grouping** ([`super::optics`], Table I) of the measurements in the sensor plane.
+//!    Switched off (`ocdjcbb-nogroup`): one group.
+//! 4. **Per group**: the candidate features are the union of the individually compatible
+//!    local features of its measurements, minus those already paired by an earlier group;
+//!    one joint model over them ([`CdtModel`], Eqs. 8–19, or [`EkfModel`]); the
+//!    individual table is recomputed with that model (so a lone pairing's joint NIS is its
+//!    individual NIS) and [`jcbb::search`] finds the largest jointly compatible hypothesis
+//!    (CDJC, Eq. 20).
+//! 5. **Unpaired measurements** (Section 3.4), with `m_i` the smallest individual NIS of
+//!    measurement `i` over the local map (`∞` for an empty one): `New` iff
+//!    `m_i > max(G_a, G_d)`, else `Rejected` — noise when `G_d < m_i ≤ G_a` (the paper), and
+//!    also when `m_i ≤ G_d`: the measurement is individually compatible with a known
+//!    feature but lost in the joint test or to another group, so adding it would most
+//!    likely duplicate that feature. Switched off (`ocdjcbb-noaug`): every unpaired
+//!    measurement is `New`, as for the baselines.
+//!
+//! **Combining groups (no feature twice).** Groups are searched one after another in a
+//! fixed order: the clusters by decreasing size (ties: the order of the OPTICS ordering),
+//! then the noise group. Features paired by a group are removed from the candidates of
+//! every later group before its search. Larger clusters go first because their joint test
+//! carries the most evidence; the noise group (isolated measurements, where clutter is)
+//! goes last. A measurement that loses its feature this way is unpaired and, being
+//! individually compatible with it, `Rejected` by the augmented threshold.
+//!
+//! **Diagnostics.** `individual_nis`: per measurement, the smallest individual NIS over the
+//! local map; `joint_nis`: the sum over groups of each group's joint NIS (groups are
+//! tested independently, as in the paper, so this is the NIS of the union with the
+//! cross-group blocks of `S` set to zero); `pairings`, `nodes`: sums over groups;
+//! `groups`: groups formed (0 when there are no measurements or no local features);
+//! `local_features`: size of the local map.
 
+use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
-use super::{AssocConfig, AssocError, Association, Associator, Frame};
+use super::cdt::{self, CdtConfig, CdtModel, CovarianceMode};
+use super::gating::{self, Chi2Table};
+use super::jcbb;
+use super::linear::EkfModel;
+use super::optics::{self, GroupingConfig};
+use super::region;
+use crate::model::RangeBearing;
+use super::{AssocConfig, AssocError, Association, Associator, Decision, Diagnostics, Frame, JointModel};
 
-/// OCDJCBB parameters. TODO(helper-ocd): complete, with the paper's defaults.
+/// The augmented threshold `G_a` of Section 3.4.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AugmentedThreshold {
+    /// A raw NIS value.
+    Nis(f64),
+    /// `χ²(2, confidence)`.
+    Confidence(f64),
+}
+
+impl AugmentedThreshold {
+    /// `G_a` as a NIS value.
+    pub fn nis(&self) -> f64 {
+        match *self {
+            AugmentedThreshold::Nis(g) => g,
+            AugmentedThreshold::Confidence(c) => gating::chi2_quantile(c, 2),
+        }
+    }
+}
+
+impl Default for AugmentedThreshold {
+    /// NIS 25 (Mahalanobis distance 5, `χ²(2, 1 − e^{−12.5}) ≈ χ²(2, 0.9999963)`). The paper
+    /// gives no value. A measurement farther than 5σ from every known feature is a new
+    /// landmark with overwhelming confidence; one between the gate (3.03σ at 0.99) and 5σ
+    /// is too far to be matched but close enough that mapping it would risk a duplicate
+    /// landmark, so it is dropped as noise.
+    fn default() -> Self {
+        AugmentedThreshold::Nis(25.0)
+    }
+}
+
+/// OCDJCBB parameters (the confidences of the individual gate and the joint test come from
+/// [`AssocConfig`]). `Default` gives the values documented on each field.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OcdjcbbConfig {
-    /// Compensation distance d of the local region (m).
+    /// Compensation distance d of the local region, Eq. 7 (m). Default 5: the paper gives
+    /// no value; d must cover the position error of the predicted pose plus that of a
+    /// landmark (a feature whose estimate lies just beyond `r` may be observed inside it),
+    /// and a few metres is about 3σ of both in Victoria Park with the paper's noise. It
+    /// costs little: the region's area grows with `(r + d)²`, 36% for r = 30 m.
     pub compensation_distance: f64,
+    /// OPTICS grouping (Table I).
+    pub grouping: GroupingConfig,
+    /// Central-difference transform: `h` (default √3) and the covariance of the augmented
+    /// state (default the joint `P`; `ocdjcbb-blockdiag` forces the paper's Eq. 9).
+    pub cdt: CdtConfig,
+    /// `G_a` (default NIS 25, see [`AugmentedThreshold::default`]).
+    pub augmented_threshold: AugmentedThreshold,
 }
 
 impl Default for OcdjcbbConfig {
     fn default() -> Self {
         OcdjcbbConfig {
             compensation_distance: 5.0,
+            grouping: GroupingConfig::default(),
+            cdt: CdtConfig::default(),
+            augmented_threshold: AugmentedThreshold::default(),
+        }
+    }
+}
+
+impl OcdjcbbConfig {
+    /// Checks the parameters; the message names the bad one.
+    pub fn validate(&self) -> Result<(), AssocError> {
+        let bad = |what: &str, v: f64| AssocError::Invalid(format!("ocdjcbb: {what} must be finite and ≥ 0, got {v}"));
+        let d = self.compensation_distance;
+        if !(d.is_finite() && d >= 0.0) {
+            return Err(bad("compensation_distance", d));
+        }
+        let g = &self.grouping;
+        for (what, v) in [
+            ("grouping.eps_min", g.eps_min),
+            ("grouping.eps_max", g.eps_max),
+            ("grouping.xi_min_rise", g.xi_min_rise),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(what, v));
+            }
+        }
+        if g.eps_min > g.eps_max {
+            return Err(AssocError::Invalid(format!(
+                "ocdjcbb: grouping.eps_min ({}) exceeds grouping.eps_max ({})",
+                g.eps_min, g.eps_max
+            )));
+        }
+        if let Some(xi) = g.xi {
+            if !(xi > 0.0 && xi < 1.0) {
+                return Err(AssocError::Invalid(format!("ocdjcbb: grouping.xi must lie in (0, 1), got {xi}")));
+            }
+        }
+        self.cdt.validate()?;
+        match self.augmented_threshold {
+            AugmentedThreshold::Nis(v) if !(v >= 0.0) => Err(AssocError::Invalid(format!(
+                "ocdjcbb: augmented_threshold.nis must be ≥ 0, got {v}"
+            ))),
+            AugmentedThreshold::Confidence(c) if !(c > 0.0 && c <= 1.0) => Err(AssocError::Invalid(format!(
+                "ocdjcbb: augmented_threshold.confidence must lie in (0, 1], got {c}"
+            ))),
+            _ => Ok(()),
         }
     }
 }
@@ -26,64 +164,352 @@ pub struct Variant {
     pub local_region: bool,
     pub grouping: bool,
     pub central_difference: bool,
+    /// Forces the block-diagonal covariance of Eq. 9 (for the CDT and, if chosen, the EKF
+    /// model); otherwise `cdt.covariance` of the config decides.
     pub block_diagonal: bool,
     pub augmented_threshold: bool,
 }
 
+const FULL: Variant = Variant {
+    local_region: true,
+    grouping: true,
+    central_difference: true,
+    block_diagonal: false,
+    augmented_threshold: true,
+};
+
+const NAMED: [(&str, Variant); 6] = [
+    ("ocdjcbb", FULL),
+    (
+        "ocdjcbb-noregion",
+        Variant {
+            local_region: false,
+            ..FULL
+        },
+    ),
+    ("ocdjcbb-nogroup", Variant { grouping: false, ..FULL }),
+    (
+        "ocdjcbb-ekf",
+        Variant {
+            central_difference: false,
+            ..FULL
+        },
+    ),
+    (
+        "ocdjcbb-blockdiag",
+        Variant {
+            block_diagonal: true,
+            ..FULL
+        },
+    ),
+    (
+        "ocdjcbb-noaug",
+        Variant {
+            augmented_threshold: false,
+            ..FULL
+        },
+    ),
+];
+
 impl Variant {
     /// Parses `ocdjcbb` and its ablation names (see [`super::METHOD_NAMES`]).
     pub fn from_name(name: &str) -> Option<Variant> {
-        let full = Variant {
-            local_region: true,
-            grouping: true,
-            central_difference: true,
-            block_diagonal: false,
-            augmented_threshold: true,
-        };
-        Some(match name {
-            "ocdjcbb" => full,
-            "ocdjcbb-noregion" => Variant {
-                local_region: false,
-                ..full
-            },
-            "ocdjcbb-nogroup" => Variant {
-                grouping: false,
-                ..full
-            },
-            "ocdjcbb-ekf" => Variant {
-                central_difference: false,
-                ..full
-            },
-            "ocdjcbb-blockdiag" => Variant {
-                block_diagonal: true,
-                ..full
-            },
-            "ocdjcbb-noaug" => Variant {
-                augmented_threshold: false,
-                ..full
-            },
-            _ => return None,
-        })
+        NAMED.iter().find(|(n, _)| *n == name).map(|(_, v)| *v)
+    }
+
+    /// The name of a named variant, `"ocdjcbb-custom"` for any other combination.
+    pub fn name(&self) -> &'static str {
+        NAMED
+            .iter()
+            .find(|(_, v)| v == self)
+            .map_or("ocdjcbb-custom", |(n, _)| n)
     }
 }
 
+/// The OCDJCBB associator.
 pub struct Ocdjcbb {
     pub cfg: AssocConfig,
     pub variant: Variant,
+    chi2: Chi2Table,
 }
+
+/// Predicted measurement and individual innovation covariance of one local feature.
+type Individual = (Vector2<f64>, Matrix2<f64>);
 
 impl Ocdjcbb {
     pub fn new(cfg: AssocConfig, variant: Variant) -> Self {
-        Ocdjcbb { cfg, variant }
+        let chi2 = Chi2Table::new(cfg.joint_confidence, jcbb::CACHED_DOF);
+        Ocdjcbb { cfg, variant, chi2 }
     }
+
+    fn covariance(&self) -> CovarianceMode {
+        if self.variant.block_diagonal {
+            CovarianceMode::BlockDiagonal
+        } else {
+            self.cfg.ocdjcbb.cdt.covariance
+        }
+    }
+
+    fn cdt_config(&self) -> CdtConfig {
+        CdtConfig {
+            covariance: self.covariance(),
+            ..self.cfg.ocdjcbb.cdt
+        }
+    }
+
+    /// `(ẑ_j, S_jj)` of the map features `feats` with the model in use.
+    fn individual(&self, frame: &Frame<'_>, feats: &[usize]) -> Result<Vec<Individual>, AssocError> {
+        if self.variant.central_difference {
+            return cdt::individual(frame, feats, &self.cdt_config());
+        }
+        with_ekf(frame, feats, self.covariance(), |m| {
+            Ok((0..m.len()).map(|j| (m.zhat(j), m.s_block(j, j))).collect())
+        })
+    }
+
+    /// Joint search of measurements `z` against map features `feats` with the model in use.
+    fn search(&self, frame: &Frame<'_>, feats: &[usize], z: &[Vector2<f64>], gate: f64, chi2: &Chi2Table) -> Result<jcbb::Hypothesis, AssocError> {
+        let run = |model: &dyn JointModel| {
+            let compat = gating::individual(model, z, gate)?;
+            jcbb::search(model, z, &compat, chi2, self.cfg.jcbb_max_nodes)
+        };
+        if self.variant.central_difference {
+            run(&CdtModel::new(frame, feats, &self.cdt_config())?)
+        } else {
+            with_ekf(frame, feats, self.covariance(), |m| run(m))
+        }
+    }
+}
+
+/// Runs `f` on the EKF model of `feats` (local index `j` ↔ `feats[j]`), with the joint
+/// covariance or its block-diagonal part.
+fn with_ekf<T>(frame: &Frame<'_>, feats: &[usize], mode: CovarianceMode, f: impl FnOnce(&EkfModel<'_>) -> Result<T, AssocError>) -> Result<T, AssocError> {
+    match mode {
+        CovarianceMode::Joint => f(&EkfModel::new(frame, feats)?),
+        CovarianceMode::BlockDiagonal => {
+            let nf = frame.n_features();
+            if let Some(&bad) = feats.iter().find(|&&j| j >= nf) {
+                return Err(AssocError::Invalid(format!("feature {bad} is not in the map ({nf} features)")));
+            }
+            let idx: Vec<usize> = (0..3).chain(feats.iter().flat_map(|&j| [3 + 2 * j, 4 + 2 * j])).collect();
+            let L = idx.len();
+            let x = DVector::from_iterator(L, idx.iter().map(|&i| frame.x[i]));
+            let block = |r: usize| if r < 3 { 0 } else { 1 + (r - 3) / 2 };
+            let P = DMatrix::from_fn(L, L, |r, c| {
+                if block(r) == block(c) {
+                    frame.P[(idx[r], idx[c])]
+                } else {
+                    0.0
+                }
+            });
+            let sub = Frame {
+                x: x.as_view(),
+                P: P.as_view(),
+                z: frame.z,
+                sensor: frame.sensor,
+            };
+            let local: Vec<usize> = (0..feats.len()).collect();
+            f(&EkfModel::new(&sub, &local)?)
+        }
+    }
+}
+
+/// Checks that `x` and `P` have the shapes of a state-form frame.
+fn check_frame(frame: &Frame<'_>) -> Result<(), AssocError> {
+    let dim = frame.x.len();
+    if dim < 3 || (dim - 3) % 2 != 0 {
+        return Err(AssocError::Invalid(format!(
+            "state has length {dim}; expected 3 + 2n (pose, then n landmarks)"
+        )));
+    }
+    if frame.P.nrows() != dim || frame.P.ncols() != dim {
+        return Err(AssocError::Invalid(format!(
+            "covariance is {}×{}; expected {dim}×{dim} to match the state",
+            frame.P.nrows(),
+            frame.P.ncols()
+        )));
+    }
+    Ok(())
+}
+
+/// The decision for an unpaired measurement whose smallest individual NIS over the local
+/// map is `min_nis` (module docs, step 5).
+pub fn unpaired_decision(min_nis: f64, g_d: f64, g_a: f64) -> Decision {
+    if min_nis > g_a && min_nis > g_d {
+        Decision::New
+    } else {
+        Decision::Rejected
+    }
+}
+
+/// Order in which groups are searched: clusters by decreasing size (stable), noise last.
+fn search_order(grouping: &optics::Grouping) -> Vec<usize> {
+    let n = grouping.groups.len();
+    let clusters = n - usize::from(grouping.has_noise_group);
+    let mut order: Vec<usize> = (0..clusters).collect();
+    order.sort_by(|&a, &b| grouping.groups[b].len().cmp(&grouping.groups[a].len()));
+    order.extend(clusters..n);
+    order
 }
 
 impl Associator for Ocdjcbb {
     fn name(&self) -> &str {
-        "ocdjcbb"
+        self.variant.name()
     }
+
     fn associate(&self, frame: &Frame<'_>) -> Result<Association, AssocError> {
-        let _ = frame;
-        todo!("helper-ocd")
+        let ocfg = &self.cfg.ocdjcbb;
+        ocfg.validate()?;
+        check_frame(frame)?;
+        let z = frame.z;
+        let m = z.len();
+        let g_d = gating::chi2_quantile(self.cfg.individual_confidence, 2);
+        let g_a = ocfg.augmented_threshold.nis();
+        let chi2 = jcbb::table_for(&self.chi2, self.cfg.joint_confidence, m);
+
+        // 1. Local region.
+        let local: Vec<usize> = if self.variant.local_region {
+            region::local_features(frame, frame.sensor.max_range, ocfg.compensation_distance)
+        } else {
+            (0..frame.n_features()).collect()
+        };
+        let mut diag = Diagnostics {
+            individual_nis: vec![f64::INFINITY; m],
+            local_features: local.len(),
+            ..Diagnostics::default()
+        };
+        let mut pairs: Vec<Option<usize>> = vec![None; m];
+
+        if m > 0 && !local.is_empty() {
+            // 2. Individual compatibility over the local map.
+            let ind = self.individual(frame, &local)?;
+            let mut compatible: Vec<Vec<usize>> = Vec::with_capacity(m);
+            for (i, zi) in z.iter().enumerate() {
+                let mut list = Vec::new();
+                for (l, (zhat, S)) in ind.iter().enumerate() {
+                    let v = RangeBearing::innovation(zi, zhat);
+                    let d = gating::nis2(&v, S)?;
+                    diag.individual_nis[i] = diag.individual_nis[i].min(d);
+                    if d <= g_d {
+                        list.push(l);
+                    }
+                }
+                compatible.push(list);
+            }
+
+            // 3. Grouping.
+            let grouping = if self.variant.grouping {
+                let pts = optics::sensor_points(z, frame.sensor.convention);
+                optics::group(&pts, &ocfg.grouping)
+            } else {
+                one_group(m)
+            };
+            diag.groups = grouping.groups.len();
+
+            // 4. Per group, in search order; features paired earlier are not reused.
+            let mut used = vec![false; local.len()];
+            for g in search_order(&grouping) {
+                let members = &grouping.groups[g];
+                let mut cands: Vec<usize> = members
+                    .iter()
+                    .flat_map(|&i| compatible[i].iter().copied())
+                    .filter(|&l| !used[l])
+                    .collect();
+                cands.sort_unstable();
+                cands.dedup();
+                if cands.is_empty() {
+                    continue;
+                }
+                let feats: Vec<usize> = cands.iter().map(|&l| local[l]).collect();
+                let zg: Vec<Vector2<f64>> = members.iter().map(|&i| z[i]).collect();
+                let h = self.search(frame, &feats, &zg, g_d, &chi2)?;
+                for (k, p) in h.pairs.iter().enumerate() {
+                    if let Some(j) = *p {
+                        used[cands[j]] = true;
+                        pairs[members[k]] = Some(feats[j]);
+                    }
+                }
+                diag.nodes += h.nodes;
+                diag.joint_nis += h.joint_nis;
+                diag.pairings += h.pairings();
+            }
+        }
+
+        // 5. Decisions.
+        let decisions = pairs
+            .iter()
+            .zip(&diag.individual_nis)
+            .map(|(p, &nis)| match *p {
+                Some(f) => Decision::Matched(f),
+                None if self.variant.augmented_threshold => unpaired_decision(nis, g_d, g_a),
+                None => Decision::New,
+            })
+            .collect();
+        Ok(Association { decisions, diag })
+    }
+}
+
+/// The trivial grouping: all measurements in one group.
+fn one_group(m: usize) -> optics::Grouping {
+    optics::Grouping {
+        groups: vec![(0..m).collect()],
+        has_noise_group: false,
+        eps: 0.0,
+        order: (0..m).collect(),
+        reachability: vec![f64::INFINITY; m],
+        core_distance: vec![f64::INFINITY; m],
+        k_distance: vec![f64::INFINITY; m],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn variant_names_round_trip() {
+        for name in super::super::METHOD_NAMES.iter().filter(|n| n.starts_with("ocdjcbb")) {
+            let v = Variant::from_name(name).unwrap_or_else(|| panic!("{name}"));
+            assert_eq!(v.name(), *name);
+            assert_eq!(Ocdjcbb::new(AssocConfig::default(), v).name(), *name);
+        }
+        let odd = Variant {
+            grouping: false,
+            local_region: false,
+            ..FULL
+        };
+        assert_eq!(odd.name(), "ocdjcbb-custom");
+        assert!(Variant::from_name("ocdjcbb-x").is_none());
+    }
+
+    #[test]
+    fn unpaired_rule() {
+        let (gd, ga) = (9.21, 25.0);
+        assert_eq!(unpaired_decision(f64::INFINITY, gd, ga), Decision::New);
+        assert_eq!(unpaired_decision(30.0, gd, ga), Decision::New);
+        assert_eq!(unpaired_decision(25.0, gd, ga), Decision::Rejected);
+        assert_eq!(unpaired_decision(12.0, gd, ga), Decision::Rejected);
+        assert_eq!(unpaired_decision(3.0, gd, ga), Decision::Rejected);
+        // G_a below G_d: New needs both.
+        assert_eq!(unpaired_decision(8.0, gd, 5.0), Decision::Rejected);
+    }
+
+    #[test]
+    fn config_round_trips_and_rejects_unknown_fields() {
+        let cfg = OcdjcbbConfig::default();
+        let s = toml::to_string(&cfg).unwrap_or_else(|e| panic!("{e}"));
+        let back: OcdjcbbConfig = toml::from_str(&s).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(back, cfg);
+        let partial: OcdjcbbConfig = toml::from_str("compensation_distance = 2.0\n[augmented_threshold]\nconfidence = 0.999\n")
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(partial.compensation_distance, 2.0);
+        assert!((partial.augmented_threshold.nis() - 13.8155).abs() < 1e-3);
+        assert!(toml::from_str::<OcdjcbbConfig>("compensaton_distance = 2.0").is_err());
+        let bad = OcdjcbbConfig {
+            compensation_distance: -1.0,
+            ..OcdjcbbConfig::default()
+        };
+        assert!(bad.validate().is_err());
+        assert!(OcdjcbbConfig::default().validate().is_ok());
     }
 }
