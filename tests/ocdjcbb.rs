@@ -97,7 +97,11 @@ fn variant(name: &str) -> Variant {
 }
 
 fn ocd_names() -> Vec<&'static str> {
-    METHOD_NAMES.iter().copied().filter(|n| n.starts_with("ocdjcbb")).collect()
+    METHOD_NAMES
+        .iter()
+        .copied()
+        .filter(|n| n.starts_with("ocdjcbb"))
+        .collect()
 }
 
 fn matched_features(d: &[Decision]) -> Vec<usize> {
@@ -135,19 +139,19 @@ fn region_inside_behind_beyond_corners_and_boundary() {
     let (x0, y0, phi) = (10.0, 5.0, 0.4);
     let at = |dist: f64, ang: f64| [x0 + dist * (phi + ang).cos(), y0 + dist * (phi + ang).sin()];
     let lms = [
-        at(20.0, 0.0),         // 0 inside, straight ahead
-        at(20.0, PI),          // 1 behind
-        at(36.0, 0.0),         // 2 beyond r + d
-        at(34.0, 1.2),         // 3 inside, off to the left
-        at(34.0, -1.2),        // 4 inside, off to the right
-        [x0 + 30.0, y0 + 30.0], // 5 box corner: inside the box, outside the circle
-        [x0 + 34.9, y0 + 0.5], // 6 inside the box and circle, ahead
+        at(20.0, 0.0),              // 0 inside, straight ahead
+        at(20.0, PI),               // 1 behind
+        at(36.0, 0.0),              // 2 beyond r + d
+        at(34.0, 1.2),              // 3 inside, off to the left
+        at(34.0, -1.2),             // 4 inside, off to the right
+        [x0 + 30.0, y0 + 30.0],     // 5 box corner: inside the box, outside the circle
+        [x0 + 34.9, y0 + 0.5],      // 6 inside the box and circle, ahead
         at(10.0, FRAC_PI_2 + 1e-6), // 7 just behind the dividing line
         at(10.0, FRAC_PI_2 - 1e-6), // 8 just ahead of it
-        [x0 + 35.0, y0],       // 9 on the box edge and circle: excluded (strict)
-        at(35.0 - 1e-9, 0.0),  // 10 just inside the circle
-        at(35.0 + 1e-9, 0.0),  // 11 just outside
-        at(34.0, 2.0),         // 12 in the circle but behind
+        [x0 + 35.0, y0],            // 9 on the box edge and circle: excluded (strict)
+        at(35.0 - 1e-9, 0.0),       // 10 just inside the circle
+        at(35.0 + 1e-9, 0.0),       // 11 just outside
+        at(34.0, 2.0),              // 12 in the circle but behind
     ];
     assert_eq!(region_of([x0, y0, phi], &lms, 30.0, 5.0), vec![0, 3, 4, 6, 8, 10]);
     // d widens the region: with d = 0 only features within 30 m stay.
@@ -210,13 +214,21 @@ proptest! {
 
 fn blob(cx: f64, cy: f64, n: usize, spread: f64, rng: &mut ChaCha8Rng) -> Vec<Vector2<f64>> {
     (0..n)
-        .map(|_| Vector2::new(cx + spread * rng.random_range(-1.0..1.0), cy + spread * rng.random_range(-1.0..1.0)))
+        .map(|_| {
+            Vector2::new(
+                cx + spread * rng.random_range(-1.0..1.0),
+                cy + spread * rng.random_range(-1.0..1.0),
+            )
+        })
         .collect()
 }
 
 /// The partition as a set of sets of point labels.
 fn partition(groups: &[Vec<usize>], label: &[usize]) -> BTreeSet<BTreeSet<usize>> {
-    groups.iter().map(|g| g.iter().map(|&i| label[i]).collect()).collect()
+    groups
+        .iter()
+        .map(|g| g.iter().map(|&i| label[i]).collect())
+        .collect()
 }
 
 fn assert_is_partition(groups: &[Vec<usize>], m: usize) {
@@ -227,7 +239,10 @@ fn assert_is_partition(groups: &[Vec<usize>], m: usize) {
             seen[i] += 1;
         }
     }
-    assert!(seen.iter().all(|&c| c == 1), "not a partition of 0..{m}: {groups:?}");
+    assert!(
+        seen.iter().all(|&c| c == 1),
+        "not a partition of 0..{m}: {groups:?}"
+    );
 }
 
 #[test]
@@ -245,16 +260,25 @@ fn three_clusters_and_noise() {
     assert!(g.has_noise_group);
     assert_eq!(g.groups.len(), 4, "{g:?}");
     assert_eq!(g.groups[3], vec![15, 16, 17]);
-    let want: BTreeSet<BTreeSet<usize>> = [(0..5).collect(), (5..11).collect(), (11..15).collect(), (15..18).collect()]
-        .into_iter()
-        .collect();
+    let want: BTreeSet<BTreeSet<usize>> = [
+        (0..5).collect(),
+        (5..11).collect(),
+        (11..15).collect(),
+        (15..18).collect(),
+    ]
+    .into_iter()
+    .collect();
     let id: Vec<usize> = (0..pts.len()).collect();
     assert_eq!(partition(&g.groups, &id), want);
     // ε lies between the blob scale and the gap, and the reachability plot separates
     // the clusters: within a cluster reachability ≤ ε, each cluster starts undefined.
     assert!(g.eps >= 1.0 && g.eps < 10.0, "eps {}", g.eps);
     assert_eq!(g.order.len(), 15);
-    let starts = g.order.iter().filter(|&&p| g.reachability[p].is_infinite()).count();
+    let starts = g
+        .order
+        .iter()
+        .filter(|&&p| g.reachability[p].is_infinite())
+        .count();
     assert_eq!(starts, 3);
     for &p in &g.order {
         assert!(g.reachability[p].is_infinite() || g.reachability[p] <= g.eps);
@@ -273,7 +297,11 @@ fn grouping_edge_cases() {
     assert_eq!(g.groups, vec![vec![0]]);
     assert!(g.has_noise_group);
     let g = optics::group(&[Vector2::new(3.0, 4.0), Vector2::new(3.1, 4.0)], &cfg);
-    assert_eq!(g.groups, vec![vec![0, 1]], "fewer than MinPts points: one (noise) group");
+    assert_eq!(
+        g.groups,
+        vec![vec![0, 1]],
+        "fewer than MinPts points: one (noise) group"
+    );
     // All in one tight cluster.
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let pts = blob(5.0, 5.0, 9, 0.8, &mut rng);
@@ -298,8 +326,18 @@ fn grouping_from_measurements_uses_sensor_plane_geometry() {
     // a wrap of the laser bearing does not matter.
     let sensor = RangeBearing::new(BearingConvention::Laser, 0.1, 0.01, 50.0);
     let pose = Vector3::new(0.0, 0.0, 0.0);
-    let lms = [[20.0, 0.0], [20.5, 0.6], [19.6, -0.5], [0.5, 25.0], [-0.2, 24.4], [0.4, 24.0]];
-    let z: Vec<Vector2<f64>> = lms.iter().map(|l| sensor.predict(&pose, &Vector2::new(l[0], l[1]))).collect();
+    let lms = [
+        [20.0, 0.0],
+        [20.5, 0.6],
+        [19.6, -0.5],
+        [0.5, 25.0],
+        [-0.2, 24.4],
+        [0.4, 24.0],
+    ];
+    let z: Vec<Vector2<f64>> = lms
+        .iter()
+        .map(|l| sensor.predict(&pose, &Vector2::new(l[0], l[1])))
+        .collect();
     let pts = optics::sensor_points(&z, sensor.convention);
     for (p, l) in pts.iter().zip(&lms) {
         assert_relative_eq!(p.norm(), Vector2::new(l[0], l[1]).norm(), epsilon = 1e-9);
@@ -372,7 +410,11 @@ fn cdt_is_exact_on_a_linear_model() {
         assert_relative_eq!(S, want, epsilon = 1e-9, max_relative = 1e-10);
         let y = &H * &mean;
         for k in 0..n {
-            assert_relative_eq!(t.zhat[k], Vector2::new(y[2 * k], y[2 * k + 1]) + b, epsilon = 1e-10);
+            assert_relative_eq!(
+                t.zhat[k],
+                Vector2::new(y[2 * k], y[2 * k + 1]) + b,
+                epsilon = 1e-10
+            );
         }
     }
     // Any square root gives the same answer for a linear model: the eigen root.
@@ -386,20 +428,38 @@ fn cdt_is_exact_on_a_linear_model() {
 }
 
 /// A frame around a pose with landmarks at the given (range, world angle) from it.
-fn polar_frame(pose: [f64; 3], polar: &[(f64, f64)], Pv: nalgebra::Matrix3<f64>, sigma_l: f64, sensor: RangeBearing) -> Owned {
+fn polar_frame(
+    pose: [f64; 3],
+    polar: &[(f64, f64)],
+    Pv: nalgebra::Matrix3<f64>,
+    sigma_l: f64,
+    sensor: RangeBearing,
+) -> Owned {
     let lms: Vec<[f64; 2]> = polar
         .iter()
-        .map(|&(r, a)| [pose[0] + r * (pose[2] + a).cos(), pose[1] + r * (pose[2] + a).sin()])
+        .map(|&(r, a)| {
+            [
+                pose[0] + r * (pose[2] + a).cos(),
+                pose[1] + r * (pose[2] + a).sin(),
+            ]
+        })
         .collect();
     let x = state(pose, &lms);
     let P = slam_covariance(&x, &Pv, sigma_l);
-    Owned { x, P, z: vec![], sensor }
+    Owned {
+        x,
+        P,
+        z: vec![],
+        sensor,
+    }
 }
 
 fn ekf_joint_S(frame: &Frame<'_>, feats: &[usize], block_diagonal: bool) -> DMatrix<f64> {
     let n = feats.len();
     let pose = Vector3::new(frame.x[0], frame.x[1], frame.x[2]);
-    let idx: Vec<usize> = (0..3).chain(feats.iter().flat_map(|&j| [3 + 2 * j, 4 + 2 * j])).collect();
+    let idx: Vec<usize> = (0..3)
+        .chain(feats.iter().flat_map(|&j| [3 + 2 * j, 4 + 2 * j]))
+        .collect();
     let L = idx.len();
     let mut H = DMatrix::zeros(2 * n, L);
     for (k, &j) in feats.iter().enumerate() {
@@ -428,7 +488,13 @@ fn ekf_joint_S(frame: &Frame<'_>, feats: &[usize], block_diagonal: bool) -> DMat
 fn cdt_model_tends_to_ekf_for_small_uncertainty() {
     let sensor = RangeBearing::new(BearingConvention::Laser, 0.2, 0.01, 40.0);
     let Pv = nalgebra::Matrix3::new(1e-6, 2e-7, 0.0, 2e-7, 1e-6, 1e-8, 0.0, 1e-8, 1e-8);
-    let o = polar_frame([2.0, 1.0, 0.7], &[(12.0, 0.3), (20.0, -0.4), (8.0, 1.0)], Pv, 1e-3, sensor);
+    let o = polar_frame(
+        [2.0, 1.0, 0.7],
+        &[(12.0, 0.3), (20.0, -0.4), (8.0, 1.0)],
+        Pv,
+        1e-3,
+        sensor,
+    );
     let f = o.frame();
     for mode in [CovarianceMode::Joint, CovarianceMode::BlockDiagonal] {
         let cfg = CdtConfig {
@@ -449,7 +515,11 @@ fn cdt_model_tends_to_ekf_for_small_uncertainty() {
     let want = ekf_joint_S(&f, &[0, 1, 2], false);
     for j in 0..3 {
         for l in 0..3 {
-            assert_relative_eq!(e.s_block(j, l), want.fixed_view::<2, 2>(2 * j, 2 * l).into_owned(), epsilon = 1e-12);
+            assert_relative_eq!(
+                e.s_block(j, l),
+                want.fixed_view::<2, 2>(2 * j, 2 * l).into_owned(),
+                epsilon = 1e-12
+            );
         }
     }
 }
@@ -475,7 +545,13 @@ fn cdt_is_closer_than_ekf_to_monte_carlo_far_from_linear() {
     // Large pose uncertainty (1 m, 0.25 rad) and close landmarks (3–6 m).
     let sensor = RangeBearing::new(BearingConvention::Laser, 0.05, 0.005, 40.0);
     let Pv = nalgebra::Matrix3::new(1.0, 0.2, 0.05, 0.2, 0.8, -0.05, 0.05, -0.05, 0.0625);
-    let o = polar_frame([0.0, 0.0, 0.3], &[(3.0, 0.2), (4.5, -0.5), (6.0, 0.9)], Pv, 0.3, sensor);
+    let o = polar_frame(
+        [0.0, 0.0, 0.3],
+        &[(3.0, 0.2), (4.5, -0.5), (6.0, 0.9)],
+        Pv,
+        0.3,
+        sensor,
+    );
     let f = o.frame();
     let feats = [0, 1, 2];
     let n = feats.len();
@@ -485,7 +561,10 @@ fn cdt_is_closer_than_ekf_to_monte_carlo_far_from_linear() {
     let Lc = o.P.clone().cholesky().expect("PD").l();
     let pose0 = Vector3::new(o.x[0], o.x[1], o.x[2]);
     let z0: Vec<Vector2<f64>> = (0..n)
-        .map(|k| f.sensor.predict(&pose0, &Vector2::new(o.x[3 + 2 * k], o.x[4 + 2 * k])))
+        .map(|k| {
+            f.sensor
+                .predict(&pose0, &Vector2::new(o.x[3 + 2 * k], o.x[4 + 2 * k]))
+        })
         .collect();
     let samples = 200_000;
     let mut sum = DVector::zeros(2 * n);
@@ -505,7 +584,8 @@ fn cdt_is_closer_than_ekf_to_monte_carlo_far_from_linear() {
         sum2 += &y * y.transpose();
     }
     let mean_mc = &sum / samples as f64;
-    let S_mc = (&sum2 / samples as f64 - &mean_mc * mean_mc.transpose()) * (samples as f64 / (samples as f64 - 1.0));
+    let S_mc =
+        (&sum2 / samples as f64 - &mean_mc * mean_mc.transpose()) * (samples as f64 / (samples as f64 - 1.0));
 
     let cd = CdtModel::new(&f, &feats, &CdtConfig::default()).expect("PD");
     let mean_cd = DVector::from_iterator(2 * n, (0..n).flat_map(|k| [cd.zhat(k).x, cd.zhat(k).y]));
@@ -514,10 +594,19 @@ fn cdt_is_closer_than_ekf_to_monte_carlo_far_from_linear() {
     let S_ek = ekf_joint_S(&f, &feats, false);
 
     // Relative Frobenius error in the metric of S_mc, and KL divergence with the means.
-    let w = S_mc.clone().cholesky().expect("PD").l().try_inverse().expect("invertible");
+    let w = S_mc
+        .clone()
+        .cholesky()
+        .expect("PD")
+        .l()
+        .try_inverse()
+        .expect("invertible");
     let rel = |S: &DMatrix<f64>| (&w * (S - &S_mc) * w.transpose()).norm();
     let (e_cd, e_ek) = (rel(cd.S()), rel(&S_ek));
-    let (kl_cd, kl_ek) = (kl(&mean_mc, &S_mc, &mean_cd, cd.S()), kl(&mean_mc, &S_mc, &mean_ek, &S_ek));
+    let (kl_cd, kl_ek) = (
+        kl(&mean_mc, &S_mc, &mean_cd, cd.S()),
+        kl(&mean_mc, &S_mc, &mean_ek, &S_ek),
+    );
     assert!(e_cd < 0.5 * e_ek && e_cd < 0.25, "CDT {e_cd} vs EKF {e_ek}");
     assert!(kl_cd < 0.1 * kl_ek, "KL: CDT {kl_cd} vs EKF {kl_ek}");
     // The EKF is clearly wrong here (this is a strongly nonlinear case)...
@@ -534,7 +623,13 @@ fn cdt_is_closer_than_ekf_to_monte_carlo_far_from_linear() {
 fn joint_transform_blocks_agree_with_individual_transforms_where_they_must() {
     let sensor = RangeBearing::new(BearingConvention::Vehicle, 0.3, 0.02, 40.0);
     let Pv = nalgebra::Matrix3::new(0.5, 0.1, 0.02, 0.1, 0.4, 0.01, 0.02, 0.01, 0.02);
-    let o = polar_frame([1.0, 2.0, -0.4], &[(5.0, 0.1), (7.0, -0.6), (9.0, 0.5)], Pv, 0.4, sensor);
+    let o = polar_frame(
+        [1.0, 2.0, -0.4],
+        &[(5.0, 0.1), (7.0, -0.6), (9.0, 0.5)],
+        Pv,
+        0.4,
+        sensor,
+    );
     let f = o.frame();
     // Joint covariance: the first feature's block only sees the Cholesky columns of the
     // pose and itself, the same as its own 5-D transform.
@@ -566,7 +661,13 @@ fn bearing_wrap_around_is_handled() {
     // geometry and shifts every bearing by π, so S must be the same and ẑ shifted.
     let sensor = RangeBearing::new(BearingConvention::Vehicle, 0.1, 0.01, 40.0);
     let Pv = nalgebra::Matrix3::new(0.04, 0.01, 0.0, 0.01, 0.04, 0.0, 0.0, 0.0, 0.01);
-    let behind = polar_frame([0.0, 0.0, 0.0], &[(10.0, PI - 1e-3), (6.0, PI - 0.2)], Pv, 0.1, sensor);
+    let behind = polar_frame(
+        [0.0, 0.0, 0.0],
+        &[(10.0, PI - 1e-3), (6.0, PI - 0.2)],
+        Pv,
+        0.1,
+        sensor,
+    );
     let mut ahead = Owned {
         x: behind.x.clone(),
         P: behind.P.clone(),
@@ -581,7 +682,12 @@ fn bearing_wrap_around_is_handled() {
         };
         let mb = CdtModel::new(&behind.frame(), &[0, 1], &cfg).expect("PD");
         let ma = CdtModel::new(&ahead.frame(), &[0, 1], &cfg).expect("PD");
-        assert_relative_eq!(mb.S().clone(), ma.S().clone(), epsilon = 1e-12, max_relative = 1e-9);
+        assert_relative_eq!(
+            mb.S().clone(),
+            ma.S().clone(),
+            epsilon = 1e-12,
+            max_relative = 1e-9
+        );
         for k in 0..2 {
             assert!(ma.zhat(k).y.abs() < 0.3);
             assert_relative_eq!(wrap_angle(mb.zhat(k).y - ma.zhat(k).y - PI), 0.0, epsilon = 1e-12);
@@ -615,11 +721,19 @@ fn cdt_errors_on_indefinite_covariance_and_accepts_singular_psd() {
     bad[(0, 0)] = 1.0;
     bad[(3, 0)] = 5.0;
     bad[(0, 3)] = 5.0;
-    let o = Owned { x, P: bad, z: vec![], sensor };
+    let o = Owned {
+        x,
+        P: bad,
+        z: vec![],
+        sensor,
+    };
     let e = CdtModel::new(&o.frame(), &[0], &CdtConfig::default());
     assert!(matches!(e, Err(AssocError::NotPositiveDefinite(_))), "{e:?}");
     let a = Ocdjcbb::new(AssocConfig::default(), variant("ocdjcbb"));
-    let o = Owned { z: vec![Vector2::new(7.0, 0.8)], ..o };
+    let o = Owned {
+        z: vec![Vector2::new(7.0, 0.8)],
+        ..o
+    };
     assert!(a.associate(&o.frame()).is_err());
     assert!(CdtModel::new(&o.frame(), &[5], &CdtConfig::default()).is_err());
 }
@@ -637,14 +751,21 @@ fn grid_world(seed: u64, conv: BearingConvention, noisy: bool) -> (Owned, Vec<us
     let mut lms = Vec::new();
     for i in 0..9 {
         for j in 0..9 {
-            lms.push([-40.0 + 10.0 * i as f64 + rng.random_range(-2.0..2.0), -40.0 + 10.0 * j as f64 + rng.random_range(-2.0..2.0)]);
+            lms.push([
+                -40.0 + 10.0 * i as f64 + rng.random_range(-2.0..2.0),
+                -40.0 + 10.0 * j as f64 + rng.random_range(-2.0..2.0),
+            ]);
         }
     }
     let pose = [1.0, -2.0, 0.6];
     let x = state(pose, &lms);
     let Pv = nalgebra::Matrix3::new(0.09, 0.01, 0.0, 0.01, 0.09, 0.0, 0.0, 0.0, 0.0004);
     let P = slam_covariance(&x, &Pv, 0.15);
-    let truth = if noisy { sample_gaussian(&mut rng, &x, &P) } else { x.clone() };
+    let truth = if noisy {
+        sample_gaussian(&mut rng, &x, &P)
+    } else {
+        x.clone()
+    };
     let sensor = RangeBearing::new(conv, 0.1, 0.01, 30.0);
     let tp = Vector3::new(truth[0], truth[1], truth[2]);
     let mut z = Vec::new();
@@ -655,7 +776,10 @@ fn grid_world(seed: u64, conv: BearingConvention, noisy: bool) -> (Owned, Vec<us
         let b = wrap_angle(zk.y - conv.offset());
         if zk.x < 30.0 && b.abs() < FRAC_PI_2 - 0.05 {
             let v = if noisy {
-                Vector2::new(0.1 * rng.sample::<f64, _>(StandardNormal), 0.01 * rng.sample::<f64, _>(StandardNormal))
+                Vector2::new(
+                    0.1 * rng.sample::<f64, _>(StandardNormal),
+                    0.01 * rng.sample::<f64, _>(StandardNormal),
+                )
             } else {
                 Vector2::zeros()
             };
@@ -690,7 +814,10 @@ fn every_variant_matches_observations_of_a_known_map() {
                         // Consistent innovations exceed the 0.99 gates now and then, but
                         // a measurement is never paired with the wrong feature.
                         for (d, &k) in r.decisions.iter().zip(&who) {
-                            assert!(!matches!(d, Decision::Matched(j) if *j != k), "{name} seed {seed}: {d:?} for {k}");
+                            assert!(
+                                !matches!(d, Decision::Matched(j) if *j != k),
+                                "{name} seed {seed}: {d:?} for {k}"
+                            );
                         }
                         total += who.len();
                         correct += r.decisions.iter().zip(&want).filter(|(a, b)| a == b).count();
@@ -733,8 +860,19 @@ fn empty_map_zero_measurements_and_nothing_in_the_region() {
         let r = a.associate(&o.frame()).expect("ok");
         assert_eq!(r.decisions, vec![Decision::New, Decision::New], "{name}");
         assert_eq!(r.diag.individual_nis, vec![f64::INFINITY; 2]);
-        assert_eq!((r.diag.groups, r.diag.local_features, r.diag.nodes, r.diag.pairings), (0, 0, 0, 0));
-        let o = Owned { z: vec![], ..grid_world(1, BearingConvention::Laser, false).0 };
+        assert_eq!(
+            (
+                r.diag.groups,
+                r.diag.local_features,
+                r.diag.nodes,
+                r.diag.pairings
+            ),
+            (0, 0, 0, 0)
+        );
+        let o = Owned {
+            z: vec![],
+            ..grid_world(1, BearingConvention::Laser, false).0
+        };
         let r = a.associate(&o.frame()).expect("ok");
         assert!(r.decisions.is_empty() && r.diag.individual_nis.is_empty());
         assert_eq!(r.diag.pairings, 0);
@@ -748,10 +886,14 @@ fn empty_map_zero_measurements_and_nothing_in_the_region() {
         z: vec![Vector2::new(10.0, FRAC_PI_2)],
         sensor,
     };
-    let r = Ocdjcbb::new(AssocConfig::default(), variant("ocdjcbb")).associate(&o.frame()).expect("ok");
+    let r = Ocdjcbb::new(AssocConfig::default(), variant("ocdjcbb"))
+        .associate(&o.frame())
+        .expect("ok");
     assert_eq!(r.decisions, vec![Decision::New]);
     assert_eq!(r.diag.local_features, 0);
-    let r = Ocdjcbb::new(AssocConfig::default(), variant("ocdjcbb-noregion")).associate(&o.frame()).expect("ok");
+    let r = Ocdjcbb::new(AssocConfig::default(), variant("ocdjcbb-noregion"))
+        .associate(&o.frame())
+        .expect("ok");
     assert_eq!(r.diag.local_features, 2);
     assert!(r.diag.individual_nis[0].is_finite());
 }
@@ -775,8 +917,17 @@ fn nis_of(f: &Frame<'_>, j: usize, z: &Vector2<f64>) -> f64 {
 fn augmented_threshold_separates_matched_noise_and_new() {
     let sensor = RangeBearing::new(BearingConvention::Laser, 0.2, 0.01, 40.0);
     let x = state([0.0, 0.0, 0.0], &[[15.0, 0.0], [10.0, 18.0]]);
-    let P = slam_covariance(&x, &nalgebra::Matrix3::new(0.04, 0.0, 0.0, 0.0, 0.04, 0.0, 0.0, 0.0, 1e-4), 0.1);
-    let mut o = Owned { x, P, z: vec![], sensor };
+    let P = slam_covariance(
+        &x,
+        &nalgebra::Matrix3::new(0.04, 0.0, 0.0, 0.0, 0.04, 0.0, 0.0, 0.0, 1e-4),
+        0.1,
+    );
+    let mut o = Owned {
+        x,
+        P,
+        z: vec![],
+        sensor,
+    };
     let f = o.frame();
     assert_eq!(region::local_features(&f, 40.0, 5.0), vec![0, 1]);
     let z_match = at_nis(&f, 0, 2.0, Vector2::new(1.0, 1.0));
@@ -787,7 +938,10 @@ fn augmented_threshold_separates_matched_noise_and_new() {
     o.z = vec![z_match, z_noise, z_new];
     let full = Ocdjcbb::new(AssocConfig::default(), variant("ocdjcbb"));
     let r = full.associate(&o.frame()).expect("ok");
-    assert_eq!(r.decisions, vec![Decision::Matched(0), Decision::Rejected, Decision::New]);
+    assert_eq!(
+        r.decisions,
+        vec![Decision::Matched(0), Decision::Rejected, Decision::New]
+    );
     assert_relative_eq!(r.diag.individual_nis[0], 2.0, epsilon = 1e-9);
     assert_relative_eq!(r.diag.individual_nis[1], 16.0, epsilon = 1e-9);
     assert_relative_eq!(r.diag.individual_nis[2], 60.0, epsilon = 1e-9);
@@ -796,15 +950,30 @@ fn augmented_threshold_separates_matched_noise_and_new() {
     // Without the augmented threshold: new.
     let noaug = Ocdjcbb::new(AssocConfig::default(), variant("ocdjcbb-noaug"));
     let r = noaug.associate(&o.frame()).expect("ok");
-    assert_eq!(r.decisions, vec![Decision::Matched(0), Decision::New, Decision::New]);
+    assert_eq!(
+        r.decisions,
+        vec![Decision::Matched(0), Decision::New, Decision::New]
+    );
     // G_a as a confidence: χ²(2, 0.9) = 4.6 < G_d: everything unpaired beyond the gate is new.
-    let low = Ocdjcbb::new(cfg_with(|c| c.augmented_threshold = AugmentedThreshold::Confidence(0.9)), variant("ocdjcbb"));
+    let low = Ocdjcbb::new(
+        cfg_with(|c| c.augmented_threshold = AugmentedThreshold::Confidence(0.9)),
+        variant("ocdjcbb"),
+    );
     let r = low.associate(&o.frame()).expect("ok");
-    assert_eq!(r.decisions, vec![Decision::Matched(0), Decision::New, Decision::New]);
+    assert_eq!(
+        r.decisions,
+        vec![Decision::Matched(0), Decision::New, Decision::New]
+    );
     // G_a raised to NIS 100: the far one is noise too.
-    let high = Ocdjcbb::new(cfg_with(|c| c.augmented_threshold = AugmentedThreshold::Nis(100.0)), variant("ocdjcbb"));
+    let high = Ocdjcbb::new(
+        cfg_with(|c| c.augmented_threshold = AugmentedThreshold::Nis(100.0)),
+        variant("ocdjcbb"),
+    );
     let r = high.associate(&o.frame()).expect("ok");
-    assert_eq!(r.decisions, vec![Decision::Matched(0), Decision::Rejected, Decision::Rejected]);
+    assert_eq!(
+        r.decisions,
+        vec![Decision::Matched(0), Decision::Rejected, Decision::Rejected]
+    );
 }
 
 #[test]
@@ -813,13 +982,31 @@ fn compatible_but_lost_in_the_joint_test_is_rejected() {
     // to a known feature (NIS < G_d) and so rejected, not mapped as a duplicate.
     let sensor = RangeBearing::new(BearingConvention::Laser, 0.2, 0.01, 40.0);
     let x = state([0.0, 0.0, 0.0], &[[15.0, 0.0]]);
-    let P = slam_covariance(&x, &nalgebra::Matrix3::new(0.04, 0.0, 0.0, 0.0, 0.04, 0.0, 0.0, 0.0, 1e-4), 0.1);
-    let mut o = Owned { x, P, z: vec![], sensor };
+    let P = slam_covariance(
+        &x,
+        &nalgebra::Matrix3::new(0.04, 0.0, 0.0, 0.0, 0.04, 0.0, 0.0, 0.0, 1e-4),
+        0.1,
+    );
+    let mut o = Owned {
+        x,
+        P,
+        z: vec![],
+        sensor,
+    };
     let f = o.frame();
-    o.z = vec![at_nis(&f, 0, 5.0, Vector2::new(1.0, 0.0)), at_nis(&f, 0, 1.0, Vector2::new(-1.0, 0.3))];
+    o.z = vec![
+        at_nis(&f, 0, 5.0, Vector2::new(1.0, 0.0)),
+        at_nis(&f, 0, 1.0, Vector2::new(-1.0, 0.3)),
+    ];
     for name in ocd_names() {
-        let r = Ocdjcbb::new(AssocConfig::default(), variant(name)).associate(&o.frame()).expect("ok");
-        let want = if name == "ocdjcbb-noaug" { Decision::New } else { Decision::Rejected };
+        let r = Ocdjcbb::new(AssocConfig::default(), variant(name))
+            .associate(&o.frame())
+            .expect("ok");
+        let want = if name == "ocdjcbb-noaug" {
+            Decision::New
+        } else {
+            Decision::Rejected
+        };
         assert_eq!(r.decisions, vec![want, Decision::Matched(0)], "{name}");
     }
 }
@@ -831,9 +1018,21 @@ fn contested(extra_in_a: bool) -> Owned {
     let pt = |r: f64, b: f64| [r * b.cos(), r * b.sin()];
     // Features: 0 = f* at range 11.2, A: 1, 2 (range 10, ±0.04), B: 3, 4 (12.4, ±0.04),
     // 5 = B's fourth, 6 = A's fourth.
-    let lms = [pt(11.2, 0.0), pt(10.0, -0.04), pt(10.0, 0.04), pt(12.4, -0.04), pt(12.4, 0.04), pt(12.6, 0.08), pt(9.8, 0.08)];
+    let lms = [
+        pt(11.2, 0.0),
+        pt(10.0, -0.04),
+        pt(10.0, 0.04),
+        pt(12.4, -0.04),
+        pt(12.4, 0.04),
+        pt(12.6, 0.08),
+        pt(9.8, 0.08),
+    ];
     let x = state([0.0, 0.0, 0.0], &lms);
-    let P = slam_covariance(&x, &nalgebra::Matrix3::new(1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-8), 0.01);
+    let P = slam_covariance(
+        &x,
+        &nalgebra::Matrix3::new(1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-8),
+        0.01,
+    );
     let mut z = vec![
         Vector2::new(10.0, -0.04), // a1 → 1
         Vector2::new(10.0, 0.04),  // a2 → 2
@@ -868,7 +1067,10 @@ fn groups_claiming_one_feature_larger_group_wins() {
             _ => assert!(!compat.contains(&0), "measurement {i}: {compat:?}"),
         }
     }
-    let g = optics::group(&optics::sensor_points(&o.z, o.sensor.convention), &cfg.ocdjcbb.grouping);
+    let g = optics::group(
+        &optics::sensor_points(&o.z, o.sensor.convention),
+        &cfg.ocdjcbb.grouping,
+    );
     assert_eq!(g.groups, vec![vec![0, 1, 2, 6], vec![3, 4, 5]]);
 
     // A (4 measurements) is searched first and keeps f*; b1 is rejected.
@@ -876,7 +1078,15 @@ fn groups_claiming_one_feature_larger_group_wins() {
     use Decision::{Matched, Rejected};
     assert_eq!(
         r.decisions,
-        vec![Matched(1), Matched(2), Matched(0), Rejected, Matched(3), Matched(4), Matched(6)]
+        vec![
+            Matched(1),
+            Matched(2),
+            Matched(0),
+            Rejected,
+            Matched(3),
+            Matched(4),
+            Matched(6)
+        ]
     );
     assert_eq!(r.diag.groups, 2);
     assert_no_feature_twice(&r.decisions);
@@ -886,12 +1096,22 @@ fn groups_claiming_one_feature_larger_group_wins() {
     let r = a.associate(&o.frame()).expect("ok");
     assert_eq!(
         r.decisions,
-        vec![Matched(1), Matched(2), Rejected, Matched(0), Matched(3), Matched(4), Matched(5)]
+        vec![
+            Matched(1),
+            Matched(2),
+            Rejected,
+            Matched(0),
+            Matched(3),
+            Matched(4),
+            Matched(5)
+        ]
     );
     assert_no_feature_twice(&r.decisions);
 
     // Without grouping one search decides, and still pairs f* once.
-    let r = Ocdjcbb::new(cfg, variant("ocdjcbb-nogroup")).associate(&o.frame()).expect("ok");
+    let r = Ocdjcbb::new(cfg, variant("ocdjcbb-nogroup"))
+        .associate(&o.frame())
+        .expect("ok");
     assert_eq!(r.diag.groups, 1);
     assert_eq!(r.diag.pairings, 6);
     assert_no_feature_twice(&r.decisions);
@@ -905,7 +1125,10 @@ fn clutter_and_permutations_on_random_frames() {
     for seed in 0..8 {
         let (mut o, _) = grid_world(100 + seed, BearingConvention::Laser, true);
         for _ in 0..4 {
-            o.z.push(Vector2::new(rng.random_range(2.0..30.0), rng.random_range(0.1..3.0)));
+            o.z.push(Vector2::new(
+                rng.random_range(2.0..30.0),
+                rng.random_range(0.1..3.0),
+            ));
         }
         let mut perm: Vec<usize> = (0..o.z.len()).collect();
         for i in (1..perm.len()).rev() {
@@ -971,6 +1194,9 @@ fn block_diagonal_mode_changes_s_only_through_the_dropped_cross_terms() {
     let diff: Matrix2<f64> = joint.s_block(0, 0) - bd.s_block(0, 0);
     assert!(diff.norm() > 1e-3 * joint.s_block(0, 0).norm());
     let a = Ocdjcbb::new(AssocConfig::default(), variant("ocdjcbb-blockdiag"));
-    let b = Ocdjcbb::new(cfg_with(|c| c.cdt.covariance = CovarianceMode::BlockDiagonal), variant("ocdjcbb"));
+    let b = Ocdjcbb::new(
+        cfg_with(|c| c.cdt.covariance = CovarianceMode::BlockDiagonal),
+        variant("ocdjcbb"),
+    );
     assert_eq!(a.associate(&f).expect("ok"), b.associate(&f).expect("ok"));
 }

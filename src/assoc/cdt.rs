@@ -41,8 +41,9 @@
 //!   model is not evaluated. With the lower-triangular Cholesky the feature columns never
 //!   touch the pose and feature `k` only sees columns of the pose and of features `≤ k`;
 //!   with the block-diagonal covariance each feature sees only the pose columns and its
-//!   own. The cost is `O(L³)` for the factorisation, about `L·N` model evaluations and
-//!   `O(N²·L)` for `S`.
+//!   own. `S` is summed block by block over the columns that move both blocks. The cost
+//!   is `O(L³)` for the factorisation, about `L·N` model evaluations and `O(N³)` for `S`
+//!   (`O(N²)` block-diagonal).
 //!
 //! Because the central-difference `S` depends (beyond first order) on the square root,
 //! the diagonal block of a feature in a joint transform differs slightly from the
@@ -100,6 +101,24 @@ impl CdtConfig {
     }
 }
 
+/// Checks that `x` and `P` have the shapes of a state-form frame.
+pub fn check_frame(frame: &Frame<'_>) -> Result<(), AssocError> {
+    let dim = frame.x.len();
+    if dim < 3 || (dim - 3) % 2 != 0 {
+        return Err(AssocError::Invalid(format!(
+            "state has length {dim}; expected 3 + 2n (pose, then n landmarks)"
+        )));
+    }
+    if frame.P.nrows() != dim || frame.P.ncols() != dim {
+        return Err(AssocError::Invalid(format!(
+            "covariance is {}×{}; expected {dim}×{dim} to match the state",
+            frame.P.nrows(),
+            frame.P.ncols()
+        )));
+    }
+    Ok(())
+}
+
 /// Result of [`transform`]: predicted outputs and the factors of Eq. 15.
 #[derive(Clone, Debug, Default)]
 pub struct Transformed {
@@ -107,6 +126,35 @@ pub struct Transformed {
     pub zhat: Vec<Vector2<f64>>,
     /// `[C D]`, `2N × 2L`: `C Cᵀ + D Dᵀ = M Mᵀ`.
     pub M: DMatrix<f64>,
+    /// Per output block `k`, the columns `c` of the root that move it (ascending); the
+    /// entries of rows `2k, 2k + 1` of `M` are zero in all other columns `c` and `L + c`.
+    pub columns: Vec<Vec<usize>>,
+}
+
+impl Transformed {
+    /// Block `(j, l)` of `C Cᵀ + D Dᵀ`, summed over the columns that move both blocks.
+    pub fn block(&self, j: usize, l: usize) -> Matrix2<f64> {
+        let L = self.M.ncols() / 2;
+        let (a, b) = (&self.columns[j], &self.columns[l]);
+        let (mut p, mut q) = (0, 0);
+        let mut out = Matrix2::zeros();
+        while p < a.len() && q < b.len() {
+            match a[p].cmp(&b[q]) {
+                std::cmp::Ordering::Less => p += 1,
+                std::cmp::Ordering::Greater => q += 1,
+                std::cmp::Ordering::Equal => {
+                    for c in [a[p], L + a[p]] {
+                        let u = Vector2::new(self.M[(2 * j, c)], self.M[(2 * j + 1, c)]);
+                        let v = Vector2::new(self.M[(2 * l, c)], self.M[(2 * l + 1, c)]);
+                        out += u * v.transpose();
+                    }
+                    p += 1;
+                    q += 1;
+                }
+            }
+        }
+        out
+    }
 }
 
 /// The central-difference transform (Eqs. 11–17) of `y = [g(x_v, f_1); …; g(x_v, f_N)]`
@@ -118,12 +166,28 @@ pub fn transform<G>(mean: &DVector<f64>, root: &DMatrix<f64>, h: f64, angular: [
 where
     G: Fn(&Vector3<f64>, &Vector2<f64>) -> Vector2<f64>,
 {
+    let mut out = Transformed::default();
+    transform_into(mean, root, h, angular, &g, &mut Vec::new(), &mut out);
+    out
+}
+
+/// [`transform`] into reused buffers (`nbar0` is scratch).
+fn transform_into<G>(
+    mean: &DVector<f64>,
+    root: &DMatrix<f64>,
+    h: f64,
+    angular: [bool; 2],
+    g: &G,
+    nbar0: &mut Vec<Vector2<f64>>,
+    out: &mut Transformed,
+) where
+    G: Fn(&Vector3<f64>, &Vector2<f64>) -> Vector2<f64>,
+{
     let L = mean.len();
     let n = L.saturating_sub(3) / 2;
     let pose0 = Vector3::new(mean[0], mean[1], mean[2]);
     let lm0 = |k: usize| Vector2::new(mean[3 + 2 * k], mean[4 + 2 * k]);
-    let diff = |a: Vector2<f64>, b: &Vector2<f64>| {
-        let mut d = a - b;
+    let wrap = |mut d: Vector2<f64>| {
         for (c, ang) in angular.iter().enumerate() {
             if *ang {
                 d[c] = wrap_angle(d[c]);
@@ -131,10 +195,25 @@ where
         }
         d
     };
-    let nbar0: Vec<Vector2<f64>> = (0..n).map(|k| g(&pose0, &lm0(k))).collect();
-    let mut acc = vec![Vector2::zeros(); n];
-    let mut M = DMatrix::zeros(2 * n, 2 * L);
-    let (s1, s2) = ((0.25 / (h * h)).sqrt(), ((h * h - 1.0) / (4.0 * h.powi(4))).sqrt());
+    nbar0.clear();
+    nbar0.extend((0..n).map(|k| g(&pose0, &lm0(k))));
+    // `zhat` accumulates Σ_i (δ_i + δ_{i+L}) first.
+    out.zhat.clear();
+    out.zhat.resize(n, Vector2::zeros());
+    out.columns.resize_with(n, Vec::new);
+    for c in &mut out.columns {
+        c.clear();
+    }
+    if out.M.shape() == (2 * n, 2 * L) {
+        out.M.fill(0.0);
+    } else {
+        out.M = DMatrix::zeros(2 * n, 2 * L);
+    }
+    let M = &mut out.M;
+    let (s1, s2) = (
+        (0.25 / (h * h)).sqrt(),
+        ((h * h - 1.0) / (4.0 * h.powi(4))).sqrt(),
+    );
     for c in 0..L {
         let a = root.column(c);
         let pose_hit = a[0] != 0.0 || a[1] != 0.0 || a[2] != 0.0;
@@ -147,9 +226,10 @@ where
             }
             let df = Vector2::new(a[r0], a[r1]) * h;
             let f = lm0(k);
-            let dplus = diff(g(&pp, &(f + df)), &nbar0[k]);
-            let dminus = diff(g(&pm, &(f - df)), &nbar0[k]);
-            acc[k] += dplus + dminus;
+            let dplus = wrap(g(&pp, &(f + df)) - nbar0[k]);
+            let dminus = wrap(g(&pm, &(f - df)) - nbar0[k]);
+            out.zhat[k] += dplus + dminus;
+            out.columns[k].push(c);
             let x1 = (dplus - dminus) * s1;
             let x2 = (dplus + dminus) * s2;
             M[(2 * k, c)] = x1.x;
@@ -159,18 +239,9 @@ where
         }
     }
     let wm = 0.5 / (h * h);
-    let zhat = (0..n)
-        .map(|k| {
-            let mut z = nbar0[k] + acc[k] * wm;
-            for (c, ang) in angular.iter().enumerate() {
-                if *ang {
-                    z[c] = wrap_angle(z[c]);
-                }
-            }
-            z
-        })
-        .collect();
-    Transformed { zhat, M }
+    for (z, n0) in out.zhat.iter_mut().zip(nbar0.iter()) {
+        *z = wrap(n0 + *z * wm);
+    }
 }
 
 /// In-place lower Cholesky factor of the symmetric matrix `a` (upper part zeroed).
@@ -206,7 +277,10 @@ fn cholesky_in_place(a: &mut DMatrix<f64>) -> bool {
 /// Cholesky factor when `P` is positive definite, else `V √Λ` (module docs).
 pub fn sqrt_psd(P: &DMatrix<f64>, what: &dyn Fn() -> String) -> Result<DMatrix<f64>, AssocError> {
     if P.iter().any(|v| !v.is_finite()) {
-        return Err(AssocError::NotPositiveDefinite(format!("{} has non-finite entries", what())));
+        return Err(AssocError::NotPositiveDefinite(format!(
+            "{} has non-finite entries",
+            what()
+        )));
     }
     let mut a = P.clone();
     if cholesky_in_place(&mut a) {
@@ -231,35 +305,98 @@ pub fn sqrt_psd(P: &DMatrix<f64>, what: &dyn Fn() -> String) -> Result<DMatrix<f
     Ok(root)
 }
 
-/// Mean and square root of the augmented state `[x_v; f_j for j in features]`.
-fn augmented(frame: &Frame<'_>, features: &[usize], mode: CovarianceMode) -> Result<(DVector<f64>, DMatrix<f64>), AssocError> {
-    let nf = frame.n_features();
-    if let Some(&bad) = features.iter().find(|&&j| j >= nf) {
-        return Err(AssocError::Invalid(format!("feature {bad} is not in the map ({nf} features)")));
-    }
-    let idx: Vec<usize> = (0..3).chain(features.iter().flat_map(|&j| [3 + 2 * j, 4 + 2 * j])).collect();
-    let L = idx.len();
-    let mean = DVector::from_iterator(L, idx.iter().map(|&i| frame.x[i]));
-    let what = || format!("augmented covariance of the pose and features {features:?}");
-    let root = match mode {
-        CovarianceMode::Joint => {
-            let Pa = DMatrix::from_fn(L, L, |r, c| frame.P[(idx[r], idx[c])]);
-            sqrt_psd(&Pa, &what)?
+/// Reused buffers of the transform.
+#[derive(Default)]
+struct Workspace {
+    idx: Vec<usize>,
+    mean: DVector<f64>,
+    root: DMatrix<f64>,
+    nbar0: Vec<Vector2<f64>>,
+    out: Transformed,
+}
+
+impl Workspace {
+    /// Fills `mean` and `root` for the augmented state `[x_v; f_j for j in features]`.
+    fn augmented(
+        &mut self,
+        frame: &Frame<'_>,
+        features: &[usize],
+        mode: CovarianceMode,
+    ) -> Result<(), AssocError> {
+        let nf = frame.n_features();
+        if let Some(&bad) = features.iter().find(|&&j| j >= nf) {
+            return Err(AssocError::Invalid(format!(
+                "feature {bad} is not in the map ({nf} features)"
+            )));
         }
-        CovarianceMode::BlockDiagonal => {
-            let mut root = DMatrix::zeros(L, L);
-            let mut start = 0;
-            while start < L {
-                let len = if start == 0 { 3 } else { 2 };
-                let B = DMatrix::from_fn(len, len, |r, c| frame.P[(idx[start + r], idx[start + c])]);
-                let rb = sqrt_psd(&B, &what)?;
-                root.view_mut((start, start), (len, len)).copy_from(&rb);
-                start += len;
+        self.idx.clear();
+        self.idx
+            .extend((0..3).chain(features.iter().flat_map(|&j| [3 + 2 * j, 4 + 2 * j])));
+        let idx = &self.idx;
+        let L = idx.len();
+        if self.mean.len() != L {
+            self.mean = DVector::zeros(L);
+        }
+        for (m, &i) in self.mean.iter_mut().zip(idx) {
+            *m = frame.x[i];
+        }
+        if self.root.shape() != (L, L) {
+            self.root = DMatrix::zeros(L, L);
+        }
+        let block = |r: usize| if r < 3 { 0 } else { 1 + (r - 3) / 2 };
+        let bd = mode == CovarianceMode::BlockDiagonal;
+        for c in 0..L {
+            for r in 0..L {
+                self.root[(r, c)] = if bd && block(r) != block(c) {
+                    0.0
+                } else {
+                    frame.P[(idx[r], idx[c])]
+                };
             }
-            root
         }
-    };
-    Ok((mean, root))
+        // The Cholesky factor of a block-diagonal matrix is block diagonal: one
+        // factorisation serves both modes. The eigen fallback must not mix blocks.
+        if cholesky_in_place(&mut self.root) {
+            return Ok(());
+        }
+        let what = || format!("augmented covariance of the pose and features {features:?}");
+        let Pa = DMatrix::from_fn(L, L, |r, c| {
+            if bd && block(r) != block(c) {
+                0.0
+            } else {
+                frame.P[(idx[r], idx[c])]
+            }
+        });
+        if !bd {
+            self.root = sqrt_psd(&Pa, &what)?;
+            return Ok(());
+        }
+        self.root.fill(0.0);
+        let mut start = 0;
+        while start < L {
+            let len = if start == 0 { 3 } else { 2 };
+            let B = Pa.view((start, start), (len, len)).into_owned();
+            let rb = sqrt_psd(&B, &what)?;
+            self.root.view_mut((start, start), (len, len)).copy_from(&rb);
+            start += len;
+        }
+        Ok(())
+    }
+
+    /// The transform of the current `mean` and `root` through the range-bearing model.
+    fn run(&mut self, frame: &Frame<'_>, h: f64) {
+        let sensor = frame.sensor;
+        let g = |p: &Vector3<f64>, l: &Vector2<f64>| sensor.predict(p, l);
+        transform_into(
+            &self.mean,
+            &self.root,
+            h,
+            [false, true],
+            &g,
+            &mut self.nbar0,
+            &mut self.out,
+        );
+    }
 }
 
 /// The CDT joint model of a set of candidate features: every `ẑ_j` and the full joint
@@ -276,24 +413,27 @@ impl CdtModel {
     /// `frame` with the sensor of the frame.
     pub fn new(frame: &Frame<'_>, features: &[usize], cfg: &CdtConfig) -> Result<CdtModel, AssocError> {
         cfg.validate()?;
-        let (mean, root) = augmented(frame, features, cfg.covariance)?;
+        check_frame(frame)?;
+        let mut ws = Workspace::default();
+        ws.augmented(frame, features, cfg.covariance)?;
+        ws.run(frame, cfg.h);
         let sensor = frame.sensor;
-        let t = transform(&mean, &root, cfg.h, [false, true], |p, l| sensor.predict(p, l));
-        let mut S = &t.M * t.M.transpose();
+        let t = ws.out;
         let n = features.len();
-        for k in 0..n {
-            for r in 0..2 {
-                for c in 0..2 {
-                    S[(2 * k + r, 2 * k + c)] += sensor.R[(r, c)];
+        // S = C Cᵀ + D Dᵀ + blockdiag(R), block by block over the columns that matter
+        // (lower blocks computed, upper mirrored: exactly symmetric).
+        let mut S = DMatrix::zeros(2 * n, 2 * n);
+        for j in 0..n {
+            for l in 0..=j {
+                let mut b = t.block(j, l);
+                if j == l {
+                    b += sensor.R;
+                    let off = 0.5 * (b[(0, 1)] + b[(1, 0)]);
+                    b[(0, 1)] = off;
+                    b[(1, 0)] = off;
                 }
-            }
-        }
-        // Exact symmetry (the product is symmetric up to rounding).
-        for r in 0..2 * n {
-            for c in 0..r {
-                let v = 0.5 * (S[(r, c)] + S[(c, r)]);
-                S[(r, c)] = v;
-                S[(c, r)] = v;
+                S.fixed_view_mut::<2, 2>(2 * j, 2 * l).copy_from(&b);
+                S.fixed_view_mut::<2, 2>(2 * l, 2 * j).copy_from(&b.transpose());
             }
         }
         if S.iter().any(|v| !v.is_finite()) || t.zhat.iter().any(|z| !(z.x.is_finite() && z.y.is_finite())) {
@@ -337,18 +477,29 @@ impl JointModel for CdtModel {
     }
 }
 
+/// Predicted measurement `ẑ_j` and individual innovation covariance `S_jj` (`R` included)
+/// of one feature.
+pub type Individual = (Vector2<f64>, Matrix2<f64>);
+
 /// Per feature of `features`, its own transform (`L = 5`: the pose and that feature,
 /// Eqs. 8–9 as written): `(ẑ_j, S_jj)` with `R` included. Used for individual gating and
 /// the augmented threshold; `O(N)` for N features.
-pub fn individual(frame: &Frame<'_>, features: &[usize], cfg: &CdtConfig) -> Result<Vec<(Vector2<f64>, Matrix2<f64>)>, AssocError> {
+pub fn individual(
+    frame: &Frame<'_>,
+    features: &[usize],
+    cfg: &CdtConfig,
+) -> Result<Vec<Individual>, AssocError> {
     cfg.validate()?;
+    check_frame(frame)?;
     let sensor = frame.sensor;
+    let mut ws = Workspace::default();
     features
         .iter()
         .map(|&j| {
-            let (mean, root) = augmented(frame, &[j], cfg.covariance)?;
-            let t = transform(&mean, &root, cfg.h, [false, true], |p, l| sensor.predict(p, l));
-            let mut S = t.M.fixed_rows::<2>(0) * t.M.fixed_rows::<2>(0).transpose() + sensor.R;
+            ws.augmented(frame, &[j], cfg.covariance)?;
+            ws.run(frame, cfg.h);
+            let t = &ws.out;
+            let mut S = t.block(0, 0) + sensor.R;
             let off = 0.5 * (S[(0, 1)] + S[(1, 0)]);
             S[(0, 1)] = off;
             S[(1, 0)] = off;
@@ -394,7 +545,11 @@ mod tests {
         assert_relative_eq!(S, &H * &P * H.transpose(), epsilon = 1e-10);
         let y = &H * &mean;
         for k in 0..2 {
-            assert_relative_eq!(t.zhat[k], Vector2::new(y[2 * k] + 1.0, y[2 * k + 1] - 0.5), epsilon = 1e-12);
+            assert_relative_eq!(
+                t.zhat[k],
+                Vector2::new(y[2 * k] + 1.0, y[2 * k + 1] - 0.5),
+                epsilon = 1e-12
+            );
         }
     }
 
@@ -406,7 +561,10 @@ mod tests {
         let Z = DMatrix::zeros(2, 2);
         assert_relative_eq!(sqrt_psd(&Z, &|| "Z".into()).unwrap_or_else(|e| panic!("{e}")), Z);
         let bad = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
-        assert!(matches!(sqrt_psd(&bad, &|| "bad".into()), Err(AssocError::NotPositiveDefinite(_))));
+        assert!(matches!(
+            sqrt_psd(&bad, &|| "bad".into()),
+            Err(AssocError::NotPositiveDefinite(_))
+        ));
         let nan = DMatrix::from_row_slice(1, 1, &[f64::NAN]);
         assert!(sqrt_psd(&nan, &|| "nan".into()).is_err());
     }
@@ -414,8 +572,13 @@ mod tests {
     #[test]
     fn cholesky_keeps_block_structure_zeros() {
         let mut P = DMatrix::zeros(5, 5);
-        P.view_mut((0, 0), (3, 3)).copy_from(&DMatrix::from_row_slice(3, 3, &[2.0, 0.3, 0.1, 0.3, 1.0, 0.2, 0.1, 0.2, 0.5]));
-        P.view_mut((3, 3), (2, 2)).copy_from(&DMatrix::from_row_slice(2, 2, &[1.0, 0.4, 0.4, 2.0]));
+        P.view_mut((0, 0), (3, 3)).copy_from(&DMatrix::from_row_slice(
+            3,
+            3,
+            &[2.0, 0.3, 0.1, 0.3, 1.0, 0.2, 0.1, 0.2, 0.5],
+        ));
+        P.view_mut((3, 3), (2, 2))
+            .copy_from(&DMatrix::from_row_slice(2, 2, &[1.0, 0.4, 0.4, 2.0]));
         let A = sqrt_psd(&P, &|| "P".into()).unwrap_or_else(|e| panic!("{e}"));
         for r in 3..5 {
             for c in 0..3 {

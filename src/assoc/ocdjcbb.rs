@@ -42,17 +42,17 @@
 //! `groups`: groups formed (0 when there are no measurements or no local features);
 //! `local_features`: size of the local map.
 
-use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
+use nalgebra::{DMatrix, DVector, Vector2};
 use serde::{Deserialize, Serialize};
 
-use super::cdt::{self, CdtConfig, CdtModel, CovarianceMode};
+use super::cdt::{self, CdtConfig, CdtModel, CovarianceMode, Individual};
 use super::gating::{self, Chi2Table};
 use super::jcbb;
 use super::linear::EkfModel;
 use super::optics::{self, GroupingConfig};
 use super::region;
-use crate::model::RangeBearing;
 use super::{AssocConfig, AssocError, Association, Associator, Decision, Diagnostics, Frame, JointModel};
+use crate::model::RangeBearing;
 
 /// The augmented threshold `G_a` of Section 3.4.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -119,7 +119,9 @@ impl Default for OcdjcbbConfig {
 impl OcdjcbbConfig {
     /// Checks the parameters; the message names the bad one.
     pub fn validate(&self) -> Result<(), AssocError> {
-        let bad = |what: &str, v: f64| AssocError::Invalid(format!("ocdjcbb: {what} must be finite and ≥ 0, got {v}"));
+        let bad = |what: &str, v: f64| {
+            AssocError::Invalid(format!("ocdjcbb: {what} must be finite and ≥ 0, got {v}"))
+        };
         let d = self.compensation_distance;
         if !(d.is_finite() && d >= 0.0) {
             return Err(bad("compensation_distance", d));
@@ -142,12 +144,14 @@ impl OcdjcbbConfig {
         }
         if let Some(xi) = g.xi {
             if !(xi > 0.0 && xi < 1.0) {
-                return Err(AssocError::Invalid(format!("ocdjcbb: grouping.xi must lie in (0, 1), got {xi}")));
+                return Err(AssocError::Invalid(format!(
+                    "ocdjcbb: grouping.xi must lie in (0, 1), got {xi}"
+                )));
             }
         }
         self.cdt.validate()?;
         match self.augmented_threshold {
-            AugmentedThreshold::Nis(v) if !(v >= 0.0) => Err(AssocError::Invalid(format!(
+            AugmentedThreshold::Nis(v) if v.is_nan() || v < 0.0 => Err(AssocError::Invalid(format!(
                 "ocdjcbb: augmented_threshold.nis must be ≥ 0, got {v}"
             ))),
             AugmentedThreshold::Confidence(c) if !(c > 0.0 && c <= 1.0) => Err(AssocError::Invalid(format!(
@@ -187,7 +191,13 @@ const NAMED: [(&str, Variant); 6] = [
             ..FULL
         },
     ),
-    ("ocdjcbb-nogroup", Variant { grouping: false, ..FULL }),
+    (
+        "ocdjcbb-nogroup",
+        Variant {
+            grouping: false,
+            ..FULL
+        },
+    ),
     (
         "ocdjcbb-ekf",
         Variant {
@@ -233,9 +243,6 @@ pub struct Ocdjcbb {
     chi2: Chi2Table,
 }
 
-/// Predicted measurement and individual innovation covariance of one local feature.
-type Individual = (Vector2<f64>, Matrix2<f64>);
-
 impl Ocdjcbb {
     pub fn new(cfg: AssocConfig, variant: Variant) -> Self {
         let chi2 = Chi2Table::new(cfg.joint_confidence, jcbb::CACHED_DOF);
@@ -268,7 +275,14 @@ impl Ocdjcbb {
     }
 
     /// Joint search of measurements `z` against map features `feats` with the model in use.
-    fn search(&self, frame: &Frame<'_>, feats: &[usize], z: &[Vector2<f64>], gate: f64, chi2: &Chi2Table) -> Result<jcbb::Hypothesis, AssocError> {
+    fn search(
+        &self,
+        frame: &Frame<'_>,
+        feats: &[usize],
+        z: &[Vector2<f64>],
+        gate: f64,
+        chi2: &Chi2Table,
+    ) -> Result<jcbb::Hypothesis, AssocError> {
         let run = |model: &dyn JointModel| {
             let compat = gating::individual(model, z, gate)?;
             jcbb::search(model, z, &compat, chi2, self.cfg.jcbb_max_nodes)
@@ -283,15 +297,24 @@ impl Ocdjcbb {
 
 /// Runs `f` on the EKF model of `feats` (local index `j` ↔ `feats[j]`), with the joint
 /// covariance or its block-diagonal part.
-fn with_ekf<T>(frame: &Frame<'_>, feats: &[usize], mode: CovarianceMode, f: impl FnOnce(&EkfModel<'_>) -> Result<T, AssocError>) -> Result<T, AssocError> {
+fn with_ekf<T>(
+    frame: &Frame<'_>,
+    feats: &[usize],
+    mode: CovarianceMode,
+    f: impl FnOnce(&EkfModel<'_>) -> Result<T, AssocError>,
+) -> Result<T, AssocError> {
     match mode {
         CovarianceMode::Joint => f(&EkfModel::new(frame, feats)?),
         CovarianceMode::BlockDiagonal => {
             let nf = frame.n_features();
             if let Some(&bad) = feats.iter().find(|&&j| j >= nf) {
-                return Err(AssocError::Invalid(format!("feature {bad} is not in the map ({nf} features)")));
+                return Err(AssocError::Invalid(format!(
+                    "feature {bad} is not in the map ({nf} features)"
+                )));
             }
-            let idx: Vec<usize> = (0..3).chain(feats.iter().flat_map(|&j| [3 + 2 * j, 4 + 2 * j])).collect();
+            let idx: Vec<usize> = (0..3)
+                .chain(feats.iter().flat_map(|&j| [3 + 2 * j, 4 + 2 * j]))
+                .collect();
             let L = idx.len();
             let x = DVector::from_iterator(L, idx.iter().map(|&i| frame.x[i]));
             let block = |r: usize| if r < 3 { 0 } else { 1 + (r - 3) / 2 };
@@ -312,24 +335,6 @@ fn with_ekf<T>(frame: &Frame<'_>, feats: &[usize], mode: CovarianceMode, f: impl
             f(&EkfModel::new(&sub, &local)?)
         }
     }
-}
-
-/// Checks that `x` and `P` have the shapes of a state-form frame.
-fn check_frame(frame: &Frame<'_>) -> Result<(), AssocError> {
-    let dim = frame.x.len();
-    if dim < 3 || (dim - 3) % 2 != 0 {
-        return Err(AssocError::Invalid(format!(
-            "state has length {dim}; expected 3 + 2n (pose, then n landmarks)"
-        )));
-    }
-    if frame.P.nrows() != dim || frame.P.ncols() != dim {
-        return Err(AssocError::Invalid(format!(
-            "covariance is {}×{}; expected {dim}×{dim} to match the state",
-            frame.P.nrows(),
-            frame.P.ncols()
-        )));
-    }
-    Ok(())
 }
 
 /// The decision for an unpaired measurement whose smallest individual NIS over the local
@@ -360,7 +365,7 @@ impl Associator for Ocdjcbb {
     fn associate(&self, frame: &Frame<'_>) -> Result<Association, AssocError> {
         let ocfg = &self.cfg.ocdjcbb;
         ocfg.validate()?;
-        check_frame(frame)?;
+        cdt::check_frame(frame)?;
         let z = frame.z;
         let m = z.len();
         let g_d = gating::chi2_quantile(self.cfg.individual_confidence, 2);
@@ -468,7 +473,10 @@ mod tests {
 
     #[test]
     fn variant_names_round_trip() {
-        for name in super::super::METHOD_NAMES.iter().filter(|n| n.starts_with("ocdjcbb")) {
+        for name in super::super::METHOD_NAMES
+            .iter()
+            .filter(|n| n.starts_with("ocdjcbb"))
+        {
             let v = Variant::from_name(name).unwrap_or_else(|| panic!("{name}"));
             assert_eq!(v.name(), *name);
             assert_eq!(Ocdjcbb::new(AssocConfig::default(), v).name(), *name);
@@ -500,8 +508,9 @@ mod tests {
         let s = toml::to_string(&cfg).unwrap_or_else(|e| panic!("{e}"));
         let back: OcdjcbbConfig = toml::from_str(&s).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(back, cfg);
-        let partial: OcdjcbbConfig = toml::from_str("compensation_distance = 2.0\n[augmented_threshold]\nconfidence = 0.999\n")
-            .unwrap_or_else(|e| panic!("{e}"));
+        let partial: OcdjcbbConfig =
+            toml::from_str("compensation_distance = 2.0\n[augmented_threshold]\nconfidence = 0.999\n")
+                .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(partial.compensation_distance, 2.0);
         assert!((partial.augmented_threshold.nis() - 13.8155).abs() < 1e-3);
         assert!(toml::from_str::<OcdjcbbConfig>("compensaton_distance = 2.0").is_err());

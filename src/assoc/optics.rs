@@ -250,12 +250,17 @@ pub fn group(points: &[Vector2<f64>], cfg: &GroupingConfig) -> Grouping {
             .iter()
             .copied()
             .filter(|&i| !processed[i] && reachability[i].is_finite())
-            .min_by(|&a, &b| reachability[a].total_cmp(&reachability[b]).then(geo_cmp(points, a, b)))
+            .min_by(|&a, &b| {
+                reachability[a]
+                    .total_cmp(&reachability[b])
+                    .then(geo_cmp(points, a, b))
+            })
             .or_else(|| {
-                rest.iter()
-                    .copied()
-                    .filter(|&i| !processed[i])
-                    .min_by(|&a, &b| core_distance[a].total_cmp(&core_distance[b]).then(geo_cmp(points, a, b)))
+                rest.iter().copied().filter(|&i| !processed[i]).min_by(|&a, &b| {
+                    core_distance[a]
+                        .total_cmp(&core_distance[b])
+                        .then(geo_cmp(points, a, b))
+                })
             });
         let Some(p) = next else { break };
         processed[p] = true;

@@ -89,7 +89,10 @@ mod tests {
         // Landmark 10 m along +y: ahead for φ = π/2, behind for φ = −π/2, on the
         // dividing line (excluded, strict) for φ = 0.
         let lms = [[0.0, 10.0]];
-        assert_eq!(select([0.0, 0.0, std::f64::consts::FRAC_PI_2], &lms, 30.0, 5.0), vec![0]);
+        assert_eq!(
+            select([0.0, 0.0, std::f64::consts::FRAC_PI_2], &lms, 30.0, 5.0),
+            vec![0]
+        );
         assert!(select([0.0, 0.0, -std::f64::consts::FRAC_PI_2], &lms, 30.0, 5.0).is_empty());
         assert!(select([0.0, 0.0, 0.0], &lms, 30.0, 5.0).is_empty());
     }
@@ -99,6 +102,9 @@ mod tests {
         assert!(select([0.0, 0.0, 0.0], &[], 30.0, 5.0).is_empty());
         assert!(select([0.0, 0.0, 0.0], &[[1.0, 0.0]], 0.0, 0.0).is_empty());
         assert!(select([0.0, 0.0, 0.0], &[[1.0, 0.0]], f64::NAN, 0.0).is_empty());
-        assert_eq!(select([0.0, 0.0, 0.0], &[[1e9, 1.0]], f64::INFINITY, 0.0), vec![0]);
+        assert_eq!(
+            select([0.0, 0.0, 0.0], &[[1e9, 1.0]], f64::INFINITY, 0.0),
+            vec![0]
+        );
     }
 }
