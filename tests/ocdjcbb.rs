@@ -644,9 +644,9 @@ fn joint_transform_blocks_agree_with_individual_transforms_where_they_must() {
     };
     let joint = CdtModel::new(&f, &[0, 1, 2], &bd).expect("PD");
     let ind = cdt::individual(&f, &[0, 1, 2], &bd).expect("PD");
-    for k in 0..3 {
-        assert_relative_eq!(joint.s_block(k, k), ind[k].1, epsilon = 1e-12);
-        assert_relative_eq!(joint.zhat(k), ind[k].0, epsilon = 1e-12);
+    for (k, (zhat, S)) in ind.iter().enumerate() {
+        assert_relative_eq!(joint.s_block(k, k), *S, epsilon = 1e-12);
+        assert_relative_eq!(joint.zhat(k), *zhat, epsilon = 1e-12);
     }
     // Symmetric and positive definite.
     let S = joint.S().clone();
@@ -1154,7 +1154,8 @@ fn clutter_and_permutations_on_random_frames() {
 #[test]
 fn invalid_configuration_is_an_error() {
     let (o, _) = grid_world(3, BearingConvention::Laser, false);
-    let cases: Vec<Box<dyn Fn(&mut OcdjcbbConfig)>> = vec![
+    type Edit = Box<dyn Fn(&mut OcdjcbbConfig)>;
+    let cases: Vec<Edit> = vec![
         Box::new(|c| c.compensation_distance = f64::NAN),
         Box::new(|c| c.cdt.h = 1.0),
         Box::new(|c| c.grouping.eps_min = 20.0),
