@@ -286,6 +286,13 @@ fn three_clusters_and_noise() {
     for i in 15..18 {
         assert!(g.reachability[i].is_infinite() && g.core_distance[i].is_infinite());
     }
+    let labels = g.labels(pts.len());
+    for (i, l) in labels.iter().enumerate() {
+        match i {
+            0..=14 => assert!(l.is_some_and(|c| g.groups[c].contains(&i))),
+            _ => assert_eq!(*l, None),
+        }
+    }
 }
 
 #[test]
@@ -403,7 +410,7 @@ fn cdt_is_exact_on_a_linear_model() {
         }
     }
     let want = &H * &P * H.transpose();
-    let root = cdt::sqrt_psd(&P, &|| "P".into()).expect("PD");
+    let root = cdt::sqrt_psd(&P).expect("PD");
     for h in [3f64.sqrt(), 1.2, 4.0] {
         let t = cdt::transform(&mean, &root, h, [false, false], g);
         let S = &t.M * t.M.transpose();
@@ -1200,4 +1207,57 @@ fn block_diagonal_mode_changes_s_only_through_the_dropped_cross_terms() {
         variant("ocdjcbb"),
     );
     assert_eq!(a.associate(&f).expect("ok"), b.associate(&f).expect("ok"));
+}
+
+#[test]
+fn ekf_with_block_diagonal_covariance_custom_variant() {
+    // Not a named variant, but the switches combine: EKF linearisation with Eq. 9's
+    // block-diagonal covariance.
+    let custom = Variant {
+        central_difference: false,
+        block_diagonal: true,
+        ..variant("ocdjcbb")
+    };
+    let a = Ocdjcbb::new(AssocConfig::default(), custom);
+    assert_eq!(a.name(), "ocdjcbb-custom");
+    let (o, who) = grid_world(2, BearingConvention::Laser, false);
+    let r = a.associate(&o.frame()).expect("ok");
+    assert_eq!(
+        r.decisions,
+        who.iter().map(|&k| Decision::Matched(k)).collect::<Vec<_>>()
+    );
+    // Its individual NIS uses Hx P_vv Hxᵀ + Hl P_jj Hlᵀ + R (cross terms dropped).
+    let (mut o, _) = grid_world(2, BearingConvention::Laser, false);
+    let local = region::local_features(&o.frame(), 30.0, 5.0);
+    let j = local[0];
+    let pose = Vector3::new(o.x[0], o.x[1], o.x[2]);
+    let lm = Vector2::new(o.x[3 + 2 * j], o.x[4 + 2 * j]);
+    let zhat = o.sensor.predict(&pose, &lm);
+    o.z = vec![Vector2::new(zhat.x + 0.3, zhat.y)];
+    let r = a.associate(&o.frame()).expect("ok");
+    let got = r.diag.individual_nis[0];
+    let nearest = local
+        .iter()
+        .map(|&k| {
+            let lm = Vector2::new(o.x[3 + 2 * k], o.x[4 + 2 * k]);
+            let (Hx, Hl) = o.sensor.jacobians(&pose, &lm);
+            let c = 3 + 2 * k;
+            let S = Hx * o.P.fixed_view::<3, 3>(0, 0) * Hx.transpose()
+                + Hl * o.P.fixed_view::<2, 2>(c, c) * Hl.transpose()
+                + o.sensor.R;
+            let v = RangeBearing::innovation(&o.z[0], &o.sensor.predict(&pose, &lm));
+            v.dot(&(S.try_inverse().expect("PD") * v))
+        })
+        .fold(f64::INFINITY, f64::min);
+    assert_relative_eq!(got, nearest, max_relative = 1e-9);
+}
+
+#[test]
+fn invalid_sensor_range_is_an_error_when_the_region_is_used() {
+    let (mut o, _) = grid_world(1, BearingConvention::Laser, false);
+    o.sensor.max_range = f64::NAN;
+    let a = Ocdjcbb::new(AssocConfig::default(), variant("ocdjcbb"));
+    assert!(matches!(a.associate(&o.frame()), Err(AssocError::Invalid(_))));
+    let b = Ocdjcbb::new(AssocConfig::default(), variant("ocdjcbb-noregion"));
+    assert!(b.associate(&o.frame()).is_ok());
 }

@@ -275,12 +275,12 @@ fn cholesky_in_place(a: &mut DMatrix<f64>) -> bool {
 
 /// A square root `A` with `A Aᵀ = P` of a symmetric positive semi-definite `P`: the
 /// Cholesky factor when `P` is positive definite, else `V √Λ` (module docs).
-pub fn sqrt_psd(P: &DMatrix<f64>, what: &dyn Fn() -> String) -> Result<DMatrix<f64>, AssocError> {
+/// Errors name the matrix as "covariance"; callers add context.
+pub fn sqrt_psd(P: &DMatrix<f64>) -> Result<DMatrix<f64>, AssocError> {
     if P.iter().any(|v| !v.is_finite()) {
-        return Err(AssocError::NotPositiveDefinite(format!(
-            "{} has non-finite entries",
-            what()
-        )));
+        return Err(AssocError::NotPositiveDefinite(
+            "covariance has non-finite entries".into(),
+        ));
     }
     let mut a = P.clone();
     if cholesky_in_place(&mut a) {
@@ -293,8 +293,7 @@ pub fn sqrt_psd(P: &DMatrix<f64>, what: &dyn Fn() -> String) -> Result<DMatrix<f
     let tol = 1e-9 * lmax.max(0.0);
     if lmin < -tol || (lmax <= 0.0 && lmin < 0.0) {
         return Err(AssocError::NotPositiveDefinite(format!(
-            "{} is not positive semi-definite (eigenvalues from {lmin:e} to {lmax:e})",
-            what()
+            "covariance is not positive semi-definite (eigenvalues from {lmin:e} to {lmax:e})"
         )));
     }
     let mut root = eig.eigenvectors;
@@ -354,12 +353,22 @@ impl Workspace {
                 };
             }
         }
+        if self.mean.iter().chain(self.root.iter()).any(|v| !v.is_finite()) {
+            return Err(AssocError::NotPositiveDefinite(format!(
+                "augmented state or covariance has non-finite entries (pose and map features {features:?})"
+            )));
+        }
         // The Cholesky factor of a block-diagonal matrix is block diagonal: one
         // factorisation serves both modes. The eigen fallback must not mix blocks.
         if cholesky_in_place(&mut self.root) {
             return Ok(());
         }
-        let what = || format!("augmented covariance of the pose and features {features:?}");
+        let context = |e: AssocError| match e {
+            AssocError::NotPositiveDefinite(msg) => AssocError::NotPositiveDefinite(format!(
+                "augmented {msg} (pose and map features {features:?})"
+            )),
+            other => other,
+        };
         let Pa = DMatrix::from_fn(L, L, |r, c| {
             if bd && block(r) != block(c) {
                 0.0
@@ -368,7 +377,7 @@ impl Workspace {
             }
         });
         if !bd {
-            self.root = sqrt_psd(&Pa, &what)?;
+            self.root = sqrt_psd(&Pa).map_err(context)?;
             return Ok(());
         }
         self.root.fill(0.0);
@@ -376,7 +385,7 @@ impl Workspace {
         while start < L {
             let len = if start == 0 { 3 } else { 2 };
             let B = Pa.view((start, start), (len, len)).into_owned();
-            let rb = sqrt_psd(&B, &what)?;
+            let rb = sqrt_psd(&B).map_err(context)?;
             self.root.view_mut((start, start), (len, len)).copy_from(&rb);
             start += len;
         }
@@ -528,7 +537,7 @@ mod tests {
         let g = |p: &Vector3<f64>, f: &Vector2<f64>| {
             A * nalgebra::Vector5::new(p.x, p.y, p.z, f.x, f.y) + Vector2::new(1.0, -0.5)
         };
-        let root = sqrt_psd(&P, &|| "P".into()).unwrap_or_else(|e| panic!("{e}"));
+        let root = sqrt_psd(&P).unwrap_or_else(|e| panic!("{e}"));
         let t = transform(&mean, &root, 3f64.sqrt(), [false, false], g);
         let mut H = DMatrix::zeros(4, 7);
         for k in 0..2 {
@@ -556,17 +565,14 @@ mod tests {
     #[test]
     fn sqrt_of_singular_psd_and_rejection_of_indefinite() {
         let P = DMatrix::from_row_slice(3, 3, &[1.0, 1.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0]);
-        let A = sqrt_psd(&P, &|| "P".into()).unwrap_or_else(|e| panic!("{e}"));
+        let A = sqrt_psd(&P).unwrap_or_else(|e| panic!("{e}"));
         assert_relative_eq!(&A * A.transpose(), P, epsilon = 1e-12);
         let Z = DMatrix::zeros(2, 2);
-        assert_relative_eq!(sqrt_psd(&Z, &|| "Z".into()).unwrap_or_else(|e| panic!("{e}")), Z);
+        assert_relative_eq!(sqrt_psd(&Z).unwrap_or_else(|e| panic!("{e}")), Z);
         let bad = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
-        assert!(matches!(
-            sqrt_psd(&bad, &|| "bad".into()),
-            Err(AssocError::NotPositiveDefinite(_))
-        ));
+        assert!(matches!(sqrt_psd(&bad), Err(AssocError::NotPositiveDefinite(_))));
         let nan = DMatrix::from_row_slice(1, 1, &[f64::NAN]);
-        assert!(sqrt_psd(&nan, &|| "nan".into()).is_err());
+        assert!(sqrt_psd(&nan).is_err());
     }
 
     #[test]
@@ -579,7 +585,7 @@ mod tests {
         ));
         P.view_mut((3, 3), (2, 2))
             .copy_from(&DMatrix::from_row_slice(2, 2, &[1.0, 0.4, 0.4, 2.0]));
-        let A = sqrt_psd(&P, &|| "P".into()).unwrap_or_else(|e| panic!("{e}"));
+        let A = sqrt_psd(&P).unwrap_or_else(|e| panic!("{e}"));
         for r in 3..5 {
             for c in 0..3 {
                 assert_eq!(A[(r, c)], 0.0);

@@ -35,6 +35,9 @@
 //! goes last. A measurement that loses its feature this way is unpaired and, being
 //! individually compatible with it, `Rejected` by the augmented threshold.
 //!
+//! `jcbb_max_nodes` of [`AssocConfig`] caps the interpretation-tree nodes of each group's
+//! search separately.
+//!
 //! **Diagnostics.** `individual_nis`: per measurement, the smallest individual NIS over the
 //! local map; `joint_nis`: the sum over groups of each group's joint NIS (groups are
 //! tested independently, as in the paper, so this is the NIS of the union with the
@@ -373,6 +376,13 @@ impl Associator for Ocdjcbb {
         let chi2 = jcbb::table_for(&self.chi2, self.cfg.joint_confidence, m);
 
         // 1. Local region.
+        let radius = frame.sensor.max_range + ocfg.compensation_distance;
+        if self.variant.local_region && (radius.is_nan() || radius <= 0.0) {
+            return Err(AssocError::Invalid(format!(
+                "ocdjcbb: the local region needs a positive sensor max_range, got {}",
+                frame.sensor.max_range
+            )));
+        }
         let local: Vec<usize> = if self.variant.local_region {
             region::local_features(frame, frame.sensor.max_range, ocfg.compensation_distance)
         } else {
