@@ -1164,7 +1164,7 @@ fn invalid_configuration_is_an_error() {
     type Edit = Box<dyn Fn(&mut OcdjcbbConfig)>;
     let cases: Vec<Edit> = vec![
         Box::new(|c| c.compensation_distance = f64::NAN),
-        Box::new(|c| c.cdt.h = 1.0),
+        Box::new(|c| c.cdt.h = 0.5),
         Box::new(|c| c.grouping.eps_min = 20.0),
         Box::new(|c| c.grouping.xi = Some(1.5)),
         Box::new(|c| c.augmented_threshold = AugmentedThreshold::Confidence(0.0)),

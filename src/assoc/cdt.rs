@@ -11,8 +11,9 @@
 //! χ_0 = x_a,   χ_i = x_a + h·A_i,   χ_{i+L} = x_a − h·A_i   (i = 1 … L)
 //! ```
 //!
-//! and each is passed through the observation model of **all** N features,
-//! `N̄_i = [h(χ_V, χ_F1); …; h(χ_V, χ_FN)]` (the intended reading of the garbled Eq. 12).
+//! and each is passed through the observation model `y(·)` (range-bearing, the paper's
+//! name; `h` is the step here) of **all** N features,
+//! `N̄_i = [y(χ_V, χ_F1); …; y(χ_V, χ_FN)]` (the intended reading of the garbled Eq. 12).
 //! With the weights of Eqs. 16–17
 //! `w_0^m = (h² − L)/h²`, `w_i^m = 1/(2h²)`, `w^{c1} = 1/(4h²)`, `w^{c2} = (h² − 1)/(4h⁴)`:
 //!
@@ -60,8 +61,9 @@ use crate::geometry::wrap_angle;
 #[serde(rename_all = "snake_case")]
 pub enum CovarianceMode {
     /// The submatrix of the joint `P` (default): keeps the pose–feature and
-    /// feature–feature correlations that EKF-SLAM builds up; dropping them overstates
-    /// the innovation covariance of revisited, well-correlated features.
+    /// feature–feature correlations that EKF-SLAM builds up. Dropping them misstates the
+    /// innovation covariance, typically overstating it for revisited features (mapped
+    /// from the pose, they share its error), which widens the gates.
     #[default]
     Joint,
     /// The paper's Eq. 9: `blockdiag(P_V, P_F1, …, P_FN)`, cross terms dropped.
@@ -73,7 +75,8 @@ pub enum CovarianceMode {
 #[serde(deny_unknown_fields, default)]
 pub struct CdtConfig {
     /// Central-difference half step `h`. Default `√3`, the optimum for Gaussian priors
-    /// (the paper, after Nørgaard et al. 2000). Must be > 1 (`w^{c2} ≥ 0`).
+    /// (the paper, after Nørgaard et al. 2000). Must be ≥ 1 (`w^{c2} ≥ 0`; `h = 1` drops
+    /// the second-order term `D`).
     pub h: f64,
     /// Covariance of the augmented state. Default [`CovarianceMode::Joint`].
     pub covariance: CovarianceMode,
@@ -91,9 +94,9 @@ impl Default for CdtConfig {
 impl CdtConfig {
     /// Checks `h`.
     pub fn validate(&self) -> Result<(), AssocError> {
-        if !(self.h.is_finite() && self.h > 1.0) {
+        if !(self.h.is_finite() && self.h >= 1.0) {
             return Err(AssocError::Invalid(format!(
-                "central-difference step h must be a finite number > 1, got {}",
+                "central-difference step h must be a finite number ≥ 1, got {}",
                 self.h
             )));
         }
