@@ -288,3 +288,9 @@ macro_rules! assoc_suite {
 assoc_suite!(icnn, "icnn");
 assoc_suite!(scnn, "scnn");
 assoc_suite!(jcbb, "jcbb");
+assoc_suite!(ocdjcbb, "ocdjcbb");
+assoc_suite!(ocdjcbb_noregion, "ocdjcbb-noregion");
+assoc_suite!(ocdjcbb_nogroup, "ocdjcbb-nogroup");
+assoc_suite!(ocdjcbb_ekf, "ocdjcbb-ekf");
+assoc_suite!(ocdjcbb_blockdiag, "ocdjcbb-blockdiag");
+assoc_suite!(ocdjcbb_noaug, "ocdjcbb-noaug");
