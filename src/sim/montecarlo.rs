@@ -1,0 +1,594 @@
+//! Monte Carlo study: several association methods, many runs each, in parallel.
+//!
+//! Run `k` uses the random streams of `(seed, k)` for every method, so the methods are
+//! compared on identical simulations (common random numbers), and a run's result does not
+//! depend on which thread computes it. Runs are collected in (method, run) order and all
+//! averages are summed sequentially in that order, so every non-timing number is identical
+//! whatever the thread count. Timing numbers come from the injected [`Clock`] and are not
+//! reproducible.
+//!
+//! Averages over time use the **observation steps**: the pose error and NEES are taken
+//! after each update (the paper's Table VI and Fig. 8 do not say which steps they use; the
+//! posterior at the scans is the estimate the filter reports).
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Duration;
+
+use nalgebra::Vector2;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use statrs::statistics::{Data, OrderStatistics};
+
+use super::map::SimMap;
+use super::run::{run_once, Clock, EvalConfig, MapFeature, RunResult, SlamParams};
+use super::simulator::RunSeed;
+use super::{SimConfig, SimError};
+use crate::assoc::{self, AssocConfig, Associator};
+use crate::eval::metrics::{Counts, JcModel, JcSummary, NeesBands, NeesSummary, Rates};
+use crate::geometry::wrap_angle;
+
+/// Parameters of a study.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StudyConfig {
+    /// The simulation (and, through [`SlamParams::from_sim`], the filter).
+    pub sim: SimConfig,
+    /// Extra evaluation (joint-compatibility calibration).
+    pub eval: EvalConfig,
+    /// Runs per method. Default 50, as the paper.
+    pub runs: usize,
+    /// Study seed; run `k` is seeded from `(seed, k)`. Default 1.
+    pub seed: u64,
+    /// Worker threads; 0 = one per core (rayon's default). Default 0.
+    pub threads: usize,
+    /// The run whose path and map are kept for Fig. 7. Default 0.
+    pub example_run: usize,
+}
+
+impl Default for StudyConfig {
+    fn default() -> Self {
+        StudyConfig {
+            sim: SimConfig::default(),
+            eval: EvalConfig::default(),
+            runs: 50,
+            seed: 1,
+            threads: 0,
+            example_run: 0,
+        }
+    }
+}
+
+/// Progress report, sent after each finished run (from worker threads, in completion order).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Progress<'a> {
+    /// Runs finished so far (all methods).
+    pub done: usize,
+    /// Runs in the study.
+    pub total: usize,
+    /// Method of the run just finished.
+    pub method: &'a str,
+    /// Index of the run just finished.
+    pub run: usize,
+}
+
+/// Mean absolute pose error.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct PoseError {
+    /// m
+    pub x: f64,
+    /// m
+    pub y: f64,
+    /// rad
+    pub heading: f64,
+}
+
+/// Statistics of a set of durations, in milliseconds (quantiles by statrs, type-8).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct TimeStats {
+    pub mean: f64,
+    pub p50: f64,
+    pub p95: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+impl TimeStats {
+    fn of(durations: impl IntoIterator<Item = Duration>) -> TimeStats {
+        let ms: Vec<f64> = durations.into_iter().map(|d| d.as_secs_f64() * 1e3).collect();
+        if ms.is_empty() {
+            return TimeStats::default();
+        }
+        let mean = ms.iter().sum::<f64>() / ms.len() as f64;
+        let max = ms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let mut data = Data::new(ms);
+        TimeStats {
+            mean,
+            p50: data.quantile(0.5),
+            p95: data.quantile(0.95),
+            p99: data.quantile(0.99),
+            max,
+        }
+    }
+}
+
+/// Timing of one method (not reproducible).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct MethodTiming {
+    /// Mean over runs of the time of all filter work per run (s) (the paper's Table III,
+    /// "CPU time of SLAM"; here wall time of the filter's calls).
+    pub slam_s: f64,
+    /// Mean over runs of the association time per run (s) (Table III, association).
+    pub assoc_s: f64,
+    /// Association time per observation step, over all steps of all runs.
+    pub assoc_ms: TimeStats,
+    /// Whole filter step time per observation step, over all steps of all runs.
+    pub step_ms: TimeStats,
+}
+
+/// The calibration of one joint model.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct JcCalibration {
+    pub model: JcModel,
+    #[serde(flatten)]
+    pub summary: JcSummary,
+}
+
+/// Averages over runs at one observation step index (for Figs. 5, 6 and 8).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StepAverages {
+    /// Observation step index (from 0).
+    pub index: usize,
+    /// Control step of the scan (the same in every run: the truth is noise-free).
+    pub control_step: usize,
+    /// Runs that reached this step.
+    pub runs: usize,
+    /// Decisions of this step summed over runs; `rates` are of these sums (Fig. 6).
+    pub counts: Counts,
+    pub rates: Rates,
+    /// Mean absolute pose error over runs (Fig. 8).
+    pub pose_error: PoseError,
+    /// Mean map size over runs.
+    pub map_size: f64,
+    /// Mean NEES over the runs where it is defined (0 if none).
+    pub nees: f64,
+    /// Mean association time over runs (ms) (Fig. 5); not reproducible.
+    pub assoc_ms: f64,
+}
+
+/// The path and map of one run (Fig. 7).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ExampleRun {
+    pub run: usize,
+    /// True poses `[x, y, φ]` at the observation steps.
+    pub true_path: Vec<[f64; 3]>,
+    /// Estimated poses at the observation steps, after the update.
+    pub est_path: Vec<[f64; 3]>,
+    /// The true landmarks.
+    pub true_landmarks: Vec<Vector2<f64>>,
+    /// The final estimated map.
+    pub map: Vec<MapFeature>,
+}
+
+/// Results of one method.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct MethodSummary {
+    pub method: String,
+    pub runs: usize,
+    /// Decisions over all runs.
+    pub counts: Counts,
+    /// Eqs. 23–27 of the summed counts (Tables IV and V).
+    pub rates: Rates,
+    /// Mean duplicate features per run (features beyond the first for a landmark).
+    pub duplicates: f64,
+    /// Mean clutter features per run.
+    pub clutter_features: f64,
+    /// Mean final map size per run.
+    pub map_size: f64,
+    /// Mean absolute pose error over all observation steps of all runs (Table VI).
+    pub pose_error: PoseError,
+    /// NEES over all observation steps of all runs.
+    pub nees: NeesSummary,
+    /// Per joint model, the share of steps where it accepts the true hypothesis.
+    pub jc: Vec<JcCalibration>,
+    /// Timing (not reproducible).
+    pub timing: MethodTiming,
+    /// Per observation step index, averages over runs.
+    pub per_step: Vec<StepAverages>,
+    /// One run's path and map.
+    pub example: Option<ExampleRun>,
+}
+
+/// One (method, run) row, for CSV export.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RunRow {
+    pub method: String,
+    pub run: usize,
+    pub control_steps: usize,
+    pub observation_steps: usize,
+    pub counts: Counts,
+    pub rates: Rates,
+    pub duplicates: usize,
+    pub clutter_features: usize,
+    pub map_size: usize,
+    pub pose_error: PoseError,
+    pub nees: NeesSummary,
+    /// JC acceptance per model, in the order of [`EvalConfig::jc_models`].
+    pub jc: Vec<JcSummary>,
+    /// Filter time of the run (s); not reproducible.
+    pub slam_s: f64,
+    /// Association time of the run (s); not reproducible.
+    pub assoc_s: f64,
+    /// Largest association time of a step (ms); not reproducible.
+    pub assoc_ms_max: f64,
+}
+
+/// The study: per method a summary, per run a row.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StudyResult {
+    pub map: String,
+    pub landmarks: usize,
+    pub config: StudyConfig,
+    pub nees_bands: NeesBands,
+    pub methods: Vec<MethodSummary>,
+    pub rows: Vec<RunRow>,
+}
+
+/// Runs `cfg.runs` simulations for each method of `methods` (`(name, config)`, `name` as
+/// accepted by [`assoc::build`]) on `cfg.threads` threads. `progress` is called after each
+/// finished run.
+///
+/// Errors: an unknown method, a thread pool that cannot be built, or the first failed run
+/// in (method, run) order.
+pub fn monte_carlo(
+    map: &SimMap,
+    cfg: &StudyConfig,
+    methods: &[(&str, AssocConfig)],
+    clock: &dyn Clock,
+    progress: &(dyn Fn(&Progress<'_>) + Sync),
+) -> Result<StudyResult, SimError> {
+    cfg.sim.validate()?;
+    map.validate()?;
+    let associators: Vec<Box<dyn Associator>> = methods
+        .iter()
+        .map(|(name, c)| assoc::build(name, c))
+        .collect::<Result<_, _>>()
+        .map_err(|e| SimError::InvalidConfig(e.to_string()))?;
+    let slam = SlamParams::from_sim(&cfg.sim);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(cfg.threads)
+        .build()
+        .map_err(|e| SimError::ThreadPool(e.to_string()))?;
+    let jobs: Vec<(usize, usize)> = (0..methods.len())
+        .flat_map(|m| (0..cfg.runs).map(move |r| (m, r)))
+        .collect();
+    let done = AtomicUsize::new(0);
+    let total = jobs.len();
+    let results: Vec<Result<RunResult, SimError>> = pool.install(|| {
+        jobs.par_iter()
+            .map(|&(m, r)| {
+                let seed = RunSeed {
+                    seed: cfg.seed,
+                    run: r as u64,
+                };
+                let res = run_once(
+                    map,
+                    &cfg.sim,
+                    &slam,
+                    &cfg.eval,
+                    associators[m].as_ref(),
+                    seed,
+                    clock,
+                );
+                progress(&Progress {
+                    done: done.fetch_add(1, Ordering::Relaxed) + 1,
+                    total,
+                    method: methods[m].0,
+                    run: r,
+                });
+                res
+            })
+            .collect()
+    });
+    let results: Vec<RunResult> = results.into_iter().collect::<Result<_, _>>()?;
+
+    let mut summaries = Vec::with_capacity(methods.len());
+    let mut rows = Vec::with_capacity(results.len());
+    let bands = NeesBands::default();
+    for (m, (name, _)) in methods.iter().enumerate() {
+        let runs = &results[m * cfg.runs..(m + 1) * cfg.runs];
+        for (r, res) in runs.iter().enumerate() {
+            rows.push(run_row(name, r, res, &bands));
+        }
+        summaries.push(summarise(name, runs, cfg, map, &bands));
+    }
+    Ok(StudyResult {
+        map: map.name.clone(),
+        landmarks: map.landmarks.len(),
+        config: cfg.clone(),
+        nees_bands: bands,
+        methods: summaries,
+        rows,
+    })
+}
+
+fn abs_error(s: &super::run::StepRecord) -> [f64; 3] {
+    let e = s.est_pose - s.true_pose;
+    [e.x.abs(), e.y.abs(), wrap_angle(e.z).abs()]
+}
+
+fn mean_pose_error<'s>(steps: impl Iterator<Item = &'s super::run::StepRecord>) -> PoseError {
+    let (mut n, mut sum) = (0usize, [0.0; 3]);
+    for s in steps {
+        let e = abs_error(s);
+        for k in 0..3 {
+            sum[k] += e[k];
+        }
+        n += 1;
+    }
+    if n == 0 {
+        return PoseError::default();
+    }
+    let n = n as f64;
+    PoseError {
+        x: sum[0] / n,
+        y: sum[1] / n,
+        heading: sum[2] / n,
+    }
+}
+
+fn jc_summaries(res: &[&RunResult], n_models: usize) -> Vec<JcSummary> {
+    (0..n_models)
+        .map(|k| {
+            JcSummary::of(
+                res.iter()
+                    .flat_map(|r| r.steps.iter())
+                    .filter_map(|s| s.jc.get(k).copied().flatten())
+                    .collect::<Vec<_>>()
+                    .iter(),
+            )
+        })
+        .collect()
+}
+
+fn run_row(method: &str, run: usize, res: &RunResult, bands: &NeesBands) -> RunRow {
+    RunRow {
+        method: method.to_string(),
+        run,
+        control_steps: res.control_steps,
+        observation_steps: res.steps.len(),
+        counts: res.counts,
+        rates: res.counts.rates(),
+        duplicates: res.duplicates,
+        clutter_features: res.clutter_features,
+        map_size: res.map.len(),
+        pose_error: mean_pose_error(res.steps.iter()),
+        nees: NeesSummary::of(res.steps.iter().filter_map(|s| s.nees), bands),
+        jc: jc_summaries(&[res], res.jc_models.len()),
+        slam_s: res.slam_time.as_secs_f64(),
+        assoc_s: res.assoc_time.as_secs_f64(),
+        assoc_ms_max: res
+            .steps
+            .iter()
+            .map(|s| s.assoc_time.as_secs_f64() * 1e3)
+            .fold(0.0, f64::max),
+    }
+}
+
+fn summarise(
+    name: &str,
+    runs: &[RunResult],
+    cfg: &StudyConfig,
+    map: &SimMap,
+    bands: &NeesBands,
+) -> MethodSummary {
+    let n_runs = runs.len();
+    let per_run = |f: &dyn Fn(&RunResult) -> f64| -> f64 {
+        if n_runs == 0 {
+            0.0
+        } else {
+            runs.iter().map(f).sum::<f64>() / n_runs as f64
+        }
+    };
+    let mut counts = Counts::default();
+    for r in runs {
+        counts += r.counts;
+    }
+    let all_steps = || runs.iter().flat_map(|r| r.steps.iter());
+    let refs: Vec<&RunResult> = runs.iter().collect();
+    let models: Vec<JcModel> = cfg.eval.jc_models.clone();
+    let jc = jc_summaries(&refs, models.len())
+        .into_iter()
+        .zip(models)
+        .map(|(summary, model)| JcCalibration { model, summary })
+        .collect();
+
+    let longest = runs.iter().map(|r| r.steps.len()).max().unwrap_or(0);
+    let per_step = (0..longest)
+        .map(|i| {
+            let at: Vec<&super::run::StepRecord> = runs.iter().filter_map(|r| r.steps.get(i)).collect();
+            let mut c = Counts::default();
+            for s in &at {
+                c += s.counts;
+            }
+            let k = at.len().max(1) as f64;
+            let nees: Vec<f64> = at.iter().filter_map(|s| s.nees).collect();
+            StepAverages {
+                index: i,
+                control_step: at.first().map_or(0, |s| s.step),
+                runs: at.len(),
+                counts: c,
+                rates: c.rates(),
+                pose_error: mean_pose_error(at.iter().copied()),
+                map_size: at.iter().map(|s| s.map_size as f64).sum::<f64>() / k,
+                nees: if nees.is_empty() {
+                    0.0
+                } else {
+                    nees.iter().sum::<f64>() / nees.len() as f64
+                },
+                assoc_ms: at.iter().map(|s| s.assoc_time.as_secs_f64() * 1e3).sum::<f64>() / k,
+            }
+        })
+        .collect();
+
+    let example = runs.get(cfg.example_run).map(|r| ExampleRun {
+        run: cfg.example_run,
+        true_path: r.steps.iter().map(|s| s.true_pose.into()).collect(),
+        est_path: r.steps.iter().map(|s| s.est_pose.into()).collect(),
+        true_landmarks: map.landmarks.clone(),
+        map: r.map.clone(),
+    });
+
+    MethodSummary {
+        method: name.to_string(),
+        runs: n_runs,
+        counts,
+        rates: counts.rates(),
+        duplicates: per_run(&|r| r.duplicates as f64),
+        clutter_features: per_run(&|r| r.clutter_features as f64),
+        map_size: per_run(&|r| r.map.len() as f64),
+        pose_error: mean_pose_error(all_steps()),
+        nees: NeesSummary::of(all_steps().filter_map(|s| s.nees), bands),
+        jc,
+        timing: MethodTiming {
+            slam_s: per_run(&|r| r.slam_time.as_secs_f64()),
+            assoc_s: per_run(&|r| r.assoc_time.as_secs_f64()),
+            assoc_ms: TimeStats::of(all_steps().map(|s| s.assoc_time)),
+            step_ms: TimeStats::of(all_steps().map(|s| s.step_time)),
+        },
+        per_step,
+        example,
+    }
+}
+
+impl StudyResult {
+    /// The per-run rows as CSV (one row per method and run; JC columns per model).
+    pub fn runs_csv(&self) -> Result<String, SimError> {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        let mut header: Vec<String> = [
+            "method",
+            "run",
+            "control_steps",
+            "observation_steps",
+            "tp",
+            "tn",
+            "fp",
+            "fn",
+            "tpr",
+            "tnr",
+            "fpr",
+            "fnr",
+            "aa",
+            "duplicates",
+            "clutter_features",
+            "map_size",
+            "pose_err_x",
+            "pose_err_y",
+            "pose_err_heading",
+            "nees_mean",
+            "nees_share_two_sided_95",
+            "nees_share_below_95",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        for m in &self.config.eval.jc_models {
+            header.push(format!("jc_{}_tested", m.name()));
+            header.push(format!("jc_{}_share", m.name()));
+        }
+        header.extend(["slam_s", "assoc_s", "assoc_ms_max"].map(String::from));
+        let err = |e: csv::Error| SimError::Export(e.to_string());
+        w.write_record(&header).map_err(err)?;
+        for r in &self.rows {
+            let mut rec: Vec<String> = vec![
+                r.method.clone(),
+                r.run.to_string(),
+                r.control_steps.to_string(),
+                r.observation_steps.to_string(),
+                r.counts.tp.to_string(),
+                r.counts.tn.to_string(),
+                r.counts.fp.to_string(),
+                r.counts.fn_.to_string(),
+                r.rates.tpr.to_string(),
+                r.rates.tnr.to_string(),
+                r.rates.fpr.to_string(),
+                r.rates.fnr.to_string(),
+                r.rates.aa.to_string(),
+                r.duplicates.to_string(),
+                r.clutter_features.to_string(),
+                r.map_size.to_string(),
+                r.pose_error.x.to_string(),
+                r.pose_error.y.to_string(),
+                r.pose_error.heading.to_string(),
+                r.nees.mean.to_string(),
+                r.nees.share_two_sided_95.to_string(),
+                r.nees.share_below_95.to_string(),
+            ];
+            for j in &r.jc {
+                rec.push(j.tested.to_string());
+                rec.push(j.share.to_string());
+            }
+            rec.extend([
+                r.slam_s.to_string(),
+                r.assoc_s.to_string(),
+                r.assoc_ms_max.to_string(),
+            ]);
+            w.write_record(&rec).map_err(err)?;
+        }
+        let bytes = w.into_inner().map_err(|e| SimError::Export(e.to_string()))?;
+        String::from_utf8(bytes).map_err(|e| SimError::Export(e.to_string()))
+    }
+
+    /// The per-step averages of every method as CSV (Figs. 5, 6 and 8).
+    pub fn steps_csv(&self) -> Result<String, SimError> {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        let err = |e: csv::Error| SimError::Export(e.to_string());
+        w.write_record([
+            "method",
+            "index",
+            "control_step",
+            "runs",
+            "tp",
+            "tn",
+            "fp",
+            "fn",
+            "tpr",
+            "tnr",
+            "fpr",
+            "fnr",
+            "pose_err_x",
+            "pose_err_y",
+            "pose_err_heading",
+            "map_size",
+            "nees",
+            "assoc_ms",
+        ])
+        .map_err(err)?;
+        for m in &self.methods {
+            for s in &m.per_step {
+                w.write_record([
+                    m.method.clone(),
+                    s.index.to_string(),
+                    s.control_step.to_string(),
+                    s.runs.to_string(),
+                    s.counts.tp.to_string(),
+                    s.counts.tn.to_string(),
+                    s.counts.fp.to_string(),
+                    s.counts.fn_.to_string(),
+                    s.rates.tpr.to_string(),
+                    s.rates.tnr.to_string(),
+                    s.rates.fpr.to_string(),
+                    s.rates.fnr.to_string(),
+                    s.pose_error.x.to_string(),
+                    s.pose_error.y.to_string(),
+                    s.pose_error.heading.to_string(),
+                    s.map_size.to_string(),
+                    s.nees.to_string(),
+                    s.assoc_ms.to_string(),
+                ])
+                .map_err(err)?;
+            }
+        }
+        let bytes = w.into_inner().map_err(|e| SimError::Export(e.to_string()))?;
+        String::from_utf8(bytes).map_err(|e| SimError::Export(e.to_string()))
+    }
+}

@@ -1,0 +1,332 @@
+//! One EKF-SLAM run in the simulator, scored against ground truth.
+//!
+//! The loop reads like the paper's Section 4: at every control step, predict with the noisy
+//! control; at every observation step, associate the scan with the map, update with the
+//! matched pairs and augment the map with the new measurements. Around that, and outside
+//! the timed calls, the run scores each decision (Eqs. 23–27), tests the true hypothesis with
+//! each joint model, and records the vehicle error and covariance for the NEES.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::map::SimMap;
+use super::simulator::{Finish, RunSeed, Simulator};
+use super::{SimConfig, SimError};
+use crate::assoc::{Associator, Decision};
+use crate::ekf::Ekf;
+use crate::eval::metrics::{self, Counts, JcCheck, JcModel, MapOrigins};
+use crate::model::{BearingConvention, Bicycle, RangeBearing};
+
+/// A source of elapsed time, injected so that timing can be faked in tests.
+pub trait Clock: Sync {
+    /// Time since the clock's (fixed, arbitrary) origin; never decreases.
+    fn now(&self) -> Duration;
+}
+
+/// The real clock: [`Instant`] (monotonic wall time). The only place the library reads the
+/// system clock.
+#[derive(Clone, Copy, Debug)]
+pub struct MonotonicClock {
+    origin: Instant,
+}
+
+impl MonotonicClock {
+    pub fn new() -> Self {
+        MonotonicClock {
+            origin: Instant::now(),
+        }
+    }
+}
+
+impl Default for MonotonicClock {
+    fn default() -> Self {
+        MonotonicClock::new()
+    }
+}
+
+impl Clock for MonotonicClock {
+    fn now(&self) -> Duration {
+        self.origin.elapsed()
+    }
+}
+
+/// A fake clock for tests: reading `k` (from 1) returns `k · tick`.
+#[derive(Debug)]
+pub struct FakeClock {
+    tick_ns: u64,
+    readings: AtomicU64,
+}
+
+impl FakeClock {
+    pub fn new(tick: Duration) -> Self {
+        FakeClock {
+            tick_ns: u64::try_from(tick.as_nanos()).unwrap_or(u64::MAX),
+            readings: AtomicU64::new(0),
+        }
+    }
+}
+
+impl Clock for FakeClock {
+    fn now(&self) -> Duration {
+        let k = self.readings.fetch_add(1, Ordering::Relaxed) + 1;
+        Duration::from_nanos(k.saturating_mul(self.tick_ns))
+    }
+}
+
+/// The filter's models and noise.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SlamParams {
+    /// Motion model (Eq. 21).
+    pub model: Bicycle,
+    /// Control noise covariance `Q = diag(σV², σG²)`.
+    pub Q: Matrix2<f64>,
+    /// Sensor model (Eq. 22): vehicle bearing convention, `R = diag(σr², σb²)`, range.
+    pub sensor: RangeBearing,
+    /// Initial pose covariance. Bailey: zero (the map frame is the start pose).
+    pub P0: Matrix3<f64>,
+}
+
+impl SlamParams {
+    /// The filter Bailey's simulator runs: the true models and the true noise (no
+    /// inflation), and an exactly known start pose.
+    pub fn from_sim(cfg: &SimConfig) -> SlamParams {
+        let sg = cfg.sigma_steering();
+        SlamParams {
+            model: Bicycle {
+                wheel_base: cfg.wheel_base,
+                steering: cfg.steering,
+            },
+            Q: Matrix2::new(cfg.sigma_speed.powi(2), 0.0, 0.0, sg * sg),
+            sensor: RangeBearing::new(
+                BearingConvention::Vehicle,
+                cfg.sigma_range,
+                cfg.sigma_bearing(),
+                cfg.max_range,
+            ),
+            P0: Matrix3::zeros(),
+        }
+    }
+}
+
+/// What is evaluated beyond the association metrics.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalConfig {
+    /// Joint models whose test of the true hypothesis is recorded at every observation
+    /// step. Default: every model of [`JcModel::ALL`].
+    pub jc_models: Vec<JcModel>,
+    /// Confidence of that test, `χ²(2k, confidence)`. Default 0.99, the paper's.
+    pub jc_confidence: f64,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        EvalConfig {
+            jc_models: JcModel::ALL.to_vec(),
+            jc_confidence: 0.99,
+        }
+    }
+}
+
+/// What was recorded at one observation step.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StepRecord {
+    /// Control step index (from 0) of the scan.
+    pub step: usize,
+    /// Time spent in the associator.
+    pub assoc_time: Duration,
+    /// Time of the whole filter step: prediction, association, update and augmentation.
+    pub step_time: Duration,
+    /// Outcomes of this step's decisions.
+    pub counts: Counts,
+    /// Measurements in the scan.
+    pub measurements: usize,
+    /// Map features after this step's augmentation.
+    pub map_size: usize,
+    /// True pose at the scan.
+    pub true_pose: Vector3<f64>,
+    /// Estimated pose after the update.
+    pub est_pose: Vector3<f64>,
+    /// Pose block of `P` after the update.
+    pub P_pose: Matrix3<f64>,
+    /// Vehicle NEES after the update; `None` where the pose covariance is not positive
+    /// definite.
+    pub nees: Option<f64>,
+    /// Per model of [`EvalConfig::jc_models`], the test of the true hypothesis at the
+    /// predicted state; `None` when no measured landmark was in the map.
+    pub jc: Vec<Option<JcCheck>>,
+}
+
+/// A feature of the final estimated map.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct MapFeature {
+    pub estimate: Vector2<f64>,
+    /// The true landmark of the measurement that created it; `None`: clutter.
+    pub origin: Option<usize>,
+}
+
+/// One run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RunResult {
+    /// The associator's name.
+    pub method: String,
+    pub seed: RunSeed,
+    /// Control steps simulated.
+    pub control_steps: usize,
+    /// One record per observation step.
+    pub steps: Vec<StepRecord>,
+    /// Outcomes over the run.
+    pub counts: Counts,
+    /// Time of all filter work (every prediction, association, update, augmentation).
+    pub slam_time: Duration,
+    /// Time spent in the associator.
+    pub assoc_time: Duration,
+    /// Map features beyond the first for a landmark.
+    pub duplicates: usize,
+    /// Landmarks with two or more features.
+    pub duplicated_landmarks: usize,
+    /// Features created from clutter.
+    pub clutter_features: usize,
+    /// The final map with the origin of each feature.
+    pub map: Vec<MapFeature>,
+    /// The models of [`StepRecord::jc`], in order.
+    pub jc_models: Vec<JcModel>,
+}
+
+/// Runs EKF-SLAM with `associator` through one simulation (run `seed.run` of `seed.seed`).
+///
+/// Timing: `clock` is read around the filter's calls only; simulation, scoring and the
+/// joint-compatibility checks are not timed.
+///
+/// Errors: an invalid configuration or map, an associator error or an answer that does not
+/// fit the frame (wrong length, unknown feature, a feature matched twice), an EKF failure,
+/// or the step limit.
+pub fn run_once(
+    map: &SimMap,
+    sim_cfg: &SimConfig,
+    slam: &SlamParams,
+    eval: &EvalConfig,
+    associator: &dyn Associator,
+    seed: RunSeed,
+    clock: &dyn Clock,
+) -> Result<RunResult, SimError> {
+    let mut sim = Simulator::new(map, sim_cfg, seed)?;
+    let mut ekf = Ekf::new(Vector3::from(sim_cfg.start_pose), slam.P0);
+    let sensor = &slam.sensor;
+    let mut origins = MapOrigins::new();
+    let mut steps = Vec::new();
+    let (mut slam_time, mut assoc_time) = (Duration::ZERO, Duration::ZERO);
+    let mut counts = Counts::default();
+    let mut control_steps = 0;
+    let mut z: Vec<Vector2<f64>> = Vec::new();
+    let mut truth: Vec<Option<usize>> = Vec::new();
+    let mut pairs: Vec<(usize, Vector2<f64>)> = Vec::new();
+
+    while let Some(s) = sim.next_step() {
+        control_steps += 1;
+        let step = s.step;
+        let t0 = clock.now();
+        ekf.predict(&slam.model, &s.control_noisy, &slam.Q, s.dt);
+        let mut step_time = clock.now().saturating_sub(t0);
+
+        if let Some(obs) = &s.observations {
+            z.clear();
+            z.extend(obs.iter().map(|o| o.z));
+            truth.clear();
+            truth.extend(obs.iter().map(|o| o.landmark));
+
+            let ta = clock.now();
+            let assoc = associator
+                .associate(&ekf.frame(&z, sensor))
+                .map_err(|source| SimError::Assoc { step, source })?;
+            let dt_assoc = clock.now().saturating_sub(ta);
+
+            // Evaluation at the predicted state, untimed.
+            let frame = ekf.frame(&z, sensor);
+            let jc = eval
+                .jc_models
+                .iter()
+                .map(|m| metrics::check_true_hypothesis(*m, &frame, &truth, &origins, eval.jc_confidence))
+                .collect::<Result<Vec<_>, _>>()
+                .map_err(|source| SimError::Metrics { step, source })?;
+            let n_before = origins.len();
+            let step_counts = metrics::score_frame(&assoc.decisions, &truth, &mut origins).map_err(|e| {
+                SimError::BadAssociation {
+                    method: associator.name().to_string(),
+                    step,
+                    message: e.to_string(),
+                }
+            })?;
+
+            let tc = clock.now();
+            pairs.clear();
+            pairs.extend(assoc.decisions.iter().zip(&z).filter_map(|(d, zi)| match d {
+                Decision::Matched(j) => Some((*j, *zi)),
+                _ => None,
+            }));
+            ekf.update(sensor, &pairs)
+                .map_err(|source| SimError::Ekf { step, source })?;
+            let mut expected = n_before;
+            for (d, zi) in assoc.decisions.iter().zip(&z) {
+                if *d == Decision::New {
+                    let j = ekf.augment(sensor, zi);
+                    if j != expected {
+                        return Err(SimError::BadAssociation {
+                            method: associator.name().to_string(),
+                            step,
+                            message: format!("the EKF gave index {j} to new feature {expected}"),
+                        });
+                    }
+                    expected += 1;
+                }
+            }
+            let dt_update = clock.now().saturating_sub(tc);
+            step_time += dt_assoc + dt_update;
+            assoc_time += dt_assoc;
+            counts += step_counts;
+
+            let est_pose = ekf.pose();
+            let P_pose = ekf.P().fixed_view::<3, 3>(0, 0).into_owned();
+            steps.push(StepRecord {
+                step,
+                assoc_time: dt_assoc,
+                step_time,
+                counts: step_counts,
+                measurements: z.len(),
+                map_size: ekf.n_landmarks(),
+                true_pose: s.true_pose,
+                est_pose,
+                P_pose,
+                nees: metrics::nees(&s.true_pose, &est_pose, &P_pose),
+                jc,
+            });
+        }
+        slam_time += step_time;
+    }
+    if sim.finish() == Finish::StepLimit {
+        return Err(SimError::StepLimit(sim_cfg.max_control_steps));
+    }
+    let map = (0..ekf.n_landmarks())
+        .map(|j| MapFeature {
+            estimate: ekf.landmark(j),
+            origin: origins.origin(j).flatten(),
+        })
+        .collect();
+    Ok(RunResult {
+        method: associator.name().to_string(),
+        seed,
+        control_steps,
+        steps,
+        counts,
+        slam_time,
+        assoc_time,
+        duplicates: origins.duplicates(),
+        duplicated_landmarks: origins.duplicated_landmarks(),
+        clutter_features: origins.clutter_features(),
+        map,
+        jc_models: eval.jc_models.clone(),
+    })
+}
