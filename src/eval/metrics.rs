@@ -24,6 +24,7 @@ use std::collections::BTreeMap;
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::assoc::cdt::{CdtConfig, CdtModel, CovarianceMode};
 use crate::assoc::gating::chi2_quantile;
 use crate::assoc::linear::{joint_nis_direct, EkfModel};
 use crate::assoc::{AssocError, Decision, Frame, JointModel};
@@ -345,20 +346,29 @@ pub enum JcModel {
     /// EKF joint compatibility: `h` linearised at the predicted state
     /// ([`crate::assoc::linear::EkfModel`], Neira & Tardós 2001; Eq. 5 of the paper).
     EkfJc,
+    /// Central-difference joint compatibility over the joint covariance of the pose and the
+    /// paired features ([`crate::assoc::cdt::CdtModel`] with [`CovarianceMode::Joint`]).
+    CdjcJoint,
+    /// Central-difference joint compatibility with the paper's block-diagonal covariance
+    /// `blockdiag(P_V, P_F1, …)` (Eq. 9; [`CovarianceMode::BlockDiagonal`]).
+    CdjcBlockDiagonal,
 }
 
 impl JcModel {
     /// Every model available in this build.
-    pub const ALL: &'static [JcModel] = &[JcModel::EkfJc];
+    pub const ALL: &'static [JcModel] = &[JcModel::EkfJc, JcModel::CdjcJoint, JcModel::CdjcBlockDiagonal];
 
     /// Name for reports and CSV columns.
     pub fn name(self) -> &'static str {
         match self {
             JcModel::EkfJc => "ekf-jc",
+            JcModel::CdjcJoint => "cdjc-joint",
+            JcModel::CdjcBlockDiagonal => "cdjc-block-diagonal",
         }
     }
 
-    /// The model over map features `features` of `frame` (local index = position).
+    /// The model over map features `features` of `frame` (local index = position). The
+    /// central-difference models use the default step `h = √3`.
     pub fn build<'a>(
         self,
         frame: &Frame<'a>,
@@ -366,6 +376,22 @@ impl JcModel {
     ) -> Result<Box<dyn JointModel + 'a>, AssocError> {
         Ok(match self {
             JcModel::EkfJc => Box::new(EkfModel::new(frame, features)?),
+            JcModel::CdjcJoint => Box::new(CdtModel::new(
+                frame,
+                features,
+                &CdtConfig {
+                    covariance: CovarianceMode::Joint,
+                    ..CdtConfig::default()
+                },
+            )?),
+            JcModel::CdjcBlockDiagonal => Box::new(CdtModel::new(
+                frame,
+                features,
+                &CdtConfig {
+                    covariance: CovarianceMode::BlockDiagonal,
+                    ..CdtConfig::default()
+                },
+            )?),
         })
     }
 }
@@ -446,5 +472,274 @@ impl JcSummary {
                 accepted as f64 / tested as f64
             },
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{BearingConvention, RangeBearing};
+    use approx::assert_relative_eq;
+    use nalgebra::{DMatrix, DVector, Vector2};
+    use Decision::{Matched, New, Rejected};
+
+    /// A scripted sequence with every outcome, clutter and a duplicate feature; the expected
+    /// outcomes are worked out by hand from the definitions in the module docs.
+    #[test]
+    fn scripted_sequence_counts_every_outcome() {
+        let mut map = MapOrigins::new();
+        // Frame 1, empty map: landmarks 0 and 1 and one clutter, all new.
+        let f1 = classify(&[New, New, New], &[Some(0), Some(1), None], &map);
+        assert_eq!(f1, Ok(vec![Outcome::TN, Outcome::TN, Outcome::TN]));
+        let c1 = score_frame(&[New, New, New], &[Some(0), Some(1), None], &mut map);
+        assert_eq!(
+            c1,
+            Ok(Counts {
+                tp: 0,
+                tn: 3,
+                fp: 0,
+                fn_: 0
+            })
+        );
+        // Map: f0 ← 0, f1 ← 1, f2 ← clutter.
+        assert_eq!(map.origins(), &[Some(0), Some(1), None]);
+
+        // Frame 2: 0 → f0 (TP); 1 → f2, the clutter feature (FP); landmark 2 new (TN);
+        // a clutter measurement matched to f1 (FP).
+        let d2 = [Matched(0), Matched(2), New, Matched(1)];
+        let t2 = [Some(0), Some(1), Some(2), None];
+        assert_eq!(
+            classify(&d2, &t2, &map),
+            Ok(vec![Outcome::TP, Outcome::FP, Outcome::TN, Outcome::FP])
+        );
+        assert_eq!(
+            score_frame(&d2, &t2, &mut map),
+            Ok(Counts {
+                tp: 1,
+                tn: 1,
+                fp: 2,
+                fn_: 0
+            })
+        );
+        // f3 ← 2.
+
+        // Frame 3: landmark 0 declared new although in the map (FN, creates duplicate f4);
+        // 2 rejected although in the map (FN); 1 matched to f0 of landmark 0 (FP);
+        // landmark 3 rejected, not in the map (TN); a rejected clutter (TN).
+        let d3 = [New, Rejected, Matched(0), Rejected, Rejected];
+        let t3 = [Some(0), Some(2), Some(1), Some(3), None];
+        assert_eq!(
+            classify(&d3, &t3, &map),
+            Ok(vec![
+                Outcome::FN,
+                Outcome::FN,
+                Outcome::FP,
+                Outcome::TN,
+                Outcome::TN
+            ])
+        );
+        assert_eq!(
+            score_frame(&d3, &t3, &mut map),
+            Ok(Counts {
+                tp: 0,
+                tn: 2,
+                fp: 1,
+                fn_: 2
+            })
+        );
+
+        // Frame 4: landmark 0 matched to its duplicate f4: still a correct pairing.
+        assert_eq!(
+            score_frame(&[Matched(4)], &[Some(0)], &mut map),
+            Ok(Counts {
+                tp: 1,
+                tn: 0,
+                fp: 0,
+                fn_: 0
+            })
+        );
+
+        assert_eq!(map.origins(), &[Some(0), Some(1), None, Some(2), Some(0)]);
+        assert_eq!(map.duplicates(), 1);
+        assert_eq!(map.duplicated_landmarks(), 1);
+        assert_eq!(map.clutter_features(), 1);
+        assert_eq!(map.first_feature(0), Some(0));
+
+        let mut total = Counts::default();
+        for c in [
+            Counts {
+                tp: 0,
+                tn: 3,
+                fp: 0,
+                fn_: 0,
+            },
+            Counts {
+                tp: 1,
+                tn: 1,
+                fp: 2,
+                fn_: 0,
+            },
+            Counts {
+                tp: 0,
+                tn: 2,
+                fp: 1,
+                fn_: 2,
+            },
+            Counts {
+                tp: 1,
+                tn: 0,
+                fp: 0,
+                fn_: 0,
+            },
+        ] {
+            total += c;
+        }
+        assert_eq!(total.total(), 13);
+        let r = total.rates();
+        assert_relative_eq!(r.tpr, 2.0 / 13.0);
+        assert_relative_eq!(r.tnr, 6.0 / 13.0);
+        assert_relative_eq!(r.fpr, 3.0 / 13.0);
+        assert_relative_eq!(r.fnr, 2.0 / 13.0);
+        assert_relative_eq!(r.aa, 8.0 / 13.0);
+        assert_relative_eq!(r.tpr + r.tnr + r.fpr + r.fnr, 1.0, epsilon = 1e-12);
+        assert_eq!(Counts::default().rates(), Rates::default());
+    }
+
+    #[test]
+    fn classify_rejects_answers_that_do_not_fit() {
+        let mut map = MapOrigins::new();
+        map.push(Some(0));
+        map.push(Some(1));
+        assert!(matches!(
+            classify(&[New], &[Some(0), Some(1)], &map),
+            Err(MetricsError::DecisionCount {
+                decisions: 1,
+                measurements: 2
+            })
+        ));
+        assert!(matches!(
+            classify(&[Matched(2)], &[Some(0)], &map),
+            Err(MetricsError::FeatureOutOfRange { feature: 2, .. })
+        ));
+        assert!(matches!(
+            classify(&[Matched(1), Matched(1)], &[Some(0), Some(1)], &map),
+            Err(MetricsError::DoubleMatch {
+                feature: 1,
+                first: 0,
+                second: 1
+            })
+        ));
+        // A failed frame leaves the map alone.
+        assert!(score_frame(
+            &[Matched(1), New, Matched(1)],
+            &[Some(1), Some(5), None],
+            &mut map
+        )
+        .is_err());
+        assert_eq!(map.len(), 2);
+    }
+
+    #[test]
+    fn true_hypothesis_pairs_known_landmarks_with_their_first_feature() {
+        let mut map = MapOrigins::new();
+        for o in [Some(4), None, Some(7), Some(4)] {
+            map.push(o);
+        }
+        assert_eq!(
+            true_hypothesis(&[Some(4), None, Some(9), Some(7)], &map),
+            vec![(0, 0), (3, 2)]
+        );
+        assert!(true_hypothesis(&[None, Some(1)], &map).is_empty());
+    }
+
+    #[test]
+    fn nees_known_answers() {
+        let P = Matrix3::from_diagonal(&Vector3::new(1.0, 4.0, 0.01));
+        let est = Vector3::new(0.0, 0.0, 0.0);
+        let v = nees(&Vector3::new(1.0, 2.0, 0.1), &est, &P);
+        assert_relative_eq!(v.unwrap_or(f64::NAN), 3.0, epsilon = 1e-12);
+        // The heading error wraps: π − 0.05 against −π + 0.05 is 0.1 apart, not 2π − 0.1.
+        let P = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, 0.01));
+        let v = nees(
+            &Vector3::new(0.0, 0.0, std::f64::consts::PI - 0.05),
+            &Vector3::new(0.0, 0.0, -std::f64::consts::PI + 0.05),
+            &P,
+        );
+        assert_relative_eq!(v.unwrap_or(f64::NAN), 1.0, epsilon = 1e-9);
+        assert_eq!(nees(&est, &est, &Matrix3::zeros()), None);
+    }
+
+    #[test]
+    fn nees_summary_counts_band_membership() {
+        let bands = NeesBands::default();
+        assert_relative_eq!(bands.two_sided.0, 0.2158, epsilon = 1e-4);
+        assert_relative_eq!(bands.two_sided.1, 9.3484, epsilon = 1e-4);
+        assert_relative_eq!(bands.one_sided, 7.8147, epsilon = 1e-4);
+        let s = NeesSummary::of([0.1, 1.0, 3.0, 8.0, 10.0], &bands);
+        assert_eq!(s.count, 5);
+        assert_relative_eq!(s.mean, 22.1 / 5.0);
+        assert_relative_eq!(s.share_two_sided_95, 3.0 / 5.0);
+        assert_relative_eq!(s.share_below_95, 3.0 / 5.0);
+        assert_eq!(NeesSummary::of([], &bands), NeesSummary::default());
+    }
+
+    /// One landmark straight ahead at 10 m with a diagonal covariance: by hand,
+    /// `Hx = [[−1, 0, 0], [0, −0.1, −1]]`, `Hl = [[1, 0], [0, 0.1]]`, so
+    /// `S = diag(px + pl + σr², 0.01 px + pφ + 0.01 pl + σb²)`.
+    #[test]
+    fn true_hypothesis_test_known_answer_for_every_model() {
+        let (px, pphi, pl, sr, sb) = (0.04, 0.001, 0.09, 0.1, 0.02);
+        let x = DVector::from_vec(vec![0.0, 0.0, 0.0, 10.0, 0.0]);
+        let P = DMatrix::from_diagonal(&DVector::from_vec(vec![px, px, pphi, pl, pl]));
+        let sensor = RangeBearing::new(BearingConvention::Vehicle, sr, sb, 30.0);
+        let s11 = px + pl + sr * sr;
+        let s22 = 0.01 * px + pphi + 0.01 * pl + sb * sb;
+        let mut origins = MapOrigins::new();
+        origins.push(Some(3));
+        for (dr, db) in [(0.3, 0.05), (1.5, 0.2)] {
+            let z = [Vector2::new(10.0 + dr, db), Vector2::new(5.0, 0.3)];
+            let frame = Frame {
+                x: x.as_view(),
+                P: P.as_view(),
+                z: &z,
+                sensor: &sensor,
+            };
+            let expected = dr * dr / s11 + db * db / s22;
+            let truth = [Some(3), None];
+            let chk = check_true_hypothesis(JcModel::EkfJc, &frame, &truth, &origins, 0.99);
+            let chk = chk.ok().flatten().unwrap_or(JcCheck {
+                k: 0,
+                nis: f64::NAN,
+                threshold: 0.0,
+                accepted: false,
+            });
+            assert_eq!(chk.k, 1);
+            assert_relative_eq!(chk.nis, expected, max_relative = 1e-9);
+            assert_relative_eq!(chk.threshold, 9.2103, epsilon = 1e-4);
+            assert_eq!(chk.accepted, expected <= 9.2103);
+            // The central-difference models agree to second order on this nearly linear case.
+            for m in [JcModel::CdjcJoint, JcModel::CdjcBlockDiagonal] {
+                let c = check_true_hypothesis(m, &frame, &truth, &origins, 0.99);
+                let nis = c.ok().flatten().map_or(f64::NAN, |c| c.nis);
+                assert_relative_eq!(nis, expected, max_relative = 0.02);
+            }
+            // Nothing to test when no measured landmark is in the map.
+            let none = check_true_hypothesis(JcModel::EkfJc, &frame, &[Some(8), None], &origins, 0.99);
+            assert_eq!(none, Ok(None));
+        }
+    }
+
+    #[test]
+    fn jc_summary_shares() {
+        let c = |accepted| JcCheck {
+            k: 2,
+            nis: 1.0,
+            threshold: 13.3,
+            accepted,
+        };
+        let s = JcSummary::of(&[c(true), c(false), c(true), c(true)]);
+        assert_eq!((s.tested, s.accepted), (4, 3));
+        assert_relative_eq!(s.share, 0.75);
+        assert_eq!(JcSummary::of(&[]), JcSummary::default());
     }
 }
