@@ -555,26 +555,24 @@ fn jcbb_on_bailey_maps_is_accurate() {
 
 #[test]
 fn clutter_becomes_features_of_no_landmark() {
-    let m = SimMap::embedded();
+    let m = generate_dense_map(&small_spec()).expect("valid spec");
     let cfg = SimConfig {
-        clutter_mean: 1.0,
+        clutter_mean: 0.5,
         loops: 1,
         ..SimConfig::default()
     };
     let r = run_with(&m, &cfg, "jcbb", 2);
     check_invariants(&r);
-    // Every unpaired measurement is a new feature for JCBB, so clutter enters the map.
-    assert!(
-        r.clutter_features > 100,
-        "{} clutter features",
-        r.clutter_features
-    );
+    // Every unpaired measurement is a new feature for JCBB, so clutter enters the map; a
+    // clutter measurement left unpaired is a true negative.
+    assert!(r.clutter_features > 50, "{} clutter features", r.clutter_features);
+    assert!(r.counts.tn as usize >= r.clutter_features);
     assert!(r.counts.rates().aa > 0.9, "AA {}", r.counts.rates().aa);
 }
 
 #[test]
 fn timing_goes_through_the_injected_clock() {
-    let m = generate_dense_map(&small_spec());
+    let m = generate_dense_map(&small_spec()).expect("valid spec");
     let cfg = SimConfig {
         loops: 1,
         ..SimConfig::default()
@@ -631,7 +629,7 @@ fn without_timing(mut r: StudyResult) -> StudyResult {
 
 #[test]
 fn monte_carlo_is_independent_of_the_thread_count() {
-    let m = generate_dense_map(&small_spec());
+    let m = generate_dense_map(&small_spec()).expect("valid spec");
     let methods = [("jcbb", AssocConfig::default()), ("scnn", AssocConfig::default())];
     let study = |threads| {
         let cfg = StudyConfig {
@@ -717,7 +715,7 @@ fn monte_carlo_is_independent_of_the_thread_count() {
 
 #[test]
 fn monte_carlo_rejects_unknown_methods() {
-    let m = generate_dense_map(&small_spec());
+    let m = generate_dense_map(&small_spec()).expect("valid spec");
     let res = monte_carlo(
         &m,
         &StudyConfig {

@@ -108,7 +108,8 @@ impl SimMap {
     /// the 5th and 95th percentile; Bailey's `example_densemap`: 5, 3 to 9). Deterministic:
     /// the same map on every call.
     pub fn embedded() -> SimMap {
-        generate_dense_map(&EmbeddedMapSpec::default())
+        // The default spec is valid (checked by a test), so no validation is needed here.
+        generate(&EmbeddedMapSpec::default())
     }
 
     /// Smallest distance between two landmarks (∞ with fewer than two). O(n²).
@@ -234,10 +235,62 @@ impl Default for EmbeddedMapSpec {
 /// closed polyline, uniform in arc length, offset to a random side by
 /// `min(lateral_range.0 + |N(0, lateral_sigma²)|, lateral_range.1)`), otherwise uniform in the grown
 /// bounding box. Stops at `n_landmarks` or after 200 000 draws.
-pub fn generate_dense_map(spec: &EmbeddedMapSpec) -> SimMap {
+///
+/// Errors: an invalid spec (see [`EmbeddedMapSpec::validate`]).
+pub fn generate_dense_map(spec: &EmbeddedMapSpec) -> Result<SimMap, SimError> {
+    spec.validate()?;
+    Ok(generate(spec))
+}
+
+impl EmbeddedMapSpec {
+    /// Checks the spec: at least 3 way points, positive semi-axes, wobble in [0, 1),
+    /// shares in [0, 1], non-negative spacing, scale and margin, `0 ≤ min ≤ max` lateral
+    /// offsets, everything finite.
+    pub fn validate(&self) -> Result<(), SimError> {
+        let bad = |what: String| Err(SimError::InvalidConfig(format!("map spec: {what}")));
+        let (a, b) = self.semi_axes;
+        let (dmin, dmax) = self.lateral_range;
+        if self.n_waypoints < 3 {
+            return bad(format!(
+                "`n_waypoints` must be at least 3, found {}",
+                self.n_waypoints
+            ));
+        }
+        if !(a.is_finite() && b.is_finite() && a > 0.0 && b > 0.0) {
+            return bad(format!("`semi_axes` must be finite and > 0, found ({a}, {b})"));
+        }
+        if !(0.0..1.0).contains(&self.wobble) {
+            return bad(format!("`wobble` must be in [0, 1), found {}", self.wobble));
+        }
+        if !(0.0..=1.0).contains(&self.near_path_share) {
+            return bad(format!(
+                "`near_path_share` must be in [0, 1], found {}",
+                self.near_path_share
+            ));
+        }
+        for (name, v) in [
+            ("min_spacing", self.min_spacing),
+            ("lateral_sigma", self.lateral_sigma),
+            ("margin", self.margin),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(format!("`{name}` must be finite and ≥ 0, found {v}"));
+            }
+        }
+        if !(dmin.is_finite() && dmax.is_finite() && 0.0 <= dmin && dmin <= dmax) {
+            return bad(format!(
+                "`lateral_range` must satisfy 0 ≤ min ≤ max, found ({dmin}, {dmax})"
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// [`generate_dense_map`] for a validated spec.
+fn generate(spec: &EmbeddedMapSpec) -> SimMap {
     use std::f64::consts::{FRAC_PI_2, TAU};
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed);
-    let n = spec.n_waypoints.max(3);
+    let n = spec.n_waypoints;
     let harmonics: Vec<(f64, f64, f64)> = (2..=4)
         .map(|h| (h as f64, rng.random_range(0.5..1.0), rng.random_range(0.0..TAU)))
         .collect();
@@ -287,7 +340,7 @@ pub fn generate_dense_map(spec: &EmbeddedMapSpec) -> SimMap {
     while landmarks.len() < spec.n_landmarks && draws < 200_000 {
         draws += 1;
         let p = if rng.random::<f64>() < spec.near_path_share {
-            let mut s = rng.random_range(0.0..total);
+            let mut s = total * rng.random::<f64>();
             let mut k = 0;
             while k + 1 < lens.len() && s > lens[k] {
                 s -= lens[k];
@@ -301,7 +354,11 @@ pub fn generate_dense_map(spec: &EmbeddedMapSpec) -> SimMap {
             let side = if rng.random::<bool>() { 1.0 } else { -1.0 };
             p0 + dir * s.min(lens[k]) + normal * (side * d)
         } else {
-            Vector2::new(rng.random_range(lo.x..hi.x), rng.random_range(lo.y..hi.y))
+            // The box is not empty: the way points span a positive area (semi-axes > 0).
+            Vector2::new(
+                lo.x + (hi.x - lo.x) * rng.random::<f64>(),
+                lo.y + (hi.y - lo.y) * rng.random::<f64>(),
+            )
         };
         if landmarks.iter().all(|q| (p - q).norm_squared() >= min2) {
             landmarks.push(p);
@@ -342,6 +399,18 @@ mod tests {
     fn embedded_map_matches_its_spec() {
         let m = SimMap::embedded();
         let spec = EmbeddedMapSpec::default();
+        assert!(spec.validate().is_ok());
+        assert_eq!(generate_dense_map(&spec).ok(), Some(m.clone()));
+        assert!(generate_dense_map(&EmbeddedMapSpec {
+            semi_axes: (0.0, 10.0),
+            ..spec.clone()
+        })
+        .is_err());
+        assert!(generate_dense_map(&EmbeddedMapSpec {
+            n_waypoints: 2,
+            ..spec.clone()
+        })
+        .is_err());
         assert_eq!(m, SimMap::embedded(), "generation must be deterministic");
         assert_eq!(m.waypoints.len(), 17);
         assert_eq!(m.landmarks.len(), spec.n_landmarks);

@@ -92,7 +92,7 @@ pub struct SimConfig {
     /// Start pose `[x, y, φ]` (m, m, rad). Paper: (0, 0, 0).
     pub start_pose: [f64; 3],
     /// Mean number of clutter measurements per scan (Poisson), uniform in area over the
-    /// field of view (the forward half-disc). Default 0: off, as in the paper.
+    /// field of view (the forward half-disc), at most 1000. Default 0: off, as in the paper.
     pub clutter_mean: f64,
     /// Probability that a visible landmark is detected. Default 1: no misses, as in the paper.
     pub detection_probability: f64,
@@ -179,6 +179,12 @@ impl SimConfig {
                     "`{name}` must be a finite number ≥ 0, found {v}"
                 )));
             }
+        }
+        if self.clutter_mean > 1000.0 {
+            return Err(SimError::InvalidConfig(format!(
+                "`clutter_mean` above 1000 per scan is surely a mistake, found {}",
+                self.clutter_mean
+            )));
         }
         if self.max_steering_deg >= 90.0 {
             return Err(SimError::InvalidConfig(format!(
