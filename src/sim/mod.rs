@@ -23,6 +23,40 @@
 //! - [`simulator`]: the [`Simulator`] stepper yielding one [`SimStep`] per control step.
 //! - [`run`]: one EKF-SLAM run against ground truth ([`run_once`]).
 //! - [`montecarlo`]: many runs of several methods in parallel ([`monte_carlo`]).
+//!
+//! ```
+//! use std::time::Duration;
+//! use vpslam::assoc::{build, AssocConfig};
+//! use vpslam::sim::{run_once, EvalConfig, FakeClock, SimConfig, SimMap, Simulator, SlamParams};
+//!
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let map = SimMap::from_arrays(
+//!     "square",
+//!     &[[15.0, 5.0], [25.0, -5.0], [35.0, 15.0], [25.0, 35.0], [5.0, 25.0], [-5.0, 10.0]],
+//!     &[[30.0, 0.0], [30.0, 30.0], [0.0, 30.0], [0.0, 0.0]],
+//! )?;
+//! let cfg = SimConfig { loops: 1, ..SimConfig::default() };
+//!
+//! // The simulator alone: one step per control period, a scan every 8th.
+//! let mut scans = 0;
+//! for step in Simulator::new(&map, &cfg, 7)? {
+//!     if let Some(obs) = &step.observations {
+//!         scans += 1;
+//!         assert!(obs.iter().all(|o| o.z.x < cfg.max_range && o.landmark.is_some()));
+//!     }
+//! }
+//! assert!(scans > 100);
+//!
+//! // A whole EKF-SLAM run with JCBB, scored against the ground truth.
+//! let jcbb = build("jcbb", &AssocConfig::default())?;
+//! let clock = FakeClock::new(Duration::from_micros(1));
+//! let slam = SlamParams::from_sim(&cfg);
+//! let run = run_once(&map, &cfg, &slam, &EvalConfig::default(), jcbb.as_ref(), 7.into(), &clock)?;
+//! assert_eq!(run.steps.len(), scans);
+//! assert!(run.counts.rates().aa > 0.9);
+//! # Ok(())
+//! # }
+//! ```
 
 pub mod map;
 pub mod montecarlo;

@@ -16,7 +16,7 @@ use super::map::SimMap;
 use super::simulator::{Finish, RunSeed, Simulator};
 use super::{SimConfig, SimError};
 use crate::assoc::{Associator, Decision};
-use crate::ekf::Ekf;
+use crate::ekf::{Ekf, EkfError};
 use crate::eval::metrics::{self, Counts, JcCheck, JcModel, MapOrigins};
 use crate::model::{BearingConvention, Bicycle, RangeBearing};
 
@@ -196,6 +196,37 @@ pub struct RunResult {
     pub jc_models: Vec<JcModel>,
 }
 
+/// `f()` and the clock time it took.
+fn timed<T>(clock: &dyn Clock, f: impl FnOnce() -> T) -> (T, Duration) {
+    let t0 = clock.now();
+    let out = f();
+    (out, clock.now().saturating_sub(t0))
+}
+
+/// The EKF update with the matched pairs (one batch), then one augmentation per `New`
+/// decision in measurement order; returns the indices of the added features. `pairs` is a
+/// reused buffer.
+fn update_and_augment(
+    ekf: &mut Ekf,
+    sensor: &RangeBearing,
+    decisions: &[Decision],
+    z: &[Vector2<f64>],
+    pairs: &mut Vec<(usize, Vector2<f64>)>,
+) -> Result<Vec<usize>, EkfError> {
+    pairs.clear();
+    pairs.extend(decisions.iter().zip(z).filter_map(|(d, zi)| match d {
+        Decision::Matched(j) => Some((*j, *zi)),
+        _ => None,
+    }));
+    ekf.update(sensor, pairs)?;
+    Ok(decisions
+        .iter()
+        .zip(z)
+        .filter(|(d, _)| **d == Decision::New)
+        .map(|(_, zi)| ekf.augment(sensor, zi))
+        .collect())
+}
+
 /// Runs EKF-SLAM with `associator` through one simulation (run `seed.run` of `seed.seed`).
 ///
 /// Timing: `clock` is read around the filter's calls only; simulation, scoring and the
@@ -228,9 +259,9 @@ pub fn run_once(
     while let Some(s) = sim.next_step() {
         control_steps += 1;
         let step = s.step;
-        let t0 = clock.now();
-        ekf.predict(&slam.model, &s.control_noisy, &slam.Q, s.dt);
-        let mut step_time = clock.now().saturating_sub(t0);
+        let ((), mut step_time) = timed(clock, || {
+            ekf.predict(&slam.model, &s.control_noisy, &slam.Q, s.dt)
+        });
 
         if let Some(obs) = &s.observations {
             z.clear();
@@ -238,13 +269,12 @@ pub fn run_once(
             truth.clear();
             truth.extend(obs.iter().map(|o| o.landmark));
 
-            let ta = clock.now();
-            let assoc = associator
-                .associate(&ekf.frame(&z, sensor))
-                .map_err(|source| SimError::Assoc { step, source })?;
-            let dt_assoc = clock.now().saturating_sub(ta);
+            let (assoc, dt_assoc) = timed(clock, || associator.associate(&ekf.frame(&z, sensor)));
+            let assoc = assoc.map_err(|source| SimError::Assoc { step, source })?;
 
-            // Evaluation at the predicted state, untimed.
+            // Evaluation at the predicted state, untimed: the true hypothesis under each
+            // joint model, then the outcome of every decision (which also records the
+            // origins of the features about to be added).
             let frame = ekf.frame(&z, sensor);
             let jc = eval
                 .jc_models
@@ -252,38 +282,25 @@ pub fn run_once(
                 .map(|m| metrics::check_true_hypothesis(*m, &frame, &truth, &origins, eval.jc_confidence))
                 .collect::<Result<Vec<_>, _>>()
                 .map_err(|source| SimError::Metrics { step, source })?;
+            let bad = |message: String| SimError::BadAssociation {
+                method: associator.name().to_string(),
+                step,
+                message,
+            };
             let n_before = origins.len();
-            let step_counts = metrics::score_frame(&assoc.decisions, &truth, &mut origins).map_err(|e| {
-                SimError::BadAssociation {
-                    method: associator.name().to_string(),
-                    step,
-                    message: e.to_string(),
-                }
-            })?;
+            let step_counts = metrics::score_frame(&assoc.decisions, &truth, &mut origins)
+                .map_err(|e| bad(e.to_string()))?;
 
-            let tc = clock.now();
-            pairs.clear();
-            pairs.extend(assoc.decisions.iter().zip(&z).filter_map(|(d, zi)| match d {
-                Decision::Matched(j) => Some((*j, *zi)),
-                _ => None,
-            }));
-            ekf.update(sensor, &pairs)
-                .map_err(|source| SimError::Ekf { step, source })?;
-            let mut expected = n_before;
-            for (d, zi) in assoc.decisions.iter().zip(&z) {
-                if *d == Decision::New {
-                    let j = ekf.augment(sensor, zi);
-                    if j != expected {
-                        return Err(SimError::BadAssociation {
-                            method: associator.name().to_string(),
-                            step,
-                            message: format!("the EKF gave index {j} to new feature {expected}"),
-                        });
-                    }
-                    expected += 1;
-                }
+            let (added, dt_update) = timed(clock, || {
+                update_and_augment(&mut ekf, sensor, &assoc.decisions, &z, &mut pairs)
+            });
+            let added = added.map_err(|source| SimError::Ekf { step, source })?;
+            if let Some((k, j)) = added.iter().enumerate().find(|&(k, &j)| j != n_before + k) {
+                return Err(bad(format!(
+                    "the EKF gave index {j} to new feature {}",
+                    n_before + k
+                )));
             }
-            let dt_update = clock.now().saturating_sub(tc);
             step_time += dt_assoc + dt_update;
             assoc_time += dt_assoc;
             counts += step_counts;
