@@ -26,6 +26,9 @@ Options:
   --dest DIR          where to put them (default: data/victoria-park next to this script)
   --from DIR          copy from DIR instead of downloading (same verification)
   --base-url URL      download every file as URL/FILENAME instead of from the mirrors
+  --available         with --from: take the requested files DIR has and skip (with a
+                      note) those it lacks, e.g. LASER.txt and aa3_lsr2.mat, which the
+                      shared copy does not carry; without it a missing file is an error
   --maps              also fetch Bailey's simulator maps (example_webmap.mat,
                       example_densemap.mat; with --from/--maps-from also the CSV copies
                       when present)
@@ -41,6 +44,9 @@ Examples:
   ./data-fetch.sh                                        # detections set from the mirror
   ./data-fetch.sh --set all --maps                       # everything
   ./data-fetch.sh --from ../shared/data/victoria-park --maps
+  ./data-fetch.sh --set all --available --from ../shared/data/victoria-park --maps   # CI
+With --from, the laser-samples/ scans (raw scans used by the detector tests) are copied
+too when DIR has them.
 Exit status: 0 on success, 1 if a file is missing, fails to download or to verify,
 2 on a usage error.
 EOF
@@ -58,6 +64,14 @@ LASER.txt|ascii|kykleung/RFS-SLAM/master/data/VictoriaPark/LASER.txt|-|385e943b5
 aa3_dr.mat|matlab|tzuyichiu/EKF-SLAM-2D/main/aa3_dr.mat|1239216|f6184e058c330c8537e8d114eded3b995b5c8e46|6ce2c4f757023b7d275cc14f24ff2ffcca21ea68cfa360bc854e620a706eb358
 aa3_gpsx.mat|matlab|tzuyichiu/EKF-SLAM-2D/main/aa3_gpsx.mat|89624|de3936a757ba7da811ed84aeab0d20f4b21bd001|521fc4c6e0ea3851ffb463c3d9c0578044e9178c4fb87f37c703bb587f38c755
 aa3_lsr2.mat|matlab|tzuyichiu/EKF-SLAM-2D/main/aa3_lsr2.mat|-|81d26c5a9d3c038f663300e40fce0984a64eb246|-
+laser-samples/scans_00.txt|samples|-|6456|-|6c55b546a2815ab7b80099e4966bf904b08cb9d19add3fb2968dbbb9df019c11
+laser-samples/scans_02.txt|samples|-|12824|-|44d225a12e8dcfcf2f9aceb2cff65acc0549943edcae2fa9a486aa37820cb387
+laser-samples/scans_04.txt|samples|-|14962|-|aa04a985ba1794426565ff375db7a0efe0ca283e8e93fccce64272a1244d0458
+laser-samples/scans_06.txt|samples|-|15019|-|682de8890b97a04600bad15cb3bc32369f1d7c58fd3f01eb83c4c56505ee52d5
+laser-samples/scans_08.txt|samples|-|2151|-|d68cffd00714eeac0922b6ae2d2868fc40bf51294faa3773ebf591e0a7a5993c
+laser-samples/scans_10.txt|samples|-|12938|-|5d45a6081857b204b7aab4140844e84036dc1d0347cbc4ec04ef1901e958d7ab
+laser-samples/scans_12.txt|samples|-|4302|-|9c3716855bf577fc8d08e04ef0b148956f39c39a4875dd7b7ddf6d5d8dc6732b
+laser-samples/scans_14.txt|samples|-|2158|-|c58625fc987c511c51faba7dfc6e1613295c08c263723112faee6f73e2c3ec81
 '
 
 # name|kind (mat = on the mirror; csv = local copies only)|mirror|bytes|git blob id|sha256
@@ -76,6 +90,7 @@ SETS="detections"
 FROM=""
 BASE_URL=""
 MAPS=0
+AVAILABLE=0
 MAPS_FROM=""
 MAPS_BASE_URL=""
 
@@ -97,6 +112,7 @@ while [ "$#" -gt 0 ]; do
         --dest) need_value "$@"; DEST="$2"; shift 2 ;;
         --from) need_value "$@"; FROM="$2"; shift 2 ;;
         --base-url) need_value "$@"; BASE_URL="${2%/}"; shift 2 ;;
+        --available) AVAILABLE=1; shift ;;
         --maps) MAPS=1; shift ;;
         --maps-dest) need_value "$@"; MAPS_DEST="$2"; shift 2 ;;
         --maps-from) need_value "$@"; MAPS_FROM="$2"; shift 2 ;;
@@ -121,6 +137,9 @@ for s in "${SET_LIST[@]}"; do
         *) die_usage "unknown set '$s' (expected detections, ascii, matlab or all)" ;;
     esac
 done
+if [ "$AVAILABLE" -eq 1 ] && [ -z "$FROM" ]; then
+    die_usage "--available goes with --from"
+fi
 if [ -n "$FROM" ] && [ -n "$BASE_URL" ]; then
     die_usage "--from and --base-url exclude each other"
 fi
@@ -256,8 +275,12 @@ download() {
 fetch() {
     local name="$1" mirror="$2" size="$3" blob="$4" sha="$5" dest="$6" from="$7" base="$8" optional="$9"
     local target="$dest/$name" origin why
+    local tdir tbase
+    tdir="$(dirname -- "$target")"
+    tbase="$(basename -- "$target")"
+    mkdir -p -- "$tdir"
     # Leftovers of a run that was killed too hard for its trap.
-    rm -f -- "$dest/.$name.part."*
+    rm -f -- "$tdir/.$tbase.part."*
     if [ -f "$target" ]; then
         if why="$(verify "$target" "$size" "$blob" "$sha")"; then
             printf 'skip   %s (present, verified)\n' "$name"
@@ -265,7 +288,7 @@ fetch() {
         fi
         printf 'redo   %s: present but does not verify (%s)\n' "$name" "$why"
     fi
-    CURRENT_TMP="$dest/.$name.part.$$"
+    CURRENT_TMP="$tdir/.$tbase.part.$$"
     if [ -n "$from" ]; then
         origin="$from/$name"
         if [ ! -f "$origin" ]; then
@@ -312,8 +335,14 @@ while IFS='|' read -r name set mirror size blob sha; do
         detections) [ "$WANT_DETECTIONS" -eq 1 ] || continue ;;
         ascii) [ "$WANT_ASCII" -eq 1 ] || continue ;;
         matlab) [ "$WANT_MATLAB" -eq 1 ] || continue ;;
+        samples)
+            if [ -z "$FROM" ] || [ ! -f "$FROM/$name" ]; then
+                continue
+            fi
+            fetch "$name" "$mirror" "$size" "$blob" "$sha" "$DEST" "$FROM" "" 1
+            continue ;;
     esac
-    fetch "$name" "$mirror" "$size" "$blob" "$sha" "$DEST" "$FROM" "$BASE_URL" 0
+    fetch "$name" "$mirror" "$size" "$blob" "$sha" "$DEST" "$FROM" "$BASE_URL" "$AVAILABLE"
 done <<<"$VP_FILES"
 
 if [ "$MAPS" -eq 1 ]; then

@@ -1,8 +1,8 @@
 //! Simulator, SLAM run and Monte Carlo study: behaviour on hand-made cases and end to end.
 //!
-//! Tests on Bailey's maps read `data/simulator/` (filled by `data-fetch.sh`), else the
-//! shared data folder: `$VPSLAM_SHARED` (the folder holding `simulator/`, or one holding
-//! `data/`), `../shared/data`, `/work/shared/data`. They fail if none has the maps.
+//! Tests on Bailey's maps read `data/simulator/` (filled by `./data-fetch.sh --maps`, or
+//! `--maps --from ../shared/data/victoria-park` as CI does), else `$VPSLAM_SHARED` (the
+//! folder holding `simulator/`, or one holding `data/`). They fail if neither has the maps.
 
 use std::f64::consts::{FRAC_PI_2, PI};
 use std::path::PathBuf;
@@ -27,8 +27,6 @@ fn data_dir() -> PathBuf {
         candidates.push(dir.join("data/simulator"));
         candidates.push(dir.join("simulator"));
     }
-    candidates.push(root.join("../shared/data/simulator"));
-    candidates.push(PathBuf::from("/work/shared/data/simulator"));
     candidates
         .iter()
         .find(|d| d.join("example_webmap_landmarks.csv").is_file())

@@ -65,6 +65,10 @@ pub struct EvalConfig {
     pub jc_models: Vec<JcModel>,
     /// Confidence of that test, `χ²(2k, confidence)`. Default 0.99, the paper's.
     pub jc_confidence: f64,
+    /// Check the covariance's health after every observation step (symmetric within
+    /// 1e-9 relative, positive semi-definite, finite); a failure stops the run with an
+    /// error naming the step. Default off (it costs an O(n³) Cholesky per step).
+    pub check_health: bool,
 }
 
 impl Default for EvalConfig {
@@ -72,6 +76,7 @@ impl Default for EvalConfig {
         EvalConfig {
             jc_models: JcModel::ALL.to_vec(),
             jc_confidence: 0.99,
+            check_health: false,
         }
     }
 }
@@ -245,6 +250,9 @@ pub fn run_once(
                     "the EKF gave index {j} to new feature {}",
                     n_before + k
                 )));
+            }
+            if eval.check_health {
+                ekf.check_health(1e-9).map_err(|source| SimError::Health { step, source })?;
             }
             step_time += dt_assoc + dt_update;
             assoc_time += dt_assoc;

@@ -3,25 +3,27 @@
 
 use std::path::{Path, PathBuf};
 
-/// The shared data folder (holding `victoria-park/` and `simulator/`): `$VPSLAM_SHARED`
-/// (that folder, or a `shared/` folder containing `data/`), else `../shared/data` beside
-/// the crate (as in CI), else `/work/shared/data`. Panics with a message if none exists,
-/// so that tests needing the real files fail loudly instead of passing vacuously.
+/// The data folder holding `victoria-park/` and `simulator/`: `data/` beside the crate,
+/// which `./data-fetch.sh --set all --maps` fills (CI: `--available --from
+/// ../shared/data/victoria-park`), else `$VPSLAM_SHARED` (that folder, or one containing
+/// `data/`). Panics with a message if neither exists, so that tests needing the real files
+/// fail loudly instead of passing vacuously.
 pub fn shared_data_dir() -> PathBuf {
-    let mut candidates = Vec::new();
+    let mut candidates = vec![Path::new(env!("CARGO_MANIFEST_DIR")).join("data")];
     if let Some(dir) = std::env::var_os("VPSLAM_SHARED") {
         let dir = PathBuf::from(dir);
         candidates.push(dir.join("data"));
         candidates.push(dir);
     }
-    candidates.push(Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data"));
-    candidates.push(PathBuf::from("/work/shared/data"));
     for dir in &candidates {
-        if dir.join("victoria-park").is_dir() {
+        if dir.join("victoria-park/DRS.txt").is_file() {
             return dir.clone();
         }
     }
-    panic!("shared data folder not found (tried {candidates:?}); set VPSLAM_SHARED to the folder holding victoria-park/");
+    panic!(
+        "data folder not found (tried {candidates:?}): run `./data-fetch.sh --set all --maps` \
+         (or with `--available --from ../shared/data/victoria-park`), or set VPSLAM_SHARED"
+    );
 }
 
 /// `shared_data_dir()/victoria-park`.

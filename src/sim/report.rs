@@ -1,0 +1,347 @@
+//! The study's report: `summary.json` (per method, the paper's metrics and ours) and
+//! `tables.md` (Tables III–VI laid out like the paper's, our measurement beside the
+//! paper's numbers, and which of its claims hold here).
+
+use serde::Serialize;
+
+use super::montecarlo::{MethodSummary, PoseError, StudyResult, TimeStats};
+use crate::eval::metrics::{Counts, JcModel, NeesSummary};
+
+/// The paper's reported results (its Matlab implementation on an Intel i5-3470), for the
+/// three methods it compares: Tables III–VI.
+#[derive(Clone, Copy, Debug)]
+pub struct PaperRow {
+    pub method: &'static str,
+    /// Table III: CPU time of the whole SLAM and of the association (s, mean of 50 runs).
+    pub cpu_slam_s: f64,
+    pub cpu_assoc_s: f64,
+    /// Table IV.
+    pub tpr: f64,
+    pub tnr: f64,
+    pub fpr: f64,
+    pub fnr: f64,
+    /// Table V.
+    pub aa: f64,
+    /// Table VI: mean absolute pose error X (m), Y (m), heading (rad).
+    pub pose: [f64; 3],
+}
+
+pub const PAPER: [PaperRow; 3] = [
+    PaperRow {
+        method: "ocdjcbb",
+        cpu_slam_s: 62.661,
+        cpu_assoc_s: 32.016,
+        tpr: 0.9678,
+        tnr: 0.0233,
+        fpr: 0.0052,
+        fnr: 0.0037,
+        aa: 0.9911,
+        pose: [0.2297, 0.5321, 0.0137],
+    },
+    PaperRow {
+        method: "jcbb",
+        cpu_slam_s: 286.626,
+        cpu_assoc_s: 259.289,
+        tpr: 0.9653,
+        tnr: 0.0213,
+        fpr: 0.0024,
+        fnr: 0.0113,
+        aa: 0.9866,
+        pose: [0.4632, 0.6391, 0.0141],
+    },
+    PaperRow {
+        method: "scnn",
+        cpu_slam_s: 262.322,
+        cpu_assoc_s: 234.256,
+        tpr: 0.9613,
+        tnr: 0.0212,
+        fpr: 0.0013,
+        fnr: 0.0162,
+        aa: 0.9825,
+        pose: [0.6212, 0.7285, 0.0147],
+    },
+];
+
+/// JC calibration of one model, as `summary.json` reports it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct JcShare {
+    pub model: JcModel,
+    pub tested: u64,
+    pub accepted: u64,
+    pub share: f64,
+}
+
+/// CPU (here: wall) time per run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CpuSeconds {
+    pub slam: f64,
+    pub assoc: f64,
+}
+
+/// One method of `summary.json`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct MethodReport {
+    pub method: String,
+    pub runs: usize,
+    pub tpr: f64,
+    pub tnr: f64,
+    pub fpr: f64,
+    pub fnr: f64,
+    pub aa: f64,
+    pub counts: Counts,
+    /// Mean duplicate features per run.
+    pub duplicates: f64,
+    pub map_size: f64,
+    pub pose_error: PoseError,
+    /// Mean filter time per run (s): the paper's Table III (theirs is Matlab CPU time).
+    pub cpu_s: CpuSeconds,
+    /// Per observation step association time (ms).
+    pub assoc_ms: TimeStats,
+    pub step_ms: TimeStats,
+    pub nees: NeesSummary,
+    pub jc_calibration: Vec<JcShare>,
+}
+
+/// `summary.json` of a study.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StudyReport {
+    pub map: String,
+    pub landmarks: usize,
+    pub runs: usize,
+    pub seed: u64,
+    pub methods: Vec<MethodReport>,
+    pub version: String,
+}
+
+impl MethodReport {
+    pub fn of(m: &MethodSummary) -> MethodReport {
+        MethodReport {
+            method: m.method.clone(),
+            runs: m.runs,
+            tpr: m.rates.tpr,
+            tnr: m.rates.tnr,
+            fpr: m.rates.fpr,
+            fnr: m.rates.fnr,
+            aa: m.rates.aa,
+            counts: m.counts,
+            duplicates: m.duplicates,
+            map_size: m.map_size,
+            pose_error: m.pose_error.clone(),
+            cpu_s: CpuSeconds { slam: m.timing.slam_s, assoc: m.timing.assoc_s },
+            assoc_ms: m.timing.assoc_ms.clone(),
+            step_ms: m.timing.step_ms.clone(),
+            nees: m.nees.clone(),
+            jc_calibration: m
+                .jc
+                .iter()
+                .map(|j| JcShare {
+                    model: j.model,
+                    tested: j.summary.tested,
+                    accepted: j.summary.accepted,
+                    share: j.summary.share,
+                })
+                .collect(),
+        }
+    }
+}
+
+impl StudyReport {
+    pub fn of(s: &StudyResult) -> StudyReport {
+        StudyReport {
+            map: s.map.clone(),
+            landmarks: s.landmarks,
+            runs: s.config.runs,
+            seed: s.config.seed,
+            methods: s.methods.iter().map(MethodReport::of).collect(),
+            version: env!("CARGO_PKG_VERSION").to_string(),
+        }
+    }
+}
+
+fn paper(method: &str) -> Option<&'static PaperRow> {
+    PAPER.iter().find(|p| p.method == method)
+}
+
+fn f(v: f64, d: usize) -> String {
+    format!("{v:.d$}")
+}
+
+/// `tables.md`: Tables III–VI with the paper's numbers beside ours, and the claims.
+pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
+    let r = StudyReport::of(s);
+    let mut o = String::new();
+    o.push_str(&format!(
+        "# Simulation study: map `{}` ({} landmarks), {} runs per method, seed {}\n\n",
+        r.map, r.landmarks, r.runs, r.seed
+    ));
+    o.push_str(&format!("Produced by `{command}` (vpslam {}).\n", r.version));
+    o.push_str(
+        "Ours: Rust, this machine, wall time of the filter's own calls. Paper: Matlab CPU time on an Intel i5-3470.\n\n",
+    );
+    o.push_str("## Table III — running time per run (s)\n\n| algorithm | SLAM (ours) | association (ours) | SLAM (paper) | association (paper) |\n|---|---:|---:|---:|---:|\n");
+    for m in &r.methods {
+        let p = paper(&m.method);
+        o.push_str(&format!(
+            "| {} | {} | {} | {} | {} |\n",
+            m.method,
+            f(m.cpu_s.slam, 3),
+            f(m.cpu_s.assoc, 3),
+            p.map_or("–".into(), |p| f(p.cpu_slam_s, 3)),
+            p.map_or("–".into(), |p| f(p.cpu_assoc_s, 3))
+        ));
+    }
+    o.push_str("\nPer-step association time (ms, ours): \n\n| algorithm | mean | p50 | p95 | p99 | max |\n|---|---:|---:|---:|---:|---:|\n");
+    for m in &r.methods {
+        let t = &m.assoc_ms;
+        o.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} |\n",
+            m.method,
+            f(t.mean, 4),
+            f(t.p50, 4),
+            f(t.p95, 4),
+            f(t.p99, 4),
+            f(t.max, 3)
+        ));
+    }
+    o.push_str("\n## Table IV — association performance (fractions of all decisions)\n\n| algorithm | TPR | TNR | FPR | FNR | TPR (paper) | TNR (paper) | FPR (paper) | FNR (paper) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    for m in &r.methods {
+        let p = paper(&m.method);
+        let pp = |g: fn(&PaperRow) -> f64| p.map_or("–".into(), |p| f(g(p), 4));
+        o.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            m.method,
+            f(m.tpr, 4),
+            f(m.tnr, 4),
+            f(m.fpr, 4),
+            f(m.fnr, 4),
+            pp(|p| p.tpr),
+            pp(|p| p.tnr),
+            pp(|p| p.fpr),
+            pp(|p| p.fnr)
+        ));
+    }
+    o.push_str("\n## Table V — association accuracy AA = (TP + TN) / all\n\n| algorithm | AA | AA (paper) | duplicate features per run | decisions |\n|---|---:|---:|---:|---:|\n");
+    for m in &r.methods {
+        o.push_str(&format!(
+            "| {} | {} | {} | {} | {} |\n",
+            m.method,
+            f(m.aa, 4),
+            paper(&m.method).map_or("–".into(), |p| f(p.aa, 4)),
+            f(m.duplicates, 1),
+            m.counts.total()
+        ));
+    }
+    o.push_str("\n## Table VI — mean absolute vehicle pose error\n\n| algorithm | X (m) | Y (m) | heading (rad) | X (paper) | Y (paper) | heading (paper) |\n|---|---:|---:|---:|---:|---:|---:|\n");
+    for m in &r.methods {
+        let p = paper(&m.method);
+        let pp = |k: usize| p.map_or("–".into(), |p| f(p.pose[k], 4));
+        o.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} |\n",
+            m.method,
+            f(m.pose_error.x, 4),
+            f(m.pose_error.y, 4),
+            f(m.pose_error.heading, 4),
+            pp(0),
+            pp(1),
+            pp(2)
+        ));
+    }
+    o.push_str("\n## Beyond the paper: filter consistency and joint-compatibility calibration\n\n| algorithm | mean NEES (3 if consistent) | NEES inside 95% band | ");
+    let models: Vec<JcModel> = r.methods.first().map(|m| m.jc_calibration.iter().map(|j| j.model).collect()).unwrap_or_default();
+    for j in &models {
+        o.push_str(&format!("true hypothesis accepted, {} | ", j.name()));
+    }
+    o.push_str("\n|---|---:|---:|");
+    for _ in &models {
+        o.push_str("---:|");
+    }
+    o.push('\n');
+    for m in &r.methods {
+        o.push_str(&format!("| {} | {} | {} | ", m.method, f(m.nees.mean, 2), f(m.nees.share_two_sided_95, 3)));
+        for j in &m.jc_calibration {
+            o.push_str(&format!("{} | ", f(j.share, 4)));
+        }
+        o.push('\n');
+    }
+    o.push_str("\nA calibrated joint test at confidence 0.99 accepts the true hypothesis in about 99% of frames.\n");
+    o.push_str("\n## The paper's claims, checked on this measurement\n\n");
+    for line in claims(&r) {
+        o.push_str(&format!("- {line}\n"));
+    }
+    o
+}
+
+/// Each claim of the paper's Section 4 with whether it holds in `r`.
+pub fn claims(r: &StudyReport) -> Vec<String> {
+    let get = |name: &str| r.methods.iter().find(|m| m.method == name);
+    let (Some(o), Some(j), Some(s)) = (get("ocdjcbb"), get("jcbb"), get("scnn")) else {
+        return vec!["the claims compare ocdjcbb, jcbb and scnn: run all three to check them".to_string()];
+    };
+    let verdict = |ok: bool| if ok { "**holds**" } else { "**does not hold**" };
+    let mut out = Vec::new();
+    let t = o.cpu_s.assoc < j.cpu_s.assoc && o.cpu_s.assoc < s.cpu_s.assoc;
+    out.push(format!(
+        "Table III, OCDJCBB spends the least time in association: {} (ocdjcbb {:.3} s, jcbb {:.3} s, scnn {:.3} s per run; ratio jcbb/ocdjcbb {:.1}, paper 8.1).",
+        verdict(t),
+        o.cpu_s.assoc,
+        j.cpu_s.assoc,
+        s.cpu_s.assoc,
+        j.cpu_s.assoc / o.cpu_s.assoc.max(1e-12)
+    ));
+    let over = |m: &MethodReport| m.assoc_ms.max > 200.0;
+    out.push(format!(
+        "Fig. 5, JCBB and SCNN exceed the 0.2 s observation period: {} (worst step jcbb {:.3} ms, scnn {:.3} ms; ocdjcbb {:.3} ms).",
+        verdict(over(j) && over(s)),
+        j.assoc_ms.max,
+        s.assoc_ms.max,
+        o.assoc_ms.max
+    ));
+    out.push(format!(
+        "Table IV, OCDJCBB has the highest TPR: {} ({:.4} vs jcbb {:.4}, scnn {:.4}).",
+        verdict(o.tpr > j.tpr && o.tpr > s.tpr),
+        o.tpr,
+        j.tpr,
+        s.tpr
+    ));
+    out.push(format!(
+        "Table IV, OCDJCBB has the lowest FNR: {} ({:.4} vs jcbb {:.4}, scnn {:.4}).",
+        verdict(o.fnr < j.fnr && o.fnr < s.fnr),
+        o.fnr,
+        j.fnr,
+        s.fnr
+    ));
+    out.push(format!(
+        "Table IV, OCDJCBB has the highest FPR (the paper's admitted cost of the local region): {} ({:.4} vs jcbb {:.4}, scnn {:.4}).",
+        verdict(o.fpr > j.fpr && o.fpr > s.fpr),
+        o.fpr,
+        j.fpr,
+        s.fpr
+    ));
+    out.push(format!(
+        "Table V, AA ranks OCDJCBB > JCBB > SCNN: {} ({:.4}, {:.4}, {:.4}).",
+        verdict(o.aa > j.aa && j.aa > s.aa),
+        o.aa,
+        j.aa,
+        s.aa
+    ));
+    out.push(format!(
+        "Table V, every method's AA is above 0.98: {}.",
+        verdict(o.aa > 0.98 && j.aa > 0.98 && s.aa > 0.98)
+    ));
+    out.push(format!(
+        "Table VI, OCDJCBB has the smallest pose error in X and Y: {} (X {:.3}/{:.3}/{:.3} m, Y {:.3}/{:.3}/{:.3} m for ocdjcbb/jcbb/scnn).",
+        verdict(
+            o.pose_error.x < j.pose_error.x
+                && o.pose_error.x < s.pose_error.x
+                && o.pose_error.y < j.pose_error.y
+                && o.pose_error.y < s.pose_error.y
+        ),
+        o.pose_error.x,
+        j.pose_error.x,
+        s.pose_error.x,
+        o.pose_error.y,
+        j.pose_error.y,
+        s.pose_error.y
+    ));
+    out
+}
