@@ -1,0 +1,705 @@
+//! Line and scatter charts on linear or logarithmic axes: the building blocks of every
+//! plot (the run plots of this module, and the simulator's).
+
+use anyhow::Result;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+
+use super::decimate::{self, ToPx};
+use super::figure::{render, Draw, Figure, Px};
+use super::font::FAMILY;
+use super::style;
+
+/// How a series is drawn. Sizes are in figure pixels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Mark {
+    /// A solid line; non-finite points break it.
+    Line { width: f64 },
+    /// A dashed line. Every dash is a separate SVG element: meant for short series
+    /// (reference lines), not for thousands of points.
+    Dashed { width: f64 },
+    /// Filled discs.
+    Dots { radius: f64 },
+    /// Hollow circles.
+    Rings { radius: f64 },
+    /// Diagonal crosses.
+    Crosses { size: f64 },
+}
+
+/// One series of a chart.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Series {
+    /// Legend label; an empty name adds no legend entry.
+    pub name: String,
+    /// Points in data units, in drawing order. A non-finite point breaks a line.
+    pub points: Vec<(f64, f64)>,
+    pub color: RGBColor,
+    pub mark: Mark,
+}
+
+impl Series {
+    /// A solid line 1.5 px wide.
+    pub fn line(name: impl Into<String>, points: Vec<(f64, f64)>, color: RGBColor) -> Self {
+        Series {
+            name: name.into(),
+            points,
+            color,
+            mark: Mark::Line { width: 1.5 },
+        }
+    }
+
+    /// The same series drawn with another mark.
+    pub fn with_mark(mut self, mark: Mark) -> Self {
+        self.mark = mark;
+        self
+    }
+}
+
+/// A horizontal reference line across the whole chart, with a legend entry.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HLine {
+    /// Height in data units (before any log transform).
+    pub y: f64,
+    pub label: String,
+    pub color: RGBColor,
+}
+
+/// Where the legend goes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Legend {
+    /// The corner of the plotting area covering the fewest data points.
+    #[default]
+    Auto,
+    UpperLeft,
+    UpperRight,
+    LowerLeft,
+    LowerRight,
+    Hidden,
+}
+
+/// A chart of series against a linear x axis and a linear or log y axis.
+///
+/// ```
+/// use vpslam::plot::{line_plot, HLine, LinePlot, Series, palette};
+///
+/// let mut spec = LinePlot::new("Time per step", "step", "time (ms)");
+/// spec.log_y = true; // values below `y_floor` (1e-3 by default) are drawn at the floor
+/// spec.series.push(Series::line(
+///     "method",
+///     (0..100).map(|k| (k as f64, 0.01 * (k as f64).powi(2))).collect(),
+///     palette::BLUE,
+/// ));
+/// spec.hlines.push(HLine { y: 50.0, label: "50 ms budget".into(), color: palette::BLACK });
+/// let fig = line_plot(&spec)?;
+/// assert!(fig.png.starts_with(b"\x89PNG"));
+/// assert!(fig.svg.contains("50 ms budget"));
+/// # Ok::<(), anyhow::Error>(())
+/// ```
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinePlot {
+    pub title: String,
+    /// Axis labels, with units.
+    pub x_label: String,
+    pub y_label: String,
+    pub series: Vec<Series>,
+    /// Logarithmic y axis (decades; default off).
+    pub log_y: bool,
+    /// Smallest value drawn on a log axis (default 1e-3): smaller values, zero included,
+    /// are drawn at the floor and the y label says so.
+    pub y_floor: f64,
+    /// Make the linear y range include zero (default on: counts and errors).
+    pub y_from_zero: bool,
+    pub hlines: Vec<HLine>,
+    /// Fixed ranges (data units); `None`: fitted to the data (default).
+    pub x_range: Option<(f64, f64)>,
+    pub y_range: Option<(f64, f64)>,
+    pub legend: Legend,
+    /// Figure size in pixels (default 1200×675).
+    pub size: (u32, u32),
+}
+
+impl LinePlot {
+    pub fn new(title: impl Into<String>, x_label: impl Into<String>, y_label: impl Into<String>) -> Self {
+        LinePlot {
+            title: title.into(),
+            x_label: x_label.into(),
+            y_label: y_label.into(),
+            series: Vec::new(),
+            log_y: false,
+            y_floor: 1e-3,
+            y_from_zero: true,
+            hlines: Vec::new(),
+            x_range: None,
+            y_range: None,
+            legend: Legend::Auto,
+            size: (1200, 675),
+        }
+    }
+}
+
+/// A scatter/path chart in one unit on both axes (metres) with equal aspect ratio: a
+/// metre is as long on x as on y.
+#[derive(Clone, Debug, PartialEq)]
+pub struct XyPlot {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub series: Vec<Series>,
+    pub legend: Legend,
+    /// Figure size in pixels (default 1200×950).
+    pub size: (u32, u32),
+}
+
+impl XyPlot {
+    pub fn new(title: impl Into<String>, x_label: impl Into<String>, y_label: impl Into<String>) -> Self {
+        XyPlot {
+            title: title.into(),
+            x_label: x_label.into(),
+            y_label: y_label.into(),
+            series: Vec::new(),
+            legend: Legend::Auto,
+            size: (1200, 950),
+        }
+    }
+}
+
+/// Panels stacked vertically under one title, sharing nothing but the figure.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Stacked {
+    pub title: String,
+    /// The panels, top to bottom; each panel's title is drawn as its caption and its
+    /// `size` is ignored.
+    pub panels: Vec<LinePlot>,
+    /// Figure size in pixels.
+    pub size: (u32, u32),
+}
+
+/// Renders a line chart (PNG and SVG).
+pub fn line_plot(spec: &LinePlot) -> Result<Figure> {
+    render(spec)
+}
+
+/// Renders an equal-aspect scatter/path chart (PNG and SVG).
+pub fn xy_plot(spec: &XyPlot) -> Result<Figure> {
+    render(spec)
+}
+
+/// Renders stacked panels (PNG and SVG).
+pub fn stacked_plot(spec: &Stacked) -> Result<Figure> {
+    render(spec)
+}
+
+// Layout, in figure pixels.
+pub(crate) const TITLE_FONT: f64 = 27.0;
+pub(crate) const CAPTION_FONT: f64 = 22.0;
+pub(crate) const AXIS_FONT: f64 = 21.0;
+pub(crate) const TICK_FONT: f64 = 18.0;
+pub(crate) const LEGEND_FONT: f64 = 18.0;
+const TITLE_H: f64 = 46.0;
+const CAPTION_H: f64 = 34.0;
+const MARGIN: f64 = 10.0;
+const MARGIN_RIGHT: f64 = 30.0;
+const X_LABEL_AREA: f64 = 64.0;
+const Y_LABEL_AREA: f64 = 92.0;
+
+/// Draws a title centred at the top of `area` and returns the area below it.
+pub(crate) fn titled<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    px: Px,
+    title: &str,
+    font: f64,
+    height: f64,
+) -> Result<DrawingArea<DB, Shift>>
+where
+    DB::ErrorType: 'static,
+{
+    if title.is_empty() {
+        return Ok(area.clone());
+    }
+    let (w, _) = area.dim_in_pixel();
+    let st = (FAMILY, px.f(font))
+        .into_font()
+        .color(&style::TEXT)
+        .pos(Pos::new(HPos::Center, VPos::Center));
+    area.draw(&Text::new(title.to_string(), (w as i32 / 2, px.i(height / 2.0 + 2.0)), st))?;
+    Ok(area.split_vertically(px.i(height)).1)
+}
+
+/// The axes to draw: what the line, xy and stacked charts have in common.
+pub(crate) struct Axes<'a> {
+    pub x_label: &'a str,
+    pub y_label: &'a str,
+    pub series: &'a [Series],
+    pub hlines: &'a [HLine],
+    pub log_y: bool,
+    pub y_floor: f64,
+    pub y_from_zero: bool,
+    pub x_range: Option<(f64, f64)>,
+    pub y_range: Option<(f64, f64)>,
+    pub equal_aspect: bool,
+    pub legend: Legend,
+}
+
+impl<'a> Axes<'a> {
+    fn of_line(p: &'a LinePlot) -> Self {
+        Axes {
+            x_label: &p.x_label,
+            y_label: &p.y_label,
+            series: &p.series,
+            hlines: &p.hlines,
+            log_y: p.log_y,
+            y_floor: p.y_floor,
+            y_from_zero: p.y_from_zero,
+            x_range: p.x_range,
+            y_range: p.y_range,
+            equal_aspect: false,
+            legend: p.legend,
+        }
+    }
+}
+
+/// Span `(lo, hi)` of the finite values, if any.
+fn span(v: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
+    v.filter(|x| x.is_finite())
+        .fold(None, |acc, x| match acc {
+            None => Some((x, x)),
+            Some((lo, hi)) => Some((lo.min(x), hi.max(x))),
+        })
+}
+
+/// Widens a degenerate range to a visible one.
+fn widen(r: (f64, f64)) -> (f64, f64) {
+    if r.1 - r.0 > 1e-12 * r.0.abs().max(r.1.abs()).max(1e-300) {
+        r
+    } else {
+        let d = (r.0.abs() * 0.05).max(0.5);
+        (r.0 - d, r.1 + d)
+    }
+}
+
+fn pad(r: (f64, f64), frac: f64) -> (f64, f64) {
+    let d = (r.1 - r.0) * frac;
+    (r.0 - d, r.1 + d)
+}
+
+/// Tick label of a linear axis: at most 6 significant decimals, no trailing zeros.
+pub(crate) fn fmt_tick(v: &f64) -> String {
+    let s = format!("{:.6}", v);
+    let s = if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    };
+    if s == "-0" {
+        "0".into()
+    } else {
+        s
+    }
+}
+
+/// Tick label of a log axis whose coordinate is `log10(value)`.
+fn fmt_decade(v: &f64) -> String {
+    let k = v.round();
+    if (v - k).abs() > 1e-6 {
+        return format!("{:.3}", 10f64.powf(*v));
+    }
+    if (-4.0..=5.0).contains(&k) {
+        fmt_tick(&10f64.powi(k as i32))
+    } else {
+        format!("1e{}", k as i32)
+    }
+}
+
+/// The corner of `x × y` covered by the fewest points (upper right on ties).
+fn emptiest_corner(series: &[Vec<(f64, f64)>], x: (f64, f64), y: (f64, f64)) -> SeriesLabelPosition {
+    let (fx, fy) = (0.42, 0.38);
+    let xl = x.0 + fx * (x.1 - x.0);
+    let xr = x.1 - fx * (x.1 - x.0);
+    let yb = y.0 + fy * (y.1 - y.0);
+    let yt = y.1 - fy * (y.1 - y.0);
+    let mut count = [0usize; 4]; // UR, UL, LR, LL
+    for p in series.iter().flatten() {
+        let (right, left, top, bottom) = (p.0 >= xr, p.0 <= xl, p.1 >= yt, p.1 <= yb);
+        count[0] += (right && top) as usize;
+        count[1] += (left && top) as usize;
+        count[2] += (right && bottom) as usize;
+        count[3] += (left && bottom) as usize;
+    }
+    let best = (0..4).min_by_key(|&k| (count[k], k)).unwrap_or(0);
+    [
+        SeriesLabelPosition::UpperRight,
+        SeriesLabelPosition::UpperLeft,
+        SeriesLabelPosition::LowerRight,
+        SeriesLabelPosition::LowerLeft,
+    ][best]
+        .clone()
+}
+
+fn shape(color: RGBColor, width: u32, filled: bool) -> ShapeStyle {
+    ShapeStyle {
+        color: color.to_rgba(),
+        filled,
+        stroke_width: width,
+    }
+}
+
+/// Draws one chart (axes, grid, series, reference lines, legend) filling `area`.
+pub(crate) fn draw_axes<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, px: Px, ax: &Axes) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    // Data in plotting coordinates (log10 on a log axis).
+    let floor = if ax.y_floor.is_finite() && ax.y_floor > 0.0 {
+        ax.y_floor
+    } else {
+        1e-3
+    };
+    let mut clamped = false;
+    let mut ty = |y: f64| -> f64 {
+        if !ax.log_y || !y.is_finite() {
+            return y;
+        }
+        if y < floor {
+            clamped = true;
+        }
+        y.max(floor).log10()
+    };
+    let data: Vec<Vec<(f64, f64)>> = ax
+        .series
+        .iter()
+        .map(|s| s.points.iter().map(|&(x, y)| (x, ty(y))).collect())
+        .collect();
+    let hl: Vec<f64> = ax.hlines.iter().map(|h| ty(h.y)).collect();
+
+    // Ranges.
+    let xs = span(data.iter().flatten().map(|p| p.0));
+    let ys = span(data.iter().flatten().map(|p| p.1).chain(hl.iter().copied()));
+    let mut x = match ax.x_range {
+        Some(r) if r.0.is_finite() && r.1.is_finite() && r.1 > r.0 => r,
+        _ => {
+            let r = widen(xs.unwrap_or((0.0, 1.0)));
+            if ax.equal_aspect {
+                pad(r, 0.04)
+            } else {
+                r
+            }
+        }
+    };
+    let user_y = ax
+        .y_range
+        .map(|r| if ax.log_y { (ty(r.0), ty(r.1)) } else { r })
+        .filter(|r| r.0.is_finite() && r.1.is_finite() && r.1 > r.0);
+    let mut y = match user_y {
+        Some(r) => r,
+        None if ax.log_y => {
+            let r = ys.unwrap_or((0.0, 1.0));
+            let (lo, hi) = (r.0.floor(), r.1.ceil());
+            (lo, if hi > lo { hi } else { lo + 1.0 })
+        }
+        None => {
+            let mut r = ys.unwrap_or((0.0, 1.0));
+            if ax.y_from_zero {
+                r = (r.0.min(0.0), r.1.max(0.0));
+            }
+            let r = widen(r);
+            let p = pad(r, 0.05);
+            // Keep a zero baseline at zero.
+            let lo = if ax.y_from_zero && r.0 == 0.0 { 0.0 } else { p.0 };
+            let hi = if ax.y_from_zero && r.1 == 0.0 { 0.0 } else { p.1 };
+            (lo, hi)
+        }
+    };
+
+    // Plotting area in backend pixels, as the chart builder will lay it out.
+    let (aw, ah) = area.dim_in_pixel();
+    let pw = (aw as f64 - px.f(MARGIN + MARGIN_RIGHT + Y_LABEL_AREA)).max(10.0);
+    let ph = (ah as f64 - px.f(2.0 * MARGIN + X_LABEL_AREA)).max(10.0);
+    if ax.equal_aspect {
+        // One metre per the same number of pixels on both axes.
+        let m = ((x.1 - x.0) / pw).max((y.1 - y.0) / ph);
+        let (cx, cy) = ((x.0 + x.1) / 2.0, (y.0 + y.1) / 2.0);
+        x = (cx - m * pw / 2.0, cx + m * pw / 2.0);
+        y = (cy - m * ph / 2.0, cy + m * ph / 2.0);
+    }
+    let to_px = ToPx {
+        x0: x.0,
+        sx: pw / px.0 / (x.1 - x.0),
+        y0: y.0,
+        sy: ph / px.0 / (y.1 - y.0),
+    };
+
+    // Thinned series.
+    let thin: Vec<Vec<(f64, f64)>> = ax
+        .series
+        .iter()
+        .zip(&data)
+        .map(|(s, d)| match s.mark {
+            Mark::Line { .. } | Mark::Dashed { .. } => {
+                let mut out = Vec::new();
+                for seg in decimate::segments(d) {
+                    if !out.is_empty() {
+                        out.push((f64::NAN, f64::NAN));
+                    }
+                    out.extend(decimate::thin_line(seg, &to_px, 0.5));
+                }
+                out
+            }
+            _ => decimate::thin_markers(d, &to_px, 1.0),
+        })
+        .collect();
+
+    let mut chart = ChartBuilder::on(area)
+        .margin_top(px.i(MARGIN))
+        .margin_bottom(px.i(MARGIN))
+        .margin_left(px.i(MARGIN))
+        .margin_right(px.i(MARGIN_RIGHT))
+        .x_label_area_size(px.i(X_LABEL_AREA))
+        .y_label_area_size(px.i(Y_LABEL_AREA))
+        .build_cartesian_2d(x.0..x.1, y.0..y.1)?;
+
+    let y_desc = if clamped {
+        format!("{} [values < {} drawn at {}]", ax.y_label, fmt_tick(&floor), fmt_tick(&floor))
+    } else {
+        ax.y_label.to_string()
+    };
+    let n_x = ((pw / px.0) / 110.0).round().clamp(2.0, 14.0) as usize;
+    let n_y = if ax.log_y {
+        ((y.1 - y.0).round() as usize + 1).clamp(2, 12)
+    } else {
+        ((ph / px.0) / 60.0).round().clamp(2.0, 12.0) as usize
+    };
+    let y_fmt: &dyn Fn(&f64) -> String = if ax.log_y { &fmt_decade } else { &fmt_tick };
+    chart
+        .configure_mesh()
+        .x_desc(ax.x_label)
+        .y_desc(y_desc)
+        .axis_desc_style((FAMILY, px.f(AXIS_FONT)).into_font().color(&style::TEXT))
+        .label_style((FAMILY, px.f(TICK_FONT)).into_font().color(&style::TEXT))
+        .bold_line_style(shape(style::GRID, px.u(1.0), false))
+        .light_line_style(TRANSPARENT)
+        .axis_style(shape(style::AXIS, px.u(1.2), false))
+        .set_all_tick_mark_size(px.i(6.0))
+        .x_labels(n_x)
+        .y_labels(n_y)
+        .x_label_formatter(&fmt_tick)
+        .y_label_formatter(y_fmt)
+        .draw()?;
+
+    // Minor grid of a log axis: 2…9 × each decade.
+    if ax.log_y && y.1 - y.0 <= 8.0 {
+        let minor = shape(style::GRID_MINOR, px.u(1.0), false);
+        let mut d = y.0.floor();
+        while d < y.1 {
+            for k in 2..=9 {
+                let v = d + (k as f64).log10();
+                if v > y.0 && v < y.1 {
+                    chart.draw_series(std::iter::once(PathElement::new(vec![(x.0, v), (x.1, v)], minor)))?;
+                }
+            }
+            d += 1.0;
+        }
+    }
+
+    let legend_len = px.i(28.0);
+    for (s, pts) in ax.series.iter().zip(&thin) {
+        // The legend entry first (an empty series carries it), then the data.
+        if !s.name.is_empty() {
+            let anno = chart
+                .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())?
+                .label(s.name.clone());
+            let c = s.color;
+            match s.mark {
+                Mark::Line { width } => {
+                    let st = shape(c, px.u(width.max(2.0)), false);
+                    anno.legend(move |(x, y)| PathElement::new(vec![(x, y), (x + legend_len, y)], st));
+                }
+                Mark::Dashed { width } => {
+                    let st = shape(c, px.u(width.max(2.0)), false);
+                    let (a, b) = (legend_len * 2 / 5, legend_len * 3 / 5);
+                    anno.legend(move |(x, y)| {
+                        EmptyElement::at((x, y))
+                            + PathElement::new(vec![(0, 0), (a, 0)], st)
+                            + PathElement::new(vec![(b, 0), (legend_len, 0)], st)
+                    });
+                }
+                Mark::Dots { radius } => {
+                    let r = px.i(radius.max(3.0));
+                    anno.legend(move |(x, y)| Circle::new((x + legend_len / 2, y), r, c.filled()));
+                }
+                Mark::Rings { radius } => {
+                    let (r, st) = (px.i(radius.max(3.0)), shape(c, px.u(1.2), false));
+                    anno.legend(move |(x, y)| Circle::new((x + legend_len / 2, y), r, st));
+                }
+                Mark::Crosses { size } => {
+                    let (r, st) = (px.i(size.max(3.5)), shape(c, px.u(1.5), false));
+                    anno.legend(move |(x, y)| Cross::new((x + legend_len / 2, y), r, st));
+                }
+            }
+        }
+        match s.mark {
+            Mark::Line { width } => {
+                let st = shape(s.color, px.u(width), false);
+                for seg in decimate::segments(pts) {
+                    chart.draw_series(LineSeries::new(seg.iter().copied(), st))?;
+                }
+            }
+            Mark::Dashed { width } => {
+                let st = shape(s.color, px.u(width), false);
+                for seg in decimate::segments(pts) {
+                    chart.draw_series(DashedLineSeries::new(seg.iter().copied(), px.i(8.0), px.i(5.0), st))?;
+                }
+            }
+            Mark::Dots { radius } => {
+                let (r, st) = (px.i(radius), s.color.filled());
+                chart.draw_series(pts.iter().map(|&p| Circle::new(p, r, st)))?;
+            }
+            Mark::Rings { radius } => {
+                let (r, st) = (px.i(radius), shape(s.color, px.u(1.0), false));
+                chart.draw_series(pts.iter().map(|&p| Circle::new(p, r, st)))?;
+            }
+            Mark::Crosses { size } => {
+                let (r, st) = (px.i(size), shape(s.color, px.u(1.2), false));
+                chart.draw_series(pts.iter().map(|&p| Cross::new(p, r, st)))?;
+            }
+        }
+    }
+
+    for (h, &v) in ax.hlines.iter().zip(&hl) {
+        if !(v.is_finite() && v >= y.0 && v <= y.1) {
+            continue;
+        }
+        let st = shape(h.color, px.u(2.0), false);
+        let anno = chart.draw_series(DashedLineSeries::new(
+            [(x.0, v), (x.1, v)],
+            px.i(10.0),
+            px.i(6.0),
+            st,
+        ))?;
+        if !h.label.is_empty() {
+            let (a, b) = (legend_len * 2 / 5, legend_len * 3 / 5);
+            anno.label(h.label.clone()).legend(move |(x, y)| {
+                EmptyElement::at((x, y))
+                    + PathElement::new(vec![(0, 0), (a, 0)], st)
+                    + PathElement::new(vec![(b, 0), (legend_len, 0)], st)
+            });
+        }
+    }
+
+    let has_legend = ax.series.iter().any(|s| !s.name.is_empty()) || ax.hlines.iter().any(|h| !h.label.is_empty());
+    if has_legend && ax.legend != Legend::Hidden {
+        let pos = match ax.legend {
+            Legend::UpperLeft => SeriesLabelPosition::UpperLeft,
+            Legend::UpperRight => SeriesLabelPosition::UpperRight,
+            Legend::LowerLeft => SeriesLabelPosition::LowerLeft,
+            Legend::LowerRight => SeriesLabelPosition::LowerRight,
+            _ => {
+                let mut pts = thin.clone();
+                pts.push(hl.iter().flat_map(|&v| [(x.0, v), ((x.0 + x.1) / 2.0, v), (x.1, v)]).collect());
+                emptiest_corner(&pts, x, y)
+            }
+        };
+        chart
+            .configure_series_labels()
+            .position(pos)
+            .label_font((FAMILY, px.f(LEGEND_FONT)).into_font().color(&style::TEXT))
+            .background_style(WHITE.mix(0.9).filled())
+            .border_style(shape(style::LEGEND_BORDER, px.u(1.0), false))
+            .margin(px.u(10.0))
+            .legend_area_size(px.u(40.0))
+            .draw()?;
+    }
+    Ok(())
+}
+
+impl Draw for LinePlot {
+    fn size(&self) -> (u32, u32) {
+        self.size
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>, px: Px) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        let area = titled(root, px, &self.title, TITLE_FONT, TITLE_H)?;
+        draw_axes(&area, px, &Axes::of_line(self))
+    }
+}
+
+impl Draw for XyPlot {
+    fn size(&self) -> (u32, u32) {
+        self.size
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>, px: Px) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        let area = titled(root, px, &self.title, TITLE_FONT, TITLE_H)?;
+        let ax = Axes {
+            x_label: &self.x_label,
+            y_label: &self.y_label,
+            series: &self.series,
+            hlines: &[],
+            log_y: false,
+            y_floor: 1e-3,
+            y_from_zero: false,
+            x_range: None,
+            y_range: None,
+            equal_aspect: true,
+            legend: self.legend,
+        };
+        draw_axes(&area, px, &ax)
+    }
+}
+
+impl Draw for Stacked {
+    fn size(&self) -> (u32, u32) {
+        self.size
+    }
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>, px: Px) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        let area = titled(root, px, &self.title, TITLE_FONT, TITLE_H)?;
+        if self.panels.is_empty() {
+            return Ok(());
+        }
+        for (panel, sub) in self.panels.iter().zip(area.split_evenly((self.panels.len(), 1))) {
+            let sub = titled(&sub, px, &panel.title, CAPTION_FONT, CAPTION_H)?;
+            draw_axes(&sub, px, &Axes::of_line(panel))?;
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tick_labels_are_short_and_exact() {
+        assert_eq!(fmt_tick(&0.30000000000000004), "0.3");
+        assert_eq!(fmt_tick(&-0.0), "0");
+        assert_eq!(fmt_tick(&7000.0), "7000");
+        assert_eq!(fmt_tick(&-12.5), "-12.5");
+        assert_eq!(fmt_decade(&-3.0), "0.001");
+        assert_eq!(fmt_decade(&2.0), "100");
+        assert_eq!(fmt_decade(&-7.0), "1e-7");
+    }
+
+    #[test]
+    fn legend_avoids_the_data() {
+        // Points crowd the upper right: the legend goes to the (empty) upper left.
+        let pts = vec![vec![(0.9, 0.9), (0.95, 0.8), (0.1, 0.1), (0.9, 0.1)]];
+        assert_eq!(
+            emptiest_corner(&pts, (0.0, 1.0), (0.0, 1.0)),
+            SeriesLabelPosition::UpperLeft
+        );
+    }
+
+    #[test]
+    fn degenerate_ranges_are_widened() {
+        let r = widen((5.0, 5.0));
+        assert!(r.0 < 5.0 && r.1 > 5.0);
+        assert_eq!(widen((0.0, 2.0)), (0.0, 2.0));
+    }
+}

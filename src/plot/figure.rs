@@ -1,0 +1,149 @@
+//! One drawing, two backends: every figure is drawn by the same code into an SVG string
+//! and into an RGB buffer that becomes a PNG.
+//!
+//! The bitmap is drawn at [`SUPERSAMPLE`] times the figure's size and box-filtered down,
+//! because plotters' bitmap backend draws lines and markers without anti-aliasing.
+
+use anyhow::{anyhow, Result};
+use plotters::backend::RGBPixel;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use super::font;
+
+/// Supersampling factor of the PNG (4 samples per pixel with 2).
+pub const SUPERSAMPLE: u32 = 2;
+
+/// A rendered figure.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Figure {
+    /// PNG file bytes (8-bit RGB).
+    pub png: Vec<u8>,
+    /// SVG document.
+    pub svg: String,
+}
+
+/// Sizes in figure pixels (the SVG's user units), scaled to the backend's pixels.
+#[derive(Clone, Copy, Debug)]
+pub struct Px(pub f64);
+
+impl Px {
+    /// A length in backend pixels.
+    pub fn f(self, v: f64) -> f64 {
+        v * self.0
+    }
+    /// A coordinate or length in whole backend pixels.
+    pub fn i(self, v: f64) -> i32 {
+        (v * self.0).round() as i32
+    }
+    /// A size in whole backend pixels, at least 1.
+    pub fn u(self, v: f64) -> u32 {
+        ((v * self.0).round() as u32).max(1)
+    }
+}
+
+/// Something that can draw itself on any plotters backend.
+pub trait Draw {
+    /// Figure size in pixels (width, height).
+    fn size(&self) -> (u32, u32);
+    /// Draws onto `root`, whose pixels are `px` figure pixels.
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>, px: Px) -> Result<()>
+    where
+        DB::ErrorType: 'static;
+}
+
+/// Renders `d` as PNG and SVG.
+pub fn render<D: Draw>(d: &D) -> Result<Figure> {
+    font::ensure_registered()?;
+    let (w, h) = d.size();
+    if w == 0 || h == 0 || w > 10_000 || h > 10_000 {
+        return Err(anyhow!("figure size {w}×{h} px is outside 1…10000 px"));
+    }
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
+        root.fill(&WHITE)?;
+        d.draw(&root, Px(1.0))?;
+        root.present()?;
+    }
+    let (W, H) = (w * SUPERSAMPLE, h * SUPERSAMPLE);
+    let mut big = vec![255u8; W as usize * H as usize * 3];
+    {
+        let backend = BitMapBackend::<RGBPixel>::with_buffer_and_format(&mut big, (W, H))?;
+        let root = backend.into_drawing_area();
+        root.fill(&WHITE)?;
+        d.draw(&root, Px(SUPERSAMPLE as f64))?;
+        root.present()?;
+    }
+    let small = downsample(&big, W as usize, H as usize, SUPERSAMPLE as usize);
+    Ok(Figure {
+        png: encode_png(&small, w, h)?,
+        svg,
+    })
+}
+
+/// Box filter of an RGB image by an integer factor `k` (dimensions divisible by `k`).
+fn downsample(rgb: &[u8], w: usize, h: usize, k: usize) -> Vec<u8> {
+    let (ws, hs) = (w / k, h / k);
+    let mut out = vec![0u8; ws * hs * 3];
+    let n = (k * k) as u32;
+    for ys in 0..hs {
+        for xs in 0..ws {
+            let mut acc = [0u32; 3];
+            for dy in 0..k {
+                let row = (ys * k + dy) * w;
+                for dx in 0..k {
+                    let p = (row + xs * k + dx) * 3;
+                    acc[0] += u32::from(rgb[p]);
+                    acc[1] += u32::from(rgb[p + 1]);
+                    acc[2] += u32::from(rgb[p + 2]);
+                }
+            }
+            let q = (ys * ws + xs) * 3;
+            for c in 0..3 {
+                out[q + c] = ((acc[c] + n / 2) / n) as u8;
+            }
+        }
+    }
+    out
+}
+
+/// PNG bytes of an 8-bit RGB image.
+fn encode_png(rgb: &[u8], w: u32, h: u32) -> Result<Vec<u8>> {
+    let mut bytes = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut bytes, w, h);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut writer = enc.write_header()?;
+        writer.write_image_data(rgb)?;
+        writer.finish()?;
+    }
+    Ok(bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn downsample_averages_blocks() {
+        // 2×2 image, one block: black, white, white, black → mid grey (127.5 rounds to 128).
+        let img = [0, 0, 0, 255, 255, 255, 255, 255, 255, 0, 0, 0];
+        assert_eq!(downsample(&img, 2, 2, 2), vec![128, 128, 128]);
+        // Factor 1 is the identity.
+        assert_eq!(downsample(&img, 2, 2, 1), img.to_vec());
+    }
+
+    #[test]
+    fn png_round_trips() {
+        let rgb: Vec<u8> = (0..4 * 3 * 3).map(|v| (v * 7) as u8).collect();
+        let bytes = encode_png(&rgb, 4, 3).expect("encodes");
+        let dec = png::Decoder::new(bytes.as_slice());
+        let mut reader = dec.read_info().expect("header");
+        let mut buf = vec![0; reader.output_buffer_size()];
+        let info = reader.next_frame(&mut buf).expect("frame");
+        assert_eq!((info.width, info.height), (4, 3));
+        assert_eq!(&buf[..info.buffer_size()], rgb.as_slice());
+    }
+}
