@@ -24,7 +24,10 @@ fn run(
     drift: f64,
     assoc_ms: impl Fn(usize, &mut ChaCha8Rng) -> f64,
 ) -> SavedRun {
-    let mut rng = ChaCha8Rng::seed_from_u64(name.len() as u64 * 7919 + steps as u64);
+    let seed = name
+        .bytes()
+        .fold(steps as u64, |h, b| h.wrapping_mul(31).wrapping_add(u64::from(b)));
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let t0 = 1000.0;
     let dt = 0.214;
     let pos = |t: f64, drift: f64| {
@@ -59,7 +62,11 @@ fn run(
             time: t,
             measurements: rng.random_range(0..12),
             map_features,
-            local_features: if name == "ocdjcbb" { map_features.min(25) } else { map_features },
+            local_features: if name == "ocdjcbb" {
+                map_features.min(25)
+            } else {
+                map_features
+            },
             groups: 1,
             matched: 3,
             new: 1,
@@ -99,8 +106,16 @@ fn run(
         })
         .collect();
     // (Statistics of the finite times only: `TimeStats::of` is not made for NaN.)
-    let am: Vec<f64> = steps_v.iter().map(|s| s.assoc_ms).filter(|v| v.is_finite()).collect();
-    let sm: Vec<f64> = steps_v.iter().map(|s| s.step_ms).filter(|v| v.is_finite()).collect();
+    let am: Vec<f64> = steps_v
+        .iter()
+        .map(|s| s.assoc_ms)
+        .filter(|v| v.is_finite())
+        .collect();
+    let sm: Vec<f64> = steps_v
+        .iter()
+        .map(|s| s.step_ms)
+        .filter(|v| v.is_finite())
+        .collect();
     SavedRun {
         name: name.into(),
         summary: Summary {
@@ -182,7 +197,8 @@ impl Png {
         for y in ya..yb {
             for x in xa..xb {
                 let p = (y * self.w as usize + x) * 3;
-                let l = (u32::from(self.rgb[p]) + u32::from(self.rgb[p + 1]) + u32::from(self.rgb[p + 2])) / 3;
+                let l =
+                    (u32::from(self.rgb[p]) + u32::from(self.rgb[p + 1]) + u32::from(self.rgb[p + 2])) / 3;
                 n += (l < 160) as usize;
             }
         }
@@ -193,7 +209,10 @@ impl Png {
         self.rgb
             .chunks(3)
             .filter(|p| {
-                let (mx, mn) = (p.iter().max().copied().unwrap_or(0), p.iter().min().copied().unwrap_or(0));
+                let (mx, mn) = (
+                    p.iter().max().copied().unwrap_or(0),
+                    p.iter().min().copied().unwrap_or(0),
+                );
                 mx - mn > 60
             })
             .count()
@@ -205,7 +224,9 @@ fn svg_size(svg: &str) -> (u32, u32) {
     let head = &svg[..svg.find('>').expect("svg tag")];
     let attr = |name: &str| -> u32 {
         let k = head.find(&format!(" {name}=\"")).expect("attribute") + name.len() + 3;
-        head[k..k + head[k..].find('"').expect("quote")].parse().expect("number")
+        head[k..k + head[k..].find('"').expect("quote")]
+            .parse()
+            .expect("number")
     };
     (attr("width"), attr("height"))
 }
@@ -237,7 +258,10 @@ fn expected_names(stems: &[&str]) -> BTreeSet<String> {
     for p in ["map_all", "assoc_time", "run_time", "gps_error", "map_size"] {
         plots.push(p.into());
     }
-    plots.iter().flat_map(|p| [format!("{p}.png"), format!("{p}.svg")]).collect()
+    plots
+        .iter()
+        .flat_map(|p| [format!("{p}.png"), format!("{p}.svg")])
+        .collect()
 }
 
 fn get<'a>(files: &'a [(String, Vec<u8>)], name: &str) -> &'a [u8] {
@@ -246,6 +270,15 @@ fn get<'a>(files: &'a [(String, Vec<u8>)], name: &str) -> &'a [u8] {
         .find(|(n, _)| n == name)
         .unwrap_or_else(|| panic!("{name} missing"))
         .1
+}
+
+/// With `VPSLAM_PLOT_DIR=dir`, keeps the plots there (as `<prefix><name>`) to look at.
+fn keep(files: &[(String, Vec<u8>)], prefix: &str) {
+    if let Some(dir) = std::env::var_os("VPSLAM_PLOT_DIR") {
+        for (name, bytes) in files {
+            std::fs::write(std::path::Path::new(&dir).join(format!("{prefix}{name}")), bytes).expect("write");
+        }
+    }
 }
 
 #[test]
@@ -265,11 +298,17 @@ fn every_plot_in_both_formats_with_text_and_data() {
             assert_eq!(svg_size(svg), (img.w, img.h), "{name}");
             // Text in the title band (top 45 px, centre half), drawn with the embedded font.
             let title_band = 45.0 / img.h as f64;
-            assert!(img.dark_pixels(0.25, 0.75, 0.0, title_band) > 200, "{name}: no title text");
+            assert!(
+                img.dark_pixels(0.25, 0.75, 0.0, title_band) > 200,
+                "{name}: no title text"
+            );
             // Data in the plotting area (some colour: methods are coloured).
             assert!(img.coloured_pixels() > 2000, "{name}: no coloured data");
             // Axis tick labels left of the plotting area.
-            assert!(img.dark_pixels(0.0, 0.07, 0.1, 0.9) > 100, "{name}: no y tick labels");
+            assert!(
+                img.dark_pixels(0.0, 0.07, 0.1, 0.9) > 100,
+                "{name}: no y tick labels"
+            );
         } else {
             let svg = std::str::from_utf8(bytes).expect("UTF-8 SVG");
             assert!(svg.starts_with("<svg"), "{name}");
@@ -289,7 +328,9 @@ fn every_plot_in_both_formats_with_text_and_data() {
     let svg = String::from_utf8(get(&files, "map_jcbb.svg").to_vec()).expect("UTF-8");
     assert!(svg_texts(&svg).iter().any(|t| t.contains("JCBB path")));
     assert!(svg_texts(&svg).iter().any(|t| t.contains("GPS")));
-    assert!(svg_texts(&svg).iter().any(|t| t.contains("95% covariance ellipses")));
+    assert!(svg_texts(&svg)
+        .iter()
+        .any(|t| t.contains("95% covariance ellipses")));
 }
 
 #[test]
@@ -326,13 +367,18 @@ fn the_budget_line_and_the_log_floor_are_labelled() {
     let texts = svg_texts(std::str::from_utf8(get(&files, "assoc_time.svg")).expect("UTF-8"));
     assert!(texts.iter().any(|t| t == "214 ms budget"), "{texts:?}");
     // OCDJCBB has zero times: the axis says where they are drawn.
-    assert!(texts.iter().any(|t| t.contains("ms, log scale") && t.contains("< 0.001 drawn at 0.001")));
+    assert!(texts
+        .iter()
+        .any(|t| t.contains("ms, log scale") && t.contains("< 0.001 drawn at 0.001")));
     // A different budget is drawn with its own label.
     let files = plot::all(&runs, 100.0).expect("plots");
     let texts = svg_texts(std::str::from_utf8(get(&files, "assoc_time.svg")).expect("UTF-8"));
     assert!(texts.iter().any(|t| t == "100 ms budget"));
     // Over-budget counts in the legend: JCBB's times reach ~600 ms at the end.
-    let jcbb = texts.iter().find(|t| t.starts_with("JCBB:")).expect("JCBB legend");
+    let jcbb = texts
+        .iter()
+        .find(|t| t.starts_with("JCBB:"))
+        .expect("JCBB legend");
     let over = runs[1].steps.iter().filter(|s| s.assoc_ms > 100.0).count();
     assert!(over > 0);
     assert!(jcbb.contains(&format!("{over} of 150 over budget")), "{jcbb}");
@@ -351,12 +397,16 @@ fn degenerate_runs_do_not_break_the_plots() {
     odd.trajectory[3].x = f64::NAN;
     let runs = vec![no_gps, one_step, empty, odd];
     let files = plot::all(&runs, 214.0).expect("plots of degenerate runs");
+    keep(&files, "degenerate_");
     let names: BTreeSet<String> = files.iter().map(|f| f.0.clone()).collect();
     assert_eq!(names, expected_names(&["icnn", "scnn", "jcbb", "my_method_2"]));
     for (name, bytes) in &files {
         if name.ends_with(".png") {
             let img = decode(bytes);
-            assert!(img.dark_pixels(0.25, 0.75, 0.0, 45.0 / img.h as f64) > 100, "{name}");
+            assert!(
+                img.dark_pixels(0.25, 0.75, 0.0, 45.0 / img.h as f64) > 100,
+                "{name}"
+            );
         }
     }
     let texts = svg_texts(std::str::from_utf8(get(&files, "gps_error.svg")).expect("UTF-8"));
@@ -385,12 +435,7 @@ fn full_size_runs_are_thinned() {
     // Victoria Park scale: ~7 000 frames, ~70 000 poses, ~1 000 landmarks per run.
     let runs = three_runs(7000, 10, 1000);
     let files = plot::all(&runs, 214.0).expect("plots");
-    // VPSLAM_PLOT_DIR=dir: keep the plots there to look at them.
-    if let Some(dir) = std::env::var_os("VPSLAM_PLOT_DIR") {
-        for (name, bytes) in &files {
-            std::fs::write(std::path::Path::new(&dir).join(name), bytes).expect("write");
-        }
-    }
+    keep(&files, "");
     for (name, bytes) in &files {
         if name.ends_with(".svg") {
             assert!(bytes.len() < 3_000_000, "{name}: {} bytes", bytes.len());
@@ -419,7 +464,10 @@ fn every_character_of_every_label_is_in_the_embedded_font() {
         }
     }
     assert!(chars.len() > 30);
-    let missing: Vec<char> = chars.into_iter().filter(|&c| c != ' ' && font.glyph_id(c).0 == 0).collect();
+    let missing: Vec<char> = chars
+        .into_iter()
+        .filter(|&c| c != ' ' && font.glyph_id(c).0 == 0)
+        .collect();
     assert!(missing.is_empty(), "no glyph for {missing:?}");
 }
 
@@ -429,7 +477,9 @@ fn line_plot_with_a_log_axis() {
     spec.log_y = true;
     spec.series.push(Series::line(
         "growing",
-        (0..=40).map(|k| (k as f64, 10f64.powf(k as f64 / 10.0 - 2.0))).collect(),
+        (0..=40)
+            .map(|k| (k as f64, 10f64.powf(k as f64 / 10.0 - 2.0)))
+            .collect(),
         plot::palette::BLUE,
     ));
     spec.hlines.push(HLine {

@@ -105,13 +105,30 @@ impl Draw for BarPlot {
                 }
             })
             .fold(0.0, f64::max);
-        let y1 = if top > 0.0 { top * 1.15 } else { 1.0 };
+        // Headroom above the tallest bar for its value and the legend (figure pixels).
+        let x_area = if self.x_label.is_empty() { 44.0 } else { 70.0 };
+        let ph = f64::from(self.size.1) - 46.0 - 20.0 - x_area;
+        let named = self.stacks.iter().filter(|s| !s.name.is_empty()).count();
+        let legend_h = if self.legend == Legend::Hidden || named == 0 {
+            0.0
+        } else {
+            named as f64 * LEGEND_FONT * 1.3 + 30.0
+        };
+        let room = legend_h
+            + if self.value_decimals.is_some() {
+                TICK_FONT + 12.0
+            } else {
+                0.0
+            }
+            + 8.0;
+        let f = (room / ph.max(1.0)).clamp(0.05, 0.5);
+        let y1 = if top > 0.0 { top / (1.0 - f) } else { 1.0 };
         let x = (-0.5, n.max(1) as f64 - 0.5);
 
         let mut chart = ChartBuilder::on(&area)
             .margin(px.i(10.0))
             .margin_right(px.i(30.0))
-            .x_label_area_size(px.i(if self.x_label.is_empty() { 44.0 } else { 70.0 }))
+            .x_label_area_size(px.i(x_area))
             .y_label_area_size(px.i(92.0))
             .build_cartesian_2d(x.0..x.1, 0.0..y1)?;
         chart
@@ -173,7 +190,10 @@ impl Draw for BarPlot {
                         (xa, xa + w * 0.92, 0.0, v)
                     }
                 };
-                chart.draw_series(std::iter::once(Rectangle::new([(xa, ya), (xb, yb)], fill.filled())))?;
+                chart.draw_series(std::iter::once(Rectangle::new(
+                    [(xa, ya), (xb, yb)],
+                    fill.filled(),
+                )))?;
                 chart.draw_series(std::iter::once(Rectangle::new(
                     [(xa, ya), (xb, yb)],
                     ShapeStyle {
@@ -190,8 +210,15 @@ impl Draw for BarPlot {
                     if self.layout == BarLayout::Stacked && self.stacks.len() > 1 {
                         if tall {
                             let ink = if luminance(fill) > 0.5 { style::TEXT } else { WHITE };
-                            let st = label_font.clone().color(&ink).pos(Pos::new(HPos::Center, VPos::Center));
-                            chart.draw_series(std::iter::once(Text::new(fmt(v), (mid, (ya + yb) / 2.0), st)))?;
+                            let st = label_font
+                                .clone()
+                                .color(&ink)
+                                .pos(Pos::new(HPos::Center, VPos::Center));
+                            chart.draw_series(std::iter::once(Text::new(
+                                fmt(v),
+                                (mid, (ya + yb) / 2.0),
+                                st,
+                            )))?;
                         }
                     } else {
                         let st = label_font

@@ -222,7 +222,11 @@ where
         .into_font()
         .color(&style::TEXT)
         .pos(Pos::new(HPos::Center, VPos::Center));
-    area.draw(&Text::new(title.to_string(), (w as i32 / 2, px.i(height / 2.0 + 2.0)), st))?;
+    area.draw(&Text::new(
+        title.to_string(),
+        (w as i32 / 2, px.i(height / 2.0 + 2.0)),
+        st,
+    ))?;
     Ok(area.split_vertically(px.i(height)).1)
 }
 
@@ -261,11 +265,10 @@ impl<'a> Axes<'a> {
 
 /// Span `(lo, hi)` of the finite values, if any.
 fn span(v: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
-    v.filter(|x| x.is_finite())
-        .fold(None, |acc, x| match acc {
-            None => Some((x, x)),
-            Some((lo, hi)) => Some((lo.min(x), hi.max(x))),
-        })
+    v.filter(|x| x.is_finite()).fold(None, |acc, x| match acc {
+        None => Some((x, x)),
+        Some((lo, hi)) => Some((lo.min(x), hi.max(x))),
+    })
 }
 
 /// Widens a degenerate range to a visible one.
@@ -424,9 +427,9 @@ where
     }
     let to_px = ToPx {
         x0: x.0,
-        sx: pw / px.0 / (x.1 - x.0),
+        sx: pw / px.scale / (x.1 - x.0),
         y0: y.0,
-        sy: ph / px.0 / (y.1 - y.0),
+        sy: ph / px.scale / (y.1 - y.0),
     };
 
     // Thinned series.
@@ -459,15 +462,20 @@ where
         .build_cartesian_2d(x.0..x.1, y.0..y.1)?;
 
     let y_desc = if clamped {
-        format!("{} [values < {} drawn at {}]", ax.y_label, fmt_tick(&floor), fmt_tick(&floor))
+        format!(
+            "{} [values < {} drawn at {}]",
+            ax.y_label,
+            fmt_tick(&floor),
+            fmt_tick(&floor)
+        )
     } else {
         ax.y_label.to_string()
     };
-    let n_x = ((pw / px.0) / 110.0).round().clamp(2.0, 14.0) as usize;
+    let n_x = ((pw / px.scale) / 110.0).round().clamp(2.0, 14.0) as usize;
     let n_y = if ax.log_y {
         ((y.1 - y.0).round() as usize + 1).clamp(2, 12)
     } else {
-        ((ph / px.0) / 60.0).round().clamp(2.0, 12.0) as usize
+        ((ph / px.scale) / 60.0).round().clamp(2.0, 12.0) as usize
     };
     let y_fmt: &dyn Fn(&f64) -> String = if ax.log_y { &fmt_decade } else { &fmt_tick };
     chart
@@ -541,13 +549,27 @@ where
             Mark::Line { width } => {
                 let st = shape(s.color, px.u(width), false);
                 for seg in decimate::segments(pts) {
-                    chart.draw_series(LineSeries::new(seg.iter().copied(), st))?;
+                    if let [p] = seg {
+                        // A lone point of a line is a dot, not nothing.
+                        chart.draw_series(std::iter::once(Circle::new(
+                            *p,
+                            px.i(width.max(2.0)),
+                            s.color.filled(),
+                        )))?;
+                    } else {
+                        chart.draw_series(LineSeries::new(seg.iter().copied(), st))?;
+                    }
                 }
             }
             Mark::Dashed { width } => {
                 let st = shape(s.color, px.u(width), false);
                 for seg in decimate::segments(pts) {
-                    chart.draw_series(DashedLineSeries::new(seg.iter().copied(), px.i(8.0), px.i(5.0), st))?;
+                    chart.draw_series(DashedLineSeries::new(
+                        seg.iter().copied(),
+                        px.i(8.0),
+                        px.i(5.0),
+                        st,
+                    ))?;
                 }
             }
             Mark::Dots { radius } => {
@@ -586,7 +608,8 @@ where
         }
     }
 
-    let has_legend = ax.series.iter().any(|s| !s.name.is_empty()) || ax.hlines.iter().any(|h| !h.label.is_empty());
+    let has_legend =
+        ax.series.iter().any(|s| !s.name.is_empty()) || ax.hlines.iter().any(|h| !h.label.is_empty());
     if has_legend && ax.legend != Legend::Hidden {
         let pos = match ax.legend {
             Legend::UpperLeft => SeriesLabelPosition::UpperLeft,
@@ -595,7 +618,11 @@ where
             Legend::LowerRight => SeriesLabelPosition::LowerRight,
             _ => {
                 let mut pts = thin.clone();
-                pts.push(hl.iter().flat_map(|&v| [(x.0, v), ((x.0 + x.1) / 2.0, v), (x.1, v)]).collect());
+                pts.push(
+                    hl.iter()
+                        .flat_map(|&v| [(x.0, v), ((x.0 + x.1) / 2.0, v), (x.1, v)])
+                        .collect(),
+                );
                 emptiest_corner(&pts, x, y)
             }
         };

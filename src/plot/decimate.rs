@@ -80,7 +80,11 @@ fn douglas_peucker(seg: &[(f64, f64)], m: &ToPx, tol_px: f64) -> Vec<(f64, f64)>
             stack.push((at, b));
         }
     }
-    seg.iter().zip(keep).filter(|(_, k)| *k).map(|(p, _)| *p).collect()
+    seg.iter()
+        .zip(keep)
+        .filter(|(_, k)| *k)
+        .map(|(p, _)| *p)
+        .collect()
 }
 
 fn envelope(seg: &[(f64, f64)], m: &ToPx) -> Vec<(f64, f64)> {
@@ -156,7 +160,13 @@ mod tests {
 
     #[test]
     fn segments_split_at_non_finite_points() {
-        let p = [(0.0, 0.0), (1.0, 1.0), (f64::NAN, 0.0), (2.0, 2.0), (3.0, f64::INFINITY)];
+        let p = [
+            (0.0, 0.0),
+            (1.0, 1.0),
+            (f64::NAN, 0.0),
+            (2.0, 2.0),
+            (3.0, f64::INFINITY),
+        ];
         let s = segments(&p);
         assert_eq!(s, vec![&p[0..2], &p[3..4]]);
         assert!(segments(&[]).is_empty());
@@ -225,7 +235,10 @@ mod tests {
         // An L of many collinear points reduces to its three corners.
         let mut p: Vec<(f64, f64)> = (0..=50).map(|k| (k as f64, 0.0)).collect();
         p.extend((1..=50).map(|k| (50.0, k as f64)));
-        assert_eq!(douglas_peucker(&p, &UNIT, 0.25), vec![(0.0, 0.0), (50.0, 0.0), (50.0, 50.0)]);
+        assert_eq!(
+            douglas_peucker(&p, &UNIT, 0.25),
+            vec![(0.0, 0.0), (50.0, 0.0), (50.0, 50.0)]
+        );
     }
 
     #[test]

@@ -2,7 +2,8 @@
 //! and into an RGB buffer that becomes a PNG.
 //!
 //! The bitmap is drawn at [`SUPERSAMPLE`] times the figure's size and box-filtered down,
-//! because plotters' bitmap backend draws lines and markers without anti-aliasing.
+//! because plotters' bitmap backend draws lines and markers without anti-aliasing; its
+//! text and wide lines go through [`Raster`](super::raster::Raster).
 
 use anyhow::{anyhow, Result};
 use plotters::backend::RGBPixel;
@@ -10,6 +11,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::font;
+use super::raster::Raster;
 
 /// Supersampling factor of the PNG (4 samples per pixel with 2).
 pub const SUPERSAMPLE: u32 = 2;
@@ -23,22 +25,26 @@ pub struct Figure {
     pub svg: String,
 }
 
-/// Sizes in figure pixels (the SVG's user units), scaled to the backend's pixels.
+/// Sizes are given in figure pixels (the SVG's user units) and scaled to the backend's
+/// pixels.
 #[derive(Clone, Copy, Debug)]
-pub struct Px(pub f64);
+pub struct Px {
+    /// Backend pixels per figure pixel.
+    pub scale: f64,
+}
 
 impl Px {
     /// A length in backend pixels.
     pub fn f(self, v: f64) -> f64 {
-        v * self.0
+        v * self.scale
     }
     /// A coordinate or length in whole backend pixels.
     pub fn i(self, v: f64) -> i32 {
-        (v * self.0).round() as i32
+        (v * self.scale).round() as i32
     }
     /// A size in whole backend pixels, at least 1.
     pub fn u(self, v: f64) -> u32 {
-        ((v * self.0).round() as u32).max(1)
+        ((v * self.scale).round() as u32).max(1)
     }
 }
 
@@ -63,16 +69,21 @@ pub fn render<D: Draw>(d: &D) -> Result<Figure> {
     {
         let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
         root.fill(&WHITE)?;
-        d.draw(&root, Px(1.0))?;
+        d.draw(&root, Px { scale: 1.0 })?;
         root.present()?;
     }
     let (W, H) = (w * SUPERSAMPLE, h * SUPERSAMPLE);
     let mut big = vec![255u8; W as usize * H as usize * 3];
     {
         let backend = BitMapBackend::<RGBPixel>::with_buffer_and_format(&mut big, (W, H))?;
-        let root = backend.into_drawing_area();
+        let root = Raster::new(backend).into_drawing_area();
         root.fill(&WHITE)?;
-        d.draw(&root, Px(SUPERSAMPLE as f64))?;
+        d.draw(
+            &root,
+            Px {
+                scale: SUPERSAMPLE as f64,
+            },
+        )?;
         root.present()?;
     }
     let small = downsample(&big, W as usize, H as usize, SUPERSAMPLE as usize);

@@ -25,6 +25,7 @@ pub mod chart;
 pub mod decimate;
 pub mod figure;
 pub mod font;
+pub mod raster;
 pub mod runs;
 pub mod style;
 
@@ -65,10 +66,19 @@ pub fn all_with(runs: &[SavedRun], opts: &PlotOptions) -> Result<Vec<(String, Ve
         figs.push((format!("map_{}", s.stem), xy_plot(&runs::map_plot(r, s, opts))?));
     }
     figs.push(("map_all".into(), xy_plot(&runs::map_all_plot(runs, &styles))?));
-    figs.push(("assoc_time".into(), line_plot(&runs::assoc_time_plot(runs, &styles, opts))?));
+    figs.push((
+        "assoc_time".into(),
+        line_plot(&runs::assoc_time_plot(runs, &styles, opts))?,
+    ));
     figs.push(("run_time".into(), bar_plot(&runs::run_time_plot(runs, &styles))?));
-    figs.push(("gps_error".into(), line_plot(&runs::gps_error_plot(runs, &styles))?));
-    figs.push(("map_size".into(), stacked_plot(&runs::map_size_plot(runs, &styles))?));
+    figs.push((
+        "gps_error".into(),
+        line_plot(&runs::gps_error_plot(runs, &styles))?,
+    ));
+    figs.push((
+        "map_size".into(),
+        stacked_plot(&runs::map_size_plot(runs, &styles))?,
+    ));
     let mut files = Vec::with_capacity(2 * figs.len());
     for (name, f) in figs {
         files.push((format!("{name}.png"), f.png));

@@ -65,10 +65,20 @@ pub fn run_styles(runs: &[SavedRun]) -> Vec<RunStyle> {
             let stem: String = r
                 .name
                 .chars()
-                .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c.to_ascii_lowercase() } else { '_' })
+                .map(|c| {
+                    if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                        c.to_ascii_lowercase()
+                    } else {
+                        '_'
+                    }
+                })
                 .collect();
             let stem = if stem.is_empty() { "run".to_string() } else { stem };
-            let label = if r.name.is_empty() { "run".to_string() } else { display_name(&r.name) };
+            let label = if r.name.is_empty() {
+                "run".to_string()
+            } else {
+                display_name(&r.name)
+            };
             if *n == 1 {
                 RunStyle { label, color, stem }
             } else {
@@ -87,7 +97,12 @@ fn sig3(v: f64) -> String {
     if !v.is_finite() || v == 0.0 {
         return format!("{v}");
     }
-    let d = (2 - v.abs().log10().floor() as i32).clamp(0, 6) as usize;
+    let mut e = v.abs().log10().floor() as i32;
+    // 0.09999 rounds to 0.100: count digits from the rounded value's decade.
+    if (v.abs() / 10f64.powi(e - 2)).round() >= 1000.0 {
+        e += 1;
+    }
+    let d = (2 - e).clamp(0, 6) as usize;
     format!("{v:.d$}")
 }
 
@@ -97,7 +112,15 @@ pub const ELLIPSE_P: f64 = 0.95;
 /// Points of the `p`-probability ellipse of N((x, y), [[sxx, sxy], [sxy, syy]]): the
 /// curve dᵀ Σ⁻¹ d = k² with k² = −2 ln(1 − p), the χ² quantile with 2 degrees of freedom.
 /// `None` when Σ is not positive semi-definite or not finite.
-pub fn covariance_ellipse(x: f64, y: f64, sxx: f64, sxy: f64, syy: f64, p: f64, n: usize) -> Option<Vec<(f64, f64)>> {
+pub fn covariance_ellipse(
+    x: f64,
+    y: f64,
+    sxx: f64,
+    sxy: f64,
+    syy: f64,
+    p: f64,
+    n: usize,
+) -> Option<Vec<(f64, f64)>> {
     if ![x, y, sxx, sxy, syy].iter().all(|v| v.is_finite()) || !(0.0..1.0).contains(&p) {
         return None;
     }
@@ -183,25 +206,30 @@ pub fn map_plot(run: &SavedRun, st: &RunStyle, opts: &PlotOptions) -> XyPlot {
         }
         if !pts.is_empty() {
             p.series.push(
-                Series::line("95% covariance ellipses", pts, tint(st.color, 0.45)).with_mark(Mark::Line { width: 1.0 }),
+                Series::line("95% covariance ellipses", pts, tint(st.color, 0.45))
+                    .with_mark(Mark::Line { width: 1.0 }),
             );
         }
     }
     if !run.gps.is_empty() {
         p.series.push(
-            Series::line("GPS fixes (aligned)", gps_points(run), GPS_COLOR).with_mark(Mark::Rings { radius: 2.5 }),
+            Series::line("GPS fixes (aligned)", gps_points(run), GPS_COLOR)
+                .with_mark(Mark::Rings { radius: 2.5 }),
         );
     }
-    p.series.push(Series::line(path_label(run, st), path(run), st.color).with_mark(Mark::Line { width: 1.6 }));
+    p.series
+        .push(Series::line(path_label(run, st), path(run), st.color).with_mark(Mark::Line { width: 1.6 }));
     let (tentative, confirmed): (Vec<&MapRow>, Vec<&MapRow>) = run.map.iter().partition(|m| m.tentative);
-    p.series.push(
-        Series::line(
-            format!("landmarks ({})", confirmed.len()),
-            confirmed.iter().map(|m| (m.x, m.y)).collect(),
-            style::shade(st.color, 0.5),
-        )
-        .with_mark(Mark::Crosses { size: 3.5 }),
-    );
+    if !confirmed.is_empty() || tentative.is_empty() {
+        p.series.push(
+            Series::line(
+                format!("landmarks ({})", confirmed.len()),
+                confirmed.iter().map(|m| (m.x, m.y)).collect(),
+                style::shade(st.color, 0.5),
+            )
+            .with_mark(Mark::Crosses { size: 3.5 }),
+        );
+    }
     if !tentative.is_empty() {
         p.series.push(
             Series::line(
@@ -226,10 +254,12 @@ pub fn map_all_plot(runs: &[SavedRun], styles: &[RunStyle]) -> XyPlot {
         } else {
             "GPS fixes (aligned)".to_string()
         };
-        p.series.push(Series::line(name, gps_points(r), GPS_COLOR).with_mark(Mark::Rings { radius: 2.5 }));
+        p.series
+            .push(Series::line(name, gps_points(r), GPS_COLOR).with_mark(Mark::Rings { radius: 2.5 }));
     }
     for (r, s) in runs.iter().zip(styles) {
-        p.series.push(Series::line(path_label(r, s), path(r), s.color).with_mark(Mark::Line { width: 1.6 }));
+        p.series
+            .push(Series::line(path_label(r, s), path(r), s.color).with_mark(Mark::Line { width: 1.6 }));
     }
     p
 }
@@ -245,22 +275,30 @@ pub fn assoc_time_plot(runs: &[SavedRun], styles: &[RunStyle], opts: &PlotOption
     p.y_floor = opts.assoc_floor_ms;
     for (r, s) in runs.iter().zip(styles) {
         let t: Vec<f64> = r.steps.iter().map(|s| s.assoc_ms).collect();
-        let over = t.iter().filter(|&&v| v > opts.budget_ms).count();
-        let name = if t.is_empty() {
-            format!("{}: no frames", s.label)
+        let ok: Vec<f64> = t.iter().copied().filter(|v| v.is_finite()).collect();
+        let over = ok.iter().filter(|&&v| v > opts.budget_ms).count();
+        let name = if ok.is_empty() {
+            format!("{}: no timed frames", s.label)
         } else {
-            let mean = t.iter().sum::<f64>() / t.len() as f64;
-            let max = t.iter().copied().fold(0.0, f64::max);
+            let mean = ok.iter().sum::<f64>() / ok.len() as f64;
+            let max = ok.iter().copied().fold(0.0, f64::max);
+            let bad = t.len() - ok.len();
             format!(
-                "{}: mean {} ms, max {} ms, {over} of {} over budget",
+                "{}: mean {} ms, max {} ms, {over} of {} over budget{}",
                 s.label,
                 sig3(mean),
                 sig3(max),
-                t.len()
+                t.len(),
+                if bad > 0 {
+                    format!(" ({bad} not timed)")
+                } else {
+                    String::new()
+                }
             )
         };
         let pts = t.iter().enumerate().map(|(k, &v)| (k as f64, v)).collect();
-        p.series.push(Series::line(name, pts, s.color).with_mark(Mark::Line { width: 1.0 }));
+        p.series
+            .push(Series::line(name, pts, s.color).with_mark(Mark::Line { width: 1.0 }));
     }
     if opts.budget_ms.is_finite() && opts.budget_ms > 0.0 {
         p.hlines.push(HLine {
@@ -326,9 +364,16 @@ pub fn gps_error_plot(runs: &[SavedRun], styles: &[RunStyle]) -> LinePlot {
             Some((rmse, max)) => format!("{}: RMSE {} m, max {} m", s.label, sig3(rmse), sig3(max)),
             None => format!("{}: no GPS evaluation", s.label),
         };
-        let mut dts: Vec<f64> = r.gps.windows(2).map(|w| w[1].time - w[0].time).filter(|d| d.is_finite()).collect();
+        let mut dts: Vec<f64> = r
+            .gps
+            .windows(2)
+            .map(|w| w[1].time - w[0].time)
+            .filter(|d| d.is_finite())
+            .collect();
         dts.sort_by(f64::total_cmp);
-        let gap = dts.get(dts.len() / 2).map_or(f64::INFINITY, |m| (10.0 * m).max(2.0));
+        let gap = dts
+            .get(dts.len() / 2)
+            .map_or(f64::INFINITY, |m| (10.0 * m).max(2.0));
         let mut pts = Vec::with_capacity(r.gps.len() + 16);
         for (k, g) in r.gps.iter().enumerate() {
             if k > 0 && g.time - r.gps[k - 1].time > gap {
@@ -336,7 +381,8 @@ pub fn gps_error_plot(runs: &[SavedRun], styles: &[RunStyle]) -> LinePlot {
             }
             pts.push((g.time - t0, g.error));
         }
-        p.series.push(Series::line(name, pts, s.color).with_mark(Mark::Line { width: 1.3 }));
+        p.series
+            .push(Series::line(name, pts, s.color).with_mark(Mark::Line { width: 1.3 }));
     }
     p
 }
@@ -362,8 +408,9 @@ fn per_frame(steps: &[StepRow], f: impl Fn(&StepRow) -> f64) -> Vec<(f64, f64)> 
     steps.iter().enumerate().map(|(k, s)| (k as f64, f(s))).collect()
 }
 
-/// Map size (and the map features the association considered, where fewer) and
-/// measurements per laser frame.
+/// Map size (and the map features the association considered, where that differs) and
+/// measurements per laser frame (centred moving mean over 51 frames: the raw counts of
+/// thousands of frames are an unreadable band).
 pub fn map_size_plot(runs: &[SavedRun], styles: &[RunStyle]) -> Stacked {
     let mut top = LinePlot::new("Landmarks in the map", "laser frame", "landmarks");
     for (r, s) in runs.iter().zip(styles) {
@@ -389,28 +436,30 @@ pub fn map_size_plot(runs: &[SavedRun], styles: &[RunStyle]) -> Stacked {
     let mut bottom = LinePlot::new(
         "Measurements per laser frame",
         "laser frame",
-        format!("measurements (thin: per frame, thick: mean of {window})"),
+        format!("measurements (mean of {window} frames)"),
     );
-    let same = runs
-        .windows(2)
-        .all(|w| w[0].steps.iter().map(|s| s.measurements).eq(w[1].steps.iter().map(|s| s.measurements)));
+    let same = runs.windows(2).all(|w| {
+        w[0].steps
+            .iter()
+            .map(|s| s.measurements)
+            .eq(w[1].steps.iter().map(|s| s.measurements))
+    });
     let shown: Vec<(&SavedRun, String, RGBColor)> = if same && runs.len() > 1 {
-        vec![(&runs[0], "all methods".to_string(), palette::GREY)]
+        vec![(&runs[0], "all methods (same frames)".to_string(), palette::GREY)]
     } else {
-        runs.iter().zip(styles).map(|(r, s)| (r, s.label.clone(), s.color)).collect()
+        runs.iter()
+            .zip(styles)
+            .map(|(r, s)| (r, s.label.clone(), s.color))
+            .collect()
     };
-    for (r, _, c) in &shown {
-        bottom
-            .series
-            .push(Series::line("", per_frame(&r.steps, |s| s.measurements as f64), tint(*c, 0.6)).with_mark(Mark::Line { width: 1.0 }));
-    }
-    for (r, label, c) in &shown {
+    for (r, label, c) in shown {
         let raw: Vec<f64> = r.steps.iter().map(|s| s.measurements as f64).collect();
         let mean = moving_mean(&raw, MEAN_HALF);
-        bottom.series.push(
-            Series::line(label.clone(), mean.into_iter().enumerate().map(|(k, v)| (k as f64, v)).collect(), *c)
-                .with_mark(Mark::Line { width: 2.0 }),
-        );
+        bottom.series.push(Series::line(
+            label,
+            mean.into_iter().enumerate().map(|(k, v)| (k as f64, v)).collect(),
+            c,
+        ));
     }
     top.legend = Legend::UpperLeft;
     Stacked {
@@ -473,5 +522,7 @@ mod tests {
         assert_eq!(sig3(234.56), "235");
         assert_eq!(sig3(12345.6), "12346");
         assert_eq!(sig3(0.0), "0");
+        assert_eq!(sig3(0.09999999), "0.100");
+        assert_eq!(sig3(9.9996), "10.0");
     }
 }
