@@ -172,6 +172,9 @@ fn gps_stats(run: &SavedRun) -> Option<(f64, f64)> {
 }
 
 fn path_label(run: &SavedRun, st: &RunStyle) -> String {
+    if run.trajectory.is_empty() {
+        return format!("{} path (no poses)", st.label);
+    }
     match gps_stats(run) {
         Some((rmse, _)) => format!("{} path (GPS RMSE {} m)", st.label, sig3(rmse)),
         None => format!("{} path", st.label),
@@ -508,10 +511,10 @@ mod tests {
     fn moving_mean_matches_brute_force() {
         let v: Vec<f64> = (0..40).map(|k| ((k * 7919) % 13) as f64).collect();
         let m = moving_mean(&v, 3);
-        for k in 0..v.len() {
+        for (k, got) in m.iter().enumerate() {
             let (a, b) = (k.saturating_sub(3), (k + 4).min(v.len()));
             let want = v[a..b].iter().sum::<f64>() / (b - a) as f64;
-            assert_relative_eq!(m[k], want, epsilon = 1e-12);
+            assert_relative_eq!(*got, want, epsilon = 1e-12);
         }
     }
 
