@@ -507,3 +507,54 @@ fn line_plot_with_a_log_axis() {
     assert!(img.dark_pixels(0.3, 0.7, 0.0, band) > 100);
     assert_eq!(img0.dark_pixels(0.3, 0.7, 0.0, band), 0);
 }
+
+#[test]
+fn bar_plots_label_values_and_totals() {
+    use plot::{bar_plot, BarLayout, BarPlot, BarStack};
+    // The paper's Table IV as grouped bars: every value is written on its bar.
+    let mut g = BarPlot::new("Association performance", "", "rate");
+    g.categories = vec![
+        ("OCDJCBB".into(), plot::palette::BLUE),
+        ("JCBB".into(), plot::palette::VERMILION),
+    ];
+    g.layout = BarLayout::Grouped;
+    g.value_decimals = Some(4);
+    for (name, v, tint) in [("TPR", [0.9678, 0.9653], 0.0), ("FNR", [0.0037, 0.0113], 0.6)] {
+        g.stacks.push(BarStack {
+            name: name.into(),
+            values: v.to_vec(),
+            tint,
+        });
+    }
+    let fig = bar_plot(&g).expect("renders");
+    keep(&[("bars_grouped.png".to_string(), fig.png.clone())], "");
+    let texts = svg_texts(&fig.svg);
+    for t in [
+        "0.9678", "0.9653", "0.0037", "0.0113", "OCDJCBB", "JCBB", "TPR", "FNR",
+    ] {
+        assert!(texts.iter().any(|x| x == t), "{t} missing: {texts:?}");
+    }
+    // Stacked: the parts inside (when tall enough) and the total on top; a negative
+    // part counts as zero.
+    let mut s = BarPlot::new("Run time", "", "time (s)");
+    s.categories = vec![
+        ("A".into(), plot::palette::BLUE),
+        ("B".into(), plot::palette::GREEN),
+    ];
+    s.value_unit = " s".into();
+    s.stacks.push(BarStack {
+        name: "association".into(),
+        values: vec![32.016, 259.289],
+        tint: 0.0,
+    });
+    s.stacks.push(BarStack {
+        name: "rest".into(),
+        values: vec![30.646, -1.0],
+        tint: 0.6,
+    });
+    let texts = svg_texts(&bar_plot(&s).expect("renders").svg);
+    for t in ["62.66 s", "259.29 s", "32.02 s", "30.65 s"] {
+        assert!(texts.iter().any(|x| x == t), "{t} missing: {texts:?}");
+    }
+    assert!(!texts.iter().any(|x| x.starts_with('-')), "{texts:?}");
+}

@@ -131,12 +131,15 @@ impl Draw for BarPlot {
             .x_label_area_size(px.i(x_area))
             .y_label_area_size(px.i(92.0))
             .build_cartesian_2d(x.0..x.1, 0.0..y1)?;
-        chart
-            .configure_mesh()
-            .disable_x_mesh()
+        let mut mesh = chart.configure_mesh();
+        if !self.x_label.is_empty() {
+            mesh.x_desc(self.x_label.as_str());
+        }
+        if !self.y_label.is_empty() {
+            mesh.y_desc(self.y_label.as_str());
+        }
+        mesh.disable_x_mesh()
             .x_labels(0)
-            .x_desc(self.x_label.as_str())
-            .y_desc(self.y_label.as_str())
             .axis_desc_style((FAMILY, px.f(AXIS_FONT)).into_font().color(&style::TEXT))
             .label_style((FAMILY, px.f(TICK_FONT)).into_font().color(&style::TEXT))
             .bold_line_style(ShapeStyle {

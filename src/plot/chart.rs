@@ -478,11 +478,14 @@ where
         ((ph / px.scale) / 60.0).round().clamp(2.0, 12.0) as usize
     };
     let y_fmt: &dyn Fn(&f64) -> String = if ax.log_y { &fmt_decade } else { &fmt_tick };
-    chart
-        .configure_mesh()
-        .x_desc(ax.x_label)
-        .y_desc(y_desc)
-        .axis_desc_style((FAMILY, px.f(AXIS_FONT)).into_font().color(&style::TEXT))
+    let mut mesh = chart.configure_mesh();
+    if !ax.x_label.is_empty() {
+        mesh.x_desc(ax.x_label);
+    }
+    if !y_desc.is_empty() {
+        mesh.y_desc(y_desc);
+    }
+    mesh.axis_desc_style((FAMILY, px.f(AXIS_FONT)).into_font().color(&style::TEXT))
         .label_style((FAMILY, px.f(TICK_FONT)).into_font().color(&style::TEXT))
         .bold_line_style(shape(style::GRID, px.u(1.0), false))
         .light_line_style(TRANSPARENT)
