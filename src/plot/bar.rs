@@ -13,6 +13,7 @@ use super::style::{self, luminance, tint};
 /// One quantity of every category (e.g. "association time").
 #[derive(Clone, Debug, PartialEq)]
 pub struct BarStack {
+    /// Legend label (with a swatch of the tint on grey); empty: no legend entry.
     pub name: String,
     /// One value per category; negative and non-finite values are drawn as 0.
     pub values: Vec<f64>,
@@ -34,25 +35,32 @@ pub enum BarLayout {
 /// A bar chart.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BarPlot {
+    /// Drawn centred above the chart; empty: no title band.
     pub title: String,
+    /// Under the category names; empty (default for the run plots): none.
     pub x_label: String,
     /// With units.
     pub y_label: String,
     /// Category names (under the slots) and colours.
     pub categories: Vec<(String, RGBColor)>,
+    /// The quantities, bottom to top (stacked) or left to right (grouped).
     pub stacks: Vec<BarStack>,
+    /// Default [`BarLayout::Stacked`].
     pub layout: BarLayout,
     /// Write the values on the bars with this many decimals followed by `value_unit`
     /// (default `Some(2)`); stacked bars get their total on top and each part inside
     /// when it is tall enough.
     pub value_decimals: Option<usize>,
+    /// Appended to the values ("" by default; " s" for seconds).
     pub value_unit: String,
+    /// Default upper right ([`Legend::Auto`] means upper right here).
     pub legend: Legend,
     /// Figure size in pixels (default 1000×700).
     pub size: (u32, u32),
 }
 
 impl BarPlot {
+    /// An empty chart with the defaults documented on the fields.
     pub fn new(title: impl Into<String>, x_label: impl Into<String>, y_label: impl Into<String>) -> Self {
         BarPlot {
             title: title.into(),

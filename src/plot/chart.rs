@@ -34,6 +34,7 @@ pub struct Series {
     pub name: String,
     /// Points in data units, in drawing order. A non-finite point breaks a line.
     pub points: Vec<(f64, f64)>,
+    /// Stroke or fill colour (see [`palette`](super::palette)).
     pub color: RGBColor,
     pub mark: Mark,
 }
@@ -61,7 +62,9 @@ impl Series {
 pub struct HLine {
     /// Height in data units (before any log transform).
     pub y: f64,
+    /// Legend label ("214 ms budget"); empty: no legend entry.
     pub label: String,
+    /// Drawn dashed, 2 px wide, in this colour.
     pub color: RGBColor,
 }
 
@@ -98,10 +101,13 @@ pub enum Legend {
 /// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct LinePlot {
+    /// Drawn centred above the chart (as a caption when the plot is a panel of
+    /// [`Stacked`]); empty: no title band.
     pub title: String,
     /// Axis labels, with units.
     pub x_label: String,
     pub y_label: String,
+    /// Drawn in order (later on top); the legend lists the named ones in this order.
     pub series: Vec<Series>,
     /// Logarithmic y axis (decades; default off).
     pub log_y: bool,
@@ -110,16 +116,19 @@ pub struct LinePlot {
     pub y_floor: f64,
     /// Make the linear y range include zero (default on: counts and errors).
     pub y_from_zero: bool,
+    /// Horizontal reference lines, drawn over the series (default none).
     pub hlines: Vec<HLine>,
     /// Fixed ranges (data units); `None`: fitted to the data (default).
     pub x_range: Option<(f64, f64)>,
     pub y_range: Option<(f64, f64)>,
+    /// Default [`Legend::Auto`].
     pub legend: Legend,
     /// Figure size in pixels (default 1200×675).
     pub size: (u32, u32),
 }
 
 impl LinePlot {
+    /// An empty chart with the defaults documented on the fields.
     pub fn new(title: impl Into<String>, x_label: impl Into<String>, y_label: impl Into<String>) -> Self {
         LinePlot {
             title: title.into(),
@@ -142,16 +151,21 @@ impl LinePlot {
 /// metre is as long on x as on y.
 #[derive(Clone, Debug, PartialEq)]
 pub struct XyPlot {
+    /// Drawn centred above the chart; empty: no title band.
     pub title: String,
+    /// Axis labels, with units (the same unit on both).
     pub x_label: String,
     pub y_label: String,
+    /// Drawn in order (later on top); the legend lists the named ones in this order.
     pub series: Vec<Series>,
+    /// Default [`Legend::Auto`].
     pub legend: Legend,
     /// Figure size in pixels (default 1200×950).
     pub size: (u32, u32),
 }
 
 impl XyPlot {
+    /// An empty chart with the defaults documented on the fields.
     pub fn new(title: impl Into<String>, x_label: impl Into<String>, y_label: impl Into<String>) -> Self {
         XyPlot {
             title: title.into(),
@@ -167,6 +181,7 @@ impl XyPlot {
 /// Panels stacked vertically under one title, sharing nothing but the figure.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Stacked {
+    /// The figure's title, above all panels.
     pub title: String,
     /// The panels, top to bottom; each panel's title is drawn as its caption and its
     /// `size` is ignored.

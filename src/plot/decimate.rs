@@ -7,9 +7,13 @@ use std::collections::HashSet;
 /// An affine map from data to figure pixels (`px = (x − x0)·sx`), one per axis.
 #[derive(Clone, Copy, Debug)]
 pub struct ToPx {
+    /// Data x at pixel 0.
     pub x0: f64,
+    /// Pixels per data unit along x.
     pub sx: f64,
+    /// Data y at pixel 0.
     pub y0: f64,
+    /// Pixels per data unit along y (its sign does not matter here).
     pub sy: f64,
 }
 

@@ -65,6 +65,7 @@ pub struct Raster<'a> {
 }
 
 impl<'a> Raster<'a> {
+    /// Wraps a bitmap backend.
     pub fn new(inner: BitMapBackend<'a, RGBPixel>) -> Self {
         Raster { inner }
     }

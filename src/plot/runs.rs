@@ -39,8 +39,11 @@ impl Default for PlotOptions {
 /// How a run is shown: legend label, colour, file-name stem.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RunStyle {
+    /// Legend label: the paper's spelling of the method ("OCDJCBB").
     pub label: String,
     pub color: RGBColor,
+    /// File-name part of the run's own plots (`map_<stem>`): ASCII letters, digits,
+    /// `-` and `_`.
     pub stem: String,
 }
 
