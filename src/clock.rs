@@ -19,7 +19,9 @@ pub struct MonotonicClock {
 
 impl MonotonicClock {
     pub fn new() -> Self {
-        MonotonicClock { origin: Instant::now() }
+        MonotonicClock {
+            origin: Instant::now(),
+        }
     }
 }
 
@@ -44,7 +46,10 @@ pub struct FakeClock {
 
 impl FakeClock {
     pub fn new(tick: Duration) -> Self {
-        FakeClock { tick_ns: u64::try_from(tick.as_nanos()).unwrap_or(u64::MAX), readings: AtomicU64::new(0) }
+        FakeClock {
+            tick_ns: u64::try_from(tick.as_nanos()).unwrap_or(u64::MAX),
+            readings: AtomicU64::new(0),
+        }
     }
 }
 
@@ -67,7 +72,10 @@ pub struct ScriptedClock {
 impl ScriptedClock {
     pub fn new(steps: &[Duration]) -> Self {
         ScriptedClock {
-            steps_ns: steps.iter().map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)).collect(),
+            steps_ns: steps
+                .iter()
+                .map(|d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+                .collect(),
             readings: AtomicU64::new(0),
             t_ns: AtomicU64::new(0),
         }
@@ -77,7 +85,11 @@ impl ScriptedClock {
 impl Clock for ScriptedClock {
     fn now(&self) -> Duration {
         let k = self.readings.fetch_add(1, Ordering::Relaxed) as usize;
-        let step = if self.steps_ns.is_empty() { 0 } else { self.steps_ns[k % self.steps_ns.len()] };
+        let step = if self.steps_ns.is_empty() {
+            0
+        } else {
+            self.steps_ns[k % self.steps_ns.len()]
+        };
         Duration::from_nanos(self.t_ns.fetch_add(step, Ordering::Relaxed) + step)
     }
 }

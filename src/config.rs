@@ -262,6 +262,7 @@ pub fn line_col(text: &str, pos: usize) -> (usize, usize) {
 
 #[cfg(test)]
 mod tests {
+    #![allow(clippy::unwrap_used)]
     use super::*;
 
     #[test]

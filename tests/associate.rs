@@ -56,8 +56,8 @@ fn state_form_for_ocdjcbb_and_jcbb() {
     let (lm1, lm2) = ([10.0, 0.0], [15.0, 5.0]);
     let obs = |l: [f64; 2]| {
         json!([
-            (l[0] * l[0] + l[1] * l[1] as f64).sqrt(),
-            (l[1] as f64).atan2(l[0]) + std::f64::consts::FRAC_PI_2
+            (l[0] * l[0] + l[1] * l[1]).sqrt(),
+            l[1].atan2(l[0]) + std::f64::consts::FRAC_PI_2
         ])
     };
     let mut cov = vec![vec![0.0; 7]; 7];

@@ -279,7 +279,9 @@ fn cmd_associate(a: AssociateArgs) -> Result<Outcome> {
     let mut answers = Vec::with_capacity(docs.len());
     for (line, doc) in docs {
         let p = problem::parse(doc, &cfg).map_err(|e| anyhow::anyhow!("{file}:{line}: {e}"))?;
-        let solver = p.solver(&a.assoc).map_err(|e| anyhow::anyhow!("{file}:{line}: {e}"))?;
+        let solver = p
+            .solver(&a.assoc)
+            .map_err(|e| anyhow::anyhow!("{file}:{line}: {e}"))?;
         let mut times = Vec::with_capacity(a.repeat.max(1));
         let mut out = None;
         for _ in 0..a.repeat.max(1) {

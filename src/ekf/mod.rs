@@ -421,7 +421,11 @@ mod tests {
             let P = e.P();
             for c in 0..e.dim() {
                 for r in 0..c {
-                    assert_eq!(P[(r, c)].to_bits(), P[(c, r)].to_bits(), "P[{r},{c}] after step {k}");
+                    assert_eq!(
+                        P[(r, c)].to_bits(),
+                        P[(c, r)].to_bits(),
+                        "P[{r},{c}] after step {k}"
+                    );
                 }
             }
         }
@@ -575,4 +579,3 @@ mod tests {
         ));
     }
 }
-

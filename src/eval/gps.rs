@@ -192,6 +192,7 @@ pub fn evaluate(
 
 #[cfg(test)]
 mod tests {
+    #![allow(clippy::unwrap_used)]
     use super::*;
     use approx::assert_relative_eq;
 

@@ -15,9 +15,12 @@ pub struct TimeStats {
 }
 
 impl TimeStats {
-    /// Statistics of `ms` (all zero for an empty series). Quantiles are statrs's
-    /// `OrderStatistics::quantile` (the median-unbiased estimator, R type 8).
+    /// Statistics of `ms` (all zero for an empty series); non-finite values are ignored.
+    /// Quantiles are statrs's `OrderStatistics::quantile` (the median-unbiased estimator,
+    /// R type 8).
     pub fn of(ms: &[f64]) -> TimeStats {
+        let finite: Vec<f64> = ms.iter().copied().filter(|v| v.is_finite()).collect();
+        let ms = finite.as_slice();
         if ms.is_empty() {
             return TimeStats::default();
         }
@@ -50,5 +53,6 @@ mod tests {
         assert!(s.p95 > 94.0 && s.p95 < 97.0);
         assert!(s.p99 > 98.0 && s.p99 <= 100.0);
         assert_eq!(TimeStats::of(&[]), TimeStats::default());
+        assert_eq!(TimeStats::of(&[f64::NAN, 2.0, f64::INFINITY]).max, 2.0);
     }
 }

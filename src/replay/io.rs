@@ -65,7 +65,19 @@ pub fn read_steps(dir: &Path) -> Result<Vec<StepRow>> {
             dir.display()
         );
     }
-    read_csv(&path)
+    let steps: Vec<StepRow> = read_csv(&path)?;
+    for (k, s) in steps.iter().enumerate() {
+        for (field, v) in [("time", s.time), ("assoc_ms", s.assoc_ms), ("step_ms", s.step_ms)] {
+            if !v.is_finite() || (field != "time" && v < 0.0) {
+                anyhow::bail!(
+                    "{}:{}: {field}: expected a finite non-negative number, found {v}",
+                    path.display(),
+                    k + 2
+                );
+            }
+        }
+    }
+    Ok(steps)
 }
 
 /// Reads a whole run folder.

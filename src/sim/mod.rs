@@ -281,7 +281,10 @@ pub enum SimError {
     #[error("EKF failed at control step {step}: {source}")]
     Ekf { step: usize, source: EkfError },
     #[error("health check failed at control step {step}: {source}")]
-    Health { step: usize, source: crate::ekf::HealthError },
+    Health {
+        step: usize,
+        source: crate::ekf::HealthError,
+    },
     #[error("metrics at control step {step}: {source}")]
     Metrics { step: usize, source: MetricsError },
     #[error("thread pool: {0}")]

@@ -126,11 +126,14 @@ impl MethodReport {
             counts: m.counts,
             duplicates: m.duplicates,
             map_size: m.map_size,
-            pose_error: m.pose_error.clone(),
-            cpu_s: CpuSeconds { slam: m.timing.slam_s, assoc: m.timing.assoc_s },
-            assoc_ms: m.timing.assoc_ms.clone(),
-            step_ms: m.timing.step_ms.clone(),
-            nees: m.nees.clone(),
+            pose_error: m.pose_error,
+            cpu_s: CpuSeconds {
+                slam: m.timing.slam_s,
+                assoc: m.timing.assoc_s,
+            },
+            assoc_ms: m.timing.assoc_ms,
+            step_ms: m.timing.step_ms,
+            nees: m.nees,
             jc_calibration: m
                 .jc
                 .iter()
@@ -247,7 +250,11 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
         ));
     }
     o.push_str("\n## Beyond the paper: filter consistency and joint-compatibility calibration\n\n| algorithm | mean NEES (3 if consistent) | NEES inside 95% band | ");
-    let models: Vec<JcModel> = r.methods.first().map(|m| m.jc_calibration.iter().map(|j| j.model).collect()).unwrap_or_default();
+    let models: Vec<JcModel> = r
+        .methods
+        .first()
+        .map(|m| m.jc_calibration.iter().map(|j| j.model).collect())
+        .unwrap_or_default();
     for j in &models {
         o.push_str(&format!("true hypothesis accepted, {} | ", j.name()));
     }
@@ -257,13 +264,20 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
     }
     o.push('\n');
     for m in &r.methods {
-        o.push_str(&format!("| {} | {} | {} | ", m.method, f(m.nees.mean, 2), f(m.nees.share_two_sided_95, 3)));
+        o.push_str(&format!(
+            "| {} | {} | {} | ",
+            m.method,
+            f(m.nees.mean, 2),
+            f(m.nees.share_two_sided_95, 3)
+        ));
         for j in &m.jc_calibration {
             o.push_str(&format!("{} | ", f(j.share, 4)));
         }
         o.push('\n');
     }
-    o.push_str("\nA calibrated joint test at confidence 0.99 accepts the true hypothesis in about 99% of frames.\n");
+    o.push_str(
+        "\nA calibrated joint test at confidence 0.99 accepts the true hypothesis in about 99% of frames.\n",
+    );
     o.push_str("\n## The paper's claims, checked on this measurement\n\n");
     for line in claims(&r) {
         o.push_str(&format!("- {line}\n"));

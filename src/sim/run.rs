@@ -252,7 +252,8 @@ pub fn run_once(
                 )));
             }
             if eval.check_health {
-                ekf.check_health(1e-9).map_err(|source| SimError::Health { step, source })?;
+                ekf.check_health(1e-9)
+                    .map_err(|source| SimError::Health { step, source })?;
             }
             step_time += dt_assoc + dt_update;
             assoc_time += dt_assoc;
