@@ -24,6 +24,7 @@ pub fn dispatch(cli: Cli) -> Result<Outcome> {
         Command::Associate(a) => cmd_associate(a),
         Command::Detect(a) => cmd_detect(a),
         Command::Inspect(a) => cmd_inspect(a),
+        Command::Simulate(a) => super::simulate::cmd_simulate(a),
     }
 }
 

@@ -27,6 +27,7 @@ pub mod figure;
 pub mod font;
 pub mod raster;
 pub mod runs;
+pub mod sim;
 pub mod style;
 
 use anyhow::Result;

@@ -1,0 +1,166 @@
+//! `vpslam simulate`: the Monte Carlo study of the paper's Section 4.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Deserialize;
+
+use super::args::SimulateArgs;
+use super::Outcome;
+use crate::assoc::AssocConfig;
+use crate::clock::MonotonicClock;
+use crate::config::line_col;
+use crate::output::Outputs;
+use crate::sim::montecarlo::{monte_carlo, Progress, StudyConfig};
+use crate::sim::report::{tables_markdown, StudyReport};
+use crate::sim::run::EvalConfig;
+use crate::sim::{SimConfig, SimMap};
+
+/// The `--config` file of `simulate`.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct SimulateFile {
+    sim: SimConfig,
+    assoc: AssocConfig,
+    eval: EvalConfig,
+}
+
+fn load_file(path: &Path) -> Result<SimulateFile> {
+    let file = path.display().to_string();
+    let text = std::fs::read_to_string(path).with_context(|| format!("{file}: cannot read"))?;
+    toml::from_str(&text).map_err(|e| {
+        let (line, col) = e.span().map(|s| line_col(&text, s.start)).unwrap_or((1, 1));
+        anyhow::anyhow!("{file}:{line}:{col}: {}", e.message())
+    })
+}
+
+/// Resolves `--map`.
+pub fn load_map(name: &str, maps_dir: &Path) -> Result<SimMap> {
+    let from_mat = |p: &Path, label: &str| -> Result<SimMap> {
+        let (lm, wp) = crate::data::maps::read_map_mat(p)?;
+        Ok(SimMap::from_arrays(label, &lm, &wp)?)
+    };
+    match name {
+        "embedded" => Ok(SimMap::embedded()),
+        "webmap" | "densemap" => {
+            let stem = format!("example_{name}");
+            let mat = maps_dir.join(format!("{stem}.mat"));
+            if mat.is_file() {
+                return from_mat(&mat, name);
+            }
+            if maps_dir.join(format!("{stem}_landmarks.csv")).is_file() {
+                let mut m = SimMap::load_bailey(maps_dir, &stem)?;
+                m.name = name.to_string();
+                return Ok(m);
+            }
+            bail!(
+                "map {name}: {} not found: run `./data-fetch.sh --maps` (or pass --maps-dir DIR)",
+                mat.display()
+            )
+        }
+        file => {
+            let p = Path::new(file);
+            if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("mat")) {
+                let label = p
+                    .file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                return from_mat(p, &label);
+            }
+            let lm = PathBuf::from(format!("{file}_landmarks.csv"));
+            let wp = PathBuf::from(format!("{file}_waypoints.csv"));
+            if lm.is_file() && wp.is_file() {
+                let label = p
+                    .file_name()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default();
+                return Ok(SimMap::from_csv_files(label, lm, wp)?);
+            }
+            bail!(
+                "unknown map `{file}`: expected embedded, webmap, densemap, a .mat file with `lm` and `wp`, or PREFIX with PREFIX_landmarks.csv and PREFIX_waypoints.csv"
+            )
+        }
+    }
+}
+
+pub fn cmd_simulate(a: SimulateArgs) -> Result<Outcome> {
+    let mut file = match &a.config {
+        Some(p) => load_file(p)?,
+        None => SimulateFile::default(),
+    };
+    if let Some(c) = a.clutter {
+        file.sim.clutter_mean = c;
+    }
+    if let Some(p) = a.detection_probability {
+        file.sim.detection_probability = p;
+    }
+    if a.no_jc {
+        file.eval.jc_models.clear();
+    }
+    if a.check_health {
+        file.eval.check_health = true;
+    }
+    file.sim.validate()?;
+    if a.runs == 0 {
+        bail!("--runs must be at least 1");
+    }
+    for m in &a.assoc {
+        crate::assoc::build(m, &file.assoc)?;
+    }
+    let map = load_map(&a.map, &a.maps_dir)?;
+    let cfg = StudyConfig {
+        sim: file.sim.clone(),
+        eval: file.eval.clone(),
+        runs: a.runs,
+        seed: a.seed,
+        threads: a.threads,
+        ..StudyConfig::default()
+    };
+    let methods: Vec<(&str, AssocConfig)> =
+        a.assoc.iter().map(|m| (m.as_str(), file.assoc.clone())).collect();
+    let pb = (!a.quiet && std::io::stderr().is_terminal()).then(|| {
+        let pb = ProgressBar::new((a.runs * methods.len()) as u64);
+        if let Ok(style) =
+            ProgressStyle::with_template("simulate [{bar:40}] {pos}/{len} runs {elapsed_precise} ETA {eta}")
+        {
+            pb.set_style(style.progress_chars("=> "));
+        }
+        pb
+    });
+    let progress = |p: &Progress<'_>| {
+        if let Some(pb) = &pb {
+            pb.set_position(p.done as u64);
+        }
+    };
+    let clock = MonotonicClock::new();
+    let result = monte_carlo(&map, &cfg, &methods, &clock, &progress)?;
+    if let Some(pb) = pb {
+        pb.finish_and_clear();
+    }
+
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("sim-{}", a.map.replace(['/', '\\'], "_"))));
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let mut o = Outputs::new();
+    o.add_json("summary.json", &StudyReport::of(&result))?;
+    o.add("tables.md", tables_markdown(&result, &command).into_bytes());
+    o.add("runs.csv", result.runs_csv()?.into_bytes());
+    o.add("steps.csv", result.steps_csv()?.into_bytes());
+    o.add(
+        "config.toml",
+        toml::to_string_pretty(&cfg).unwrap_or_default().into_bytes(),
+    );
+    for (name, bytes) in crate::plot::sim::study(&result)? {
+        o.add(PathBuf::from("plots").join(name), bytes);
+    }
+    o.commit(&out)?;
+    if !a.quiet {
+        println!("{}", tables_markdown(&result, &command));
+        println!("written to {}", out.display());
+    }
+    Ok(Outcome::Success)
+}

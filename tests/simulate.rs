@@ -1,0 +1,192 @@
+//! `vpslam simulate` end to end: outputs, the paper's tables, thread-count independence.
+
+use std::fs;
+use std::path::Path;
+
+use assert_cmd::Command;
+use predicates::prelude::*;
+use serde_json::Value;
+
+fn simulate(out: &Path, threads: &str, extra: &[&str]) {
+    Command::cargo_bin("vpslam")
+        .expect("bin")
+        .args([
+            "simulate",
+            "--map",
+            "embedded",
+            "--runs",
+            "3",
+            "--assoc",
+            "ocdjcbb,jcbb,scnn",
+            "--quiet",
+            "--threads",
+            threads,
+        ])
+        .args(extra)
+        .arg("--out")
+        .arg(out)
+        .assert()
+        .success();
+}
+
+/// Drops the columns that are measured times.
+fn strip_times(csv_text: &str) -> Vec<String> {
+    let mut lines = csv_text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let keep: Vec<usize> = (0..header.len())
+        .filter(|&k| !(header[k].ends_with("_s") || header[k].contains("_ms")))
+        .collect();
+    csv_text
+        .lines()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            keep.iter()
+                .map(|&k| f.get(k).copied().unwrap_or(""))
+                .collect::<Vec<_>>()
+                .join(",")
+        })
+        .collect()
+}
+
+#[test]
+fn simulate_writes_tables_plots_and_is_thread_independent() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (a, b) = (dir.path().join("t1"), dir.path().join("t2"));
+    simulate(&a, "1", &[]);
+    simulate(&b, "2", &[]);
+    let s: Value =
+        serde_json::from_str(&fs::read_to_string(a.join("summary.json")).expect("summary")).expect("json");
+    let methods = s["methods"].as_array().expect("methods");
+    assert_eq!(methods.len(), 3);
+    for m in methods {
+        for k in ["tpr", "tnr", "fpr", "fnr", "aa"] {
+            let v = m[k].as_f64().expect(k);
+            assert!((0.0..=1.0).contains(&v), "{k} = {v}");
+        }
+        let sum: f64 = ["tpr", "tnr", "fpr", "fnr"]
+            .iter()
+            .map(|k| m[*k].as_f64().unwrap_or(0.0))
+            .sum();
+        assert!((sum - 1.0).abs() < 1e-9, "rates add up to one: {sum}");
+        assert!(
+            (m["aa"].as_f64().unwrap_or(0.0)
+                - m["tpr"].as_f64().unwrap_or(0.0)
+                - m["tnr"].as_f64().unwrap_or(0.0))
+            .abs()
+                < 1e-12
+        );
+        assert!(m["aa"].as_f64().is_some_and(|v| v > 0.95), "{m}");
+        for k in ["x", "y", "heading"] {
+            assert!(m["pose_error"][k]
+                .as_f64()
+                .is_some_and(|v| v.is_finite() && v >= 0.0));
+        }
+        assert!(m["cpu_s"]["slam"]
+            .as_f64()
+            .is_some_and(|v| v >= m["cpu_s"]["assoc"].as_f64().unwrap_or(f64::MAX)));
+        assert_eq!(m["jc_calibration"].as_array().map(Vec::len), Some(3));
+    }
+    let tables = fs::read_to_string(a.join("tables.md")).expect("tables");
+    for t in [
+        "Table III",
+        "Table IV",
+        "Table V",
+        "Table VI",
+        "62.661",
+        "0.9911",
+        "claims",
+        "holds",
+    ] {
+        assert!(tables.contains(t), "tables.md lacks {t}");
+    }
+    for p in [
+        "fig5_assoc_time",
+        "fig6_assoc_performance",
+        "fig7_map",
+        "fig8_pose_error",
+    ] {
+        for ext in ["png", "svg"] {
+            assert!(
+                a.join("plots").join(format!("{p}.{ext}")).is_file(),
+                "missing {p}.{ext}"
+            );
+        }
+    }
+    // Everything but measured times is identical whatever the thread count.
+    for f in ["runs.csv", "steps.csv"] {
+        let ta = fs::read_to_string(a.join(f)).expect("a");
+        let tb = fs::read_to_string(b.join(f)).expect("b");
+        assert_eq!(
+            strip_times(&ta),
+            strip_times(&tb),
+            "{f} depends on the thread count"
+        );
+    }
+}
+
+#[test]
+fn simulate_rejects_bad_input() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("o");
+    let run = |args: &[&str]| {
+        Command::cargo_bin("vpslam")
+            .expect("bin")
+            .arg("simulate")
+            .args(args)
+            .arg("--out")
+            .arg(&out)
+            .assert()
+    };
+    run(&["--map", "nosuch"])
+        .code(2)
+        .stderr(predicate::str::contains("unknown map"));
+    run(&["--map", "densemap", "--maps-dir", "/nonexistent"])
+        .code(2)
+        .stderr(predicate::str::contains("data-fetch.sh --maps"));
+    run(&["--assoc", "nosuch"])
+        .code(2)
+        .stderr(predicate::str::contains("unknown association method"));
+    run(&["--runs", "0"]).code(2);
+    run(&["--detection-probability", "1.5"]).code(2);
+    let cfg = dir.path().join("c.toml");
+    fs::write(&cfg, "[sim]\nspeed = 3.0\nbogus = 1\n").expect("write");
+    run(&["--config", cfg.to_str().expect("utf-8")])
+        .code(2)
+        .stderr(predicate::str::contains("c.toml:"));
+    assert!(!out.exists());
+}
+
+#[test]
+fn simulate_reads_bailey_maps_and_checks_health() {
+    let maps = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/simulator");
+    assert!(
+        maps.join("example_densemap.mat").is_file(),
+        "run ./data-fetch.sh --maps first"
+    );
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("d");
+    Command::cargo_bin("vpslam")
+        .expect("bin")
+        .args([
+            "simulate",
+            "--map",
+            "densemap",
+            "--runs",
+            "1",
+            "--assoc",
+            "ocdjcbb",
+            "--no-jc",
+            "--check-health",
+            "--quiet",
+            "--maps-dir",
+        ])
+        .arg(&maps)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
+    let s: Value =
+        serde_json::from_str(&fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json");
+    assert_eq!(s["landmarks"], 135);
+    assert_eq!(s["map"], "densemap");
+}
