@@ -12,12 +12,10 @@
 //! posterior at the scans is the estimate the filter reports).
 
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::Duration;
 
 use nalgebra::Vector2;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use statrs::statistics::{Data, OrderStatistics};
 
 use super::map::SimMap;
 use super::run::{run_once, Clock, EvalConfig, MapFeature, RunResult, SlamParams};
@@ -25,6 +23,7 @@ use super::simulator::RunSeed;
 use super::{SimConfig, SimError};
 use crate::assoc::{self, AssocConfig, Associator};
 use crate::eval::metrics::{Counts, JcModel, JcSummary, NeesBands, NeesSummary, Rates};
+use crate::eval::stats::TimeStats;
 use crate::geometry::wrap_angle;
 
 /// Parameters of a study.
@@ -80,35 +79,6 @@ pub struct PoseError {
     pub y: f64,
     /// rad
     pub heading: f64,
-}
-
-/// Statistics of a set of durations, in milliseconds (quantiles by statrs, type-8).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
-pub struct TimeStats {
-    pub mean: f64,
-    pub p50: f64,
-    pub p95: f64,
-    pub p99: f64,
-    pub max: f64,
-}
-
-impl TimeStats {
-    fn of(durations: impl IntoIterator<Item = Duration>) -> TimeStats {
-        let ms: Vec<f64> = durations.into_iter().map(|d| d.as_secs_f64() * 1e3).collect();
-        if ms.is_empty() {
-            return TimeStats::default();
-        }
-        let mean = ms.iter().sum::<f64>() / ms.len() as f64;
-        let max = ms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let mut data = Data::new(ms);
-        TimeStats {
-            mean,
-            p50: data.quantile(0.5),
-            p95: data.quantile(0.95),
-            p99: data.quantile(0.99),
-            max,
-        }
-    }
 }
 
 /// Timing of one method (not reproducible).
@@ -452,8 +422,16 @@ fn summarise(
         timing: MethodTiming {
             slam_s: per_run(&|r| r.slam_time.as_secs_f64()),
             assoc_s: per_run(&|r| r.assoc_time.as_secs_f64()),
-            assoc_ms: TimeStats::of(all_steps().map(|s| s.assoc_time)),
-            step_ms: TimeStats::of(all_steps().map(|s| s.step_time)),
+            assoc_ms: TimeStats::of(
+                &all_steps()
+                    .map(|s| s.assoc_time.as_secs_f64() * 1e3)
+                    .collect::<Vec<_>>(),
+            ),
+            step_ms: TimeStats::of(
+                &all_steps()
+                    .map(|s| s.step_time.as_secs_f64() * 1e3)
+                    .collect::<Vec<_>>(),
+            ),
         },
         per_step,
         example,

@@ -4,8 +4,9 @@
 
 use serde::Serialize;
 
-use super::montecarlo::{MethodSummary, PoseError, StudyResult, TimeStats};
+use super::montecarlo::{MethodSummary, PoseError, StudyResult};
 use crate::eval::metrics::{Counts, JcModel, NeesSummary};
+use crate::eval::stats::TimeStats;
 
 /// The paper's reported results (its Matlab implementation on an Intel i5-3470), for the
 /// three methods it compares: Tables III–VI.
