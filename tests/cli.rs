@@ -365,3 +365,60 @@ fn detect_reproduces_measurements_dat_rows() {
         .collect();
     assert_eq!(got.lines().collect::<Vec<_>>(), expected);
 }
+
+#[test]
+fn dumped_problems_replay_through_associate_with_the_same_decisions() {
+    let data = cut(40.0);
+    let out = tempfile::tempdir().expect("tempdir");
+    let run = out.path().join("r");
+    let dump = out.path().join("frames.jsonl");
+    vpslam()
+        .args(["replay", "--assoc", "jcbb", "--quiet", "--data"])
+        .arg(data.path())
+        .arg("--out")
+        .arg(&run)
+        .arg("--dump-problems")
+        .arg(&dump)
+        .assert()
+        .success();
+    let (header, steps) = csv_rows(&run.join("steps.csv"));
+    let col = |name: &str| header.iter().position(|h| h == name).expect("column");
+    let with_measurements: Vec<&Vec<String>> =
+        steps.iter().filter(|r| r[col("measurements")] != "0").collect();
+    let answers = vpslam()
+        .args(["associate", "--assoc", "jcbb", "--problem"])
+        .arg(&dump)
+        .assert()
+        .success()
+        .get_output()
+        .stdout
+        .clone();
+    let answers: Vec<Value> = String::from_utf8(answers)
+        .expect("utf-8")
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("json line"))
+        .collect();
+    assert_eq!(
+        answers.len(),
+        with_measurements.len(),
+        "one problem per frame with measurements"
+    );
+    for (a, row) in answers.iter().zip(with_measurements) {
+        let count = |kind: &str| {
+            a["decisions"]
+                .as_array()
+                .expect("decisions")
+                .iter()
+                .filter(|d| *d == kind)
+                .count()
+        };
+        assert_eq!(
+            count("matched").to_string(),
+            row[col("matched")],
+            "frame at t = {}",
+            row[col("time")]
+        );
+        assert_eq!(count("new").to_string(), row[col("new")]);
+        assert_eq!(count("rejected").to_string(), row[col("rejected")]);
+    }
+}
