@@ -290,10 +290,15 @@ fn from_copies_verifies_and_names_missing_files() {
         maps_s,
     ]);
     assert!(out.status.success(), "{}", text(&out));
+    // The detections set, and the raw laser samples the --from folder carries.
     assert_eq!(
         listing(Path::new(dest_s)),
-        ["gps.dat", "inputs.dat", "measurements.dat"]
+        ["gps.dat", "inputs.dat", "laser-samples", "measurements.dat"]
     );
+    assert!(same_bytes(
+        &Path::new(dest_s).join("laser-samples/scans_08.txt"),
+        &shared.join("laser-samples/scans_08.txt")
+    ));
     // Maps found next to the --from folder, CSVs included.
     let sim = shared_data_dir().join("simulator");
     for f in [
