@@ -28,6 +28,15 @@ pub enum ConfigError {
         field: String,
         message: String,
     },
+    /// [`ConfigError::Invalid`] located in the text: line and column of the value.
+    #[error("{file}:{line}:{column}: {field}: {message}")]
+    InvalidAt {
+        file: String,
+        line: usize,
+        column: usize,
+        field: String,
+        message: String,
+    },
 }
 
 /// Noise of the Victoria Park filter. Paper (Section 5): σv = 0.8 m/s, σG = 1.8°,
@@ -164,19 +173,43 @@ impl Config {
                 file: file.to_string(),
                 line,
                 column,
-                message: e.message().to_string(),
+                // One line: toml's messages may continue on a second (`expected …`).
+                message: e.message().trim().replace('\n', "; "),
             }
         })?;
-        cfg.validate(file)?;
-        Ok(cfg)
+        match cfg.validate(file) {
+            Err(ConfigError::Invalid { file, field, message }) => match value_position(text, &field) {
+                Some((line, column)) => Err(ConfigError::InvalidAt {
+                    file,
+                    line,
+                    column,
+                    field,
+                    message,
+                }),
+                None => Err(ConfigError::Invalid { file, field, message }),
+            },
+            other => other.map(|()| cfg),
+        }
     }
 
     /// Reads and validates a TOML configuration file.
     pub fn from_toml_file(path: &Path) -> Result<Config, ConfigError> {
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        let bytes = std::fs::read(path).map_err(|source| ConfigError::Io {
             file: file.clone(),
             source,
+        })?;
+        let text = String::from_utf8(bytes).map_err(|e| {
+            let valid = e.utf8_error().valid_up_to();
+            // The prefix up to `valid` is UTF-8 by definition.
+            let before = String::from_utf8_lossy(&e.as_bytes()[..valid]);
+            let (line, column) = line_col(&before, before.len());
+            ConfigError::Parse {
+                file: file.clone(),
+                line,
+                column,
+                message: "not UTF-8 text (a configuration is a TOML file)".into(),
+            }
         })?;
         Config::from_toml_str(&text, &file)
     }
@@ -226,21 +259,8 @@ impl Config {
                 format!("must be in [0, max_range), found {}", self.sensor.min_range),
             );
         }
-        for (field, v) in [
-            ("assoc.individual_confidence", self.assoc.individual_confidence),
-            ("assoc.joint_confidence", self.assoc.joint_confidence),
-        ] {
-            if !(v > 0.0 && v < 1.0) {
-                return bad(field, format!("must be a probability in (0, 1), found {v}"));
-            }
-        }
-        if let Some(g) = self.assoc.baseline_new_nis {
-            if !(g.is_finite() && g > 0.0) {
-                return bad(
-                    "assoc.baseline_new_nis",
-                    format!("must be a positive NIS, found {g}"),
-                );
-            }
+        if let Err((field, message)) = self.assoc.check() {
+            return bad(&format!("assoc.{field}"), message);
         }
         if self.landmarks.tentative && self.landmarks.confirm_hits == 0 {
             return bad(
@@ -252,9 +272,25 @@ impl Config {
     }
 }
 
+/// Line and column of the value of `field` (dotted path, e.g. `noise.sigma_range`) in
+/// the TOML `text`, when it is written there.
+fn value_position(text: &str, field: &str) -> Option<(usize, usize)> {
+    let doc = toml_edit::ImDocument::parse(text).ok()?;
+    let mut keys = field.split('.');
+    let mut item = doc.get(keys.next()?)?;
+    for key in keys {
+        item = item.as_table_like()?.get(key)?;
+    }
+    Some(line_col(text, item.span()?.start))
+}
+
 /// 1-based line and column of byte offset `pos` in `text`.
 pub fn line_col(text: &str, pos: usize) -> (usize, usize) {
-    let before = &text[..pos.min(text.len())];
+    let mut pos = pos.min(text.len());
+    while !text.is_char_boundary(pos) {
+        pos -= 1;
+    }
+    let before = &text[..pos];
     let line = before.matches('\n').count() + 1;
     let column = before.rsplit('\n').next().map(|l| l.chars().count()).unwrap_or(0) + 1;
     (line, column)

@@ -176,6 +176,41 @@ impl Default for AssocConfig {
     }
 }
 
+impl AssocConfig {
+    /// Checks every value is in range; on failure returns the field (as in TOML/JSON,
+    /// e.g. `joint_confidence`, `ocdjcbb.compensation_distance`) and what is wrong.
+    /// Used by the TOML configuration and by the JSON problems' overrides.
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        for (field, v) in [
+            ("individual_confidence", self.individual_confidence),
+            ("joint_confidence", self.joint_confidence),
+        ] {
+            if !(v > 0.0 && v < 1.0) {
+                return Err((field, format!("must be a probability in (0, 1), found {v}")));
+            }
+        }
+        if let Some(g) = self.baseline_new_nis {
+            if !(g.is_finite() && g > 0.0) {
+                return Err(("baseline_new_nis", format!("must be a positive NIS, found {g}")));
+            }
+        }
+        if self.jcbb_max_nodes == Some(0) {
+            return Err((
+                "jcbb_max_nodes",
+                "must be at least 1 (omit it for an exhaustive search)".to_string(),
+            ));
+        }
+        let d = self.ocdjcbb.compensation_distance;
+        if !(d.is_finite() && d >= 0.0) {
+            return Err((
+                "ocdjcbb.compensation_distance",
+                format!("must be a finite distance >= 0 (m), found {d}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The names `--assoc` accepts.
 pub const METHOD_NAMES: &[&str] = &[
     "icnn",

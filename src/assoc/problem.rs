@@ -86,6 +86,9 @@ pub enum ProblemError {
     NeedsStateForm(String),
     #[error("configuration override: {0}")]
     Config(serde_json::Error),
+    /// A configuration override out of range (see [`AssocConfig::check`]).
+    #[error("{field}: {message}")]
+    InvalidConfig { field: &'static str, message: String },
     #[error(transparent)]
     Assoc(#[from] AssocError),
 }
@@ -246,6 +249,9 @@ pub fn parse(json: &str, cfg: &AssocConfig) -> Result<Problem, ProblemError> {
     let mut merged = Value::Object(base);
     merge(&mut merged, Value::Object(overrides));
     let cfg: AssocConfig = serde_json::from_value(merged).map_err(ProblemError::Config)?;
+    if let Err((field, message)) = cfg.check() {
+        return Err(ProblemError::InvalidConfig { field, message });
+    }
     if form == "predictions" {
         parse_predictions(&obj, cfg).map(Problem::Predictions)
     } else {

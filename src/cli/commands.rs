@@ -259,27 +259,50 @@ fn cmd_associate(a: AssociateArgs) -> Result<Outcome> {
     use crate::assoc::problem;
     use crate::clock::Clock;
     let file = a.problem.display().to_string();
-    let text = std::fs::read_to_string(&a.problem).with_context(|| format!("{file}: cannot read"))?;
+    let bytes = std::fs::read(&a.problem).with_context(|| format!("{file}: cannot read"))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        let valid = e.utf8_error().valid_up_to();
+        let before = String::from_utf8_lossy(&e.as_bytes()[..valid]);
+        let (line, column) = crate::config::line_col(&before, before.len());
+        anyhow::anyhow!("{file}:{line}:{column}: not UTF-8 text (a problem file is JSON)")
+    })?;
     let cfg = crate::assoc::AssocConfig::default();
-    let trimmed = text.trim_start();
-    // One JSON document, or JSON lines.
-    let docs: Vec<(usize, &str)> = if serde_json::from_str::<serde_json::Value>(trimmed).is_ok() {
-        vec![(1, trimmed)]
-    } else {
-        text.lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty())
-            .map(|(k, l)| (k + 1, l))
-            .collect()
-    };
-    if docs.is_empty() {
+    let lines: Vec<(usize, &str)> = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(k, l)| (k + 1, l))
+        .collect();
+    if lines.is_empty() {
         bail!("{file}: empty problem file");
     }
+    // One JSON document, or JSON lines (recognised by a first line that is a document by
+    // itself); a document that is neither has its syntax error reported where it is.
+    let docs: Vec<(usize, &str)> = match serde_json::from_str::<serde_json::Value>(&text) {
+        Ok(_) => vec![(lines[0].0, text.as_str())],
+        Err(e) if lines.len() > 1 && serde_json::from_str::<serde_json::Value>(lines[0].1).is_err() => {
+            bail!(
+                "{file}:{}:{}: invalid JSON: {}",
+                e.line(),
+                e.column(),
+                json_message(&e)
+            )
+        }
+        Err(_) => lines,
+    };
     let clock = MonotonicClock::new();
     let mut answers = Vec::with_capacity(docs.len());
     for (line, doc) in docs {
-        let p = problem::parse(doc, &cfg).map_err(|e| anyhow::anyhow!("{file}:{line}: {e}"))?;
-        let solver = p.solver(&a.assoc).map_err(|e| anyhow::anyhow!("{file}:{line}: {e}"))?;
+        let p = problem::parse(doc, &cfg).map_err(|e| match &e {
+            // Only a JSON line can be invalid JSON here: its column is the file's.
+            problem::ProblemError::Json(j) if j.line() == 1 => {
+                anyhow::anyhow!("{file}:{line}:{}: invalid JSON: {}", j.column(), json_message(j))
+            }
+            _ => anyhow::anyhow!("{file}:{line}: {e}"),
+        })?;
+        let solver = p
+            .solver(&a.assoc)
+            .map_err(|e| anyhow::anyhow!("{file}:{line}: {e}"))?;
         let mut times = Vec::with_capacity(a.repeat.max(1));
         let mut out = None;
         for _ in 0..a.repeat.max(1) {
@@ -301,6 +324,15 @@ fn cmd_associate(a: AssociateArgs) -> Result<Outcome> {
         }
     }
     Ok(Outcome::Success)
+}
+
+/// serde_json's message without its trailing ` at line L column C`.
+fn json_message(e: &serde_json::Error) -> String {
+    let text = e.to_string();
+    match text.rfind(" at line ") {
+        Some(k) => text[..k].to_string(),
+        None => text,
+    }
 }
 
 fn cmd_detect(a: DetectArgs) -> Result<Outcome> {

@@ -67,6 +67,9 @@ pub fn parse_sensors_manager<R: BufRead>(reader: R, file: &Path) -> Result<Vec<S
     let mut order = TimeOrder::new();
     let columns = Columns::Fixed(SENSORS_MANAGER_COLUMNS);
     let mut out = Vec::new();
+    // Per sensor (GPS, DRS, LASER): the last index and its line. Each row of a sensor's
+    // file is used once, in file order; a repeated entry would process a scan twice.
+    let mut last: [Option<(u64, usize)>; 3] = [None; 3];
     while let Some((line_no, line)) = lines.next_line()? {
         let mut row = Row::new(line, line_no, file, columns);
         let (time, time_column) = row.float(0)?;
@@ -85,6 +88,21 @@ pub fn parse_sensors_manager<R: BufRead>(reader: R, file: &Path) -> Result<Vec<S
         }
         row.end()?;
         order.check(time, &row, time_column)?;
+        if let Some((previous, previous_line)) = last[sensor as usize - 1] {
+            if index <= previous {
+                return Err(DataError::Order {
+                    file: file.to_path_buf(),
+                    line: line_no,
+                    column: index_column,
+                    message: format!(
+                        "index {index} of {} does not follow index {previous} on line {previous_line} \
+                         (each row must be used once, in file order)",
+                        sensor.file_name()
+                    ),
+                });
+            }
+        }
+        last[sensor as usize - 1] = Some((index, line_no));
         // An index beyond usize is past the end of any file; saturate and let the merge say so.
         let index = usize::try_from(index).unwrap_or(usize::MAX);
         out.push(SensorEntry {

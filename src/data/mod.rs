@@ -577,12 +577,22 @@ fn inspect_set(dir: &Path, format: DataFormat) -> SetInventory {
             let (laser_inv, laser) =
                 file_inventory(dir, "LASER.txt", Stream::Laser, ascii::read_laser, laser_summary);
             if let Some(entries) = &entries {
-                let lens = [
-                    gps.as_ref().map(Vec::len),
-                    drs.as_ref().map(Vec::len),
-                    laser.as_ref().map(Vec::len),
-                ];
-                if let Err(e) = ascii::check_indices(&dir.join("Sensors_manager.txt"), entries, lens) {
+                let order_file = dir.join("Sensors_manager.txt");
+                let checked = match (&drs, &gps, &laser) {
+                    // Everything parsed: the same check as `load`.
+                    (Some(d), Some(g), Some(l)) => {
+                        ascii::merge_in_order(&order_file, entries, d, g, l).map(|_| ())
+                    }
+                    _ => {
+                        let lens = [
+                            gps.as_ref().map(Vec::len),
+                            drs.as_ref().map(Vec::len),
+                            laser.as_ref().map(Vec::len),
+                        ];
+                        ascii::check_indices(&order_file, entries, lens)
+                    }
+                };
+                if let Err(e) = checked {
                     sm.error = Some(e.to_string());
                 }
             }
