@@ -48,6 +48,14 @@ impl Outputs {
         Ok(())
     }
 
+    /// Adds every file of `other` under the relative folder `dir` (to commit several
+    /// folders' files together).
+    pub fn add_under(&mut self, dir: impl AsRef<Path>, other: Outputs) {
+        for (rel, bytes) in other.files {
+            self.add(dir.as_ref().join(rel), bytes);
+        }
+    }
+
     pub fn paths(&self) -> impl Iterator<Item = &Path> {
         self.files.iter().map(|(p, _)| p.as_path())
     }

@@ -180,6 +180,8 @@ fn cmd_compare(a: CompareArgs) -> Result<Outcome> {
         crate::assoc::build(m, &cfg.assoc)?;
     }
     let data = load_data(&a.filter)?;
+    // Every run folder and the comparison are committed together at the end, so a
+    // failure of any method (or of the plots) leaves the whole folder as it was.
     let mut runs = Vec::new();
     let mut all = Outputs::new();
     for m in &a.assoc {
@@ -187,8 +189,15 @@ fn cmd_compare(a: CompareArgs) -> Result<Outcome> {
         if !a.filter.quiet {
             print_summary(&r, &a.out.join(m));
         }
-        runio::outputs(&r, &cfg)?.commit(&a.out.join(m))?;
-        runs.push(runio::read_run(&a.out.join(m))?);
+        all.add_under(m, runio::outputs(&r, &cfg)?);
+        runs.push(runio::SavedRun {
+            name: r.summary.assoc.clone(),
+            summary: r.summary,
+            steps: r.steps,
+            trajectory: r.trajectory,
+            map: r.map,
+            gps: r.gps_residuals,
+        });
     }
     let rows = crate::eval::compare::rows(&runs);
     all.add_json("comparison.json", &rows)?;
