@@ -102,7 +102,7 @@ fn truncated_last_line() {
     let p = write(d.path(), "inputs.dat", "1 2 3\n4 5");
     assert!(err_of(detections::read_inputs(&p))
         .ends_with("inputs.dat:2:4: expected 3 columns (time, speed, steering), found 2"));
-    let p = write(d.path(), "measurements.dat", "1 2 3 4\n5 6 7 0.");
+    let p = write(d.path(), "measurements.dat", "1 2 3 4\n5 6 0.7 0.");
     assert_eq!(detections::read_measurements(&p).unwrap().len(), 2);
 }
 

@@ -105,6 +105,8 @@ const CASES: &[Case] = &[
     corpus_case(Detections, "measurements-overflow", &["measurements.dat:4:39:", "diameter: expected a finite number, found `1e999`"]),
     corpus_case(Detections, "measurements-three-columns", &["measurements.dat:2:33:", "expected 4 columns (time, range, bearing, diameter), found 3"]),
     corpus_case(Detections, "measurements-time-backwards", &["measurements.dat:3:6:", "time: 0.114 is earlier than 0.214 on line 2"]),
+    corpus_case(Detections, "measurements-bearing-in-degrees", &["measurements.dat:3:25:", "bearing: expected a bearing in [0, π] rad (the laser's field of view), found `85.94366`"]),
+    corpus_case(Detections, "measurements-negative-range", &["measurements.dat:2:13:", "range: expected a non-negative range (m), found `-15.00000`"]),
     corpus_case(Detections, "gps-nan", &["gps.dat:2:19:", "x: expected a number, found `nan`"]),
     corpus_case(Detections, "gps-four-columns", &["gps.dat:3:39:", "expected 3 columns (time, x, y), found 4"]),
     corpus_case(Detections, "gps-decimal-comma", &["gps.dat:2:6:", "time: expected a number, found `0,200`"]),
@@ -1264,5 +1266,46 @@ proptest! {
                 prop_assert!(!m.contains('\n'), "{m}");
             }
         }
+    }
+}
+
+/// A reader that stops early (`vpslam detect … | head`) is no error: no panic, exit 0.
+#[test]
+fn closed_stdout_is_not_a_panic() {
+    let work = tempfile::tempdir().expect("tempdir");
+    // 600 scans with 4 trees each: about 100 kB of detections, more than a pipe holds.
+    let mut text = String::new();
+    for i in 0..600 {
+        let mut r = vec!["80"; BEAMS];
+        for c in [40, 120, 200, 280] {
+            r[c..c + 4].fill("10.0");
+        }
+        text.push_str(&format!("{:.3}\t{}\r\n", i as f64 * 0.2, r.join("\t")));
+    }
+    let scans = work.path().join("LASER.txt");
+    fs::write(&scans, text).expect("write");
+    let bin = assert_cmd::cargo::cargo_bin("vpslam");
+    let args: [Vec<std::ffi::OsString>; 2] = [
+        vec!["detect".into(), scans.clone().into()],
+        vec![
+            "inspect".into(),
+            "--data".into(),
+            corpus().join("base/ascii").into(),
+        ],
+    ];
+    for args in args {
+        let mut child = std::process::Command::new(&bin)
+            .args(&args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("spawn");
+        // Close the reading end before the child writes.
+        drop(child.stdout.take());
+        let out = child.wait_with_output().expect("wait");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!stderr.contains("panicked at"), "{args:?}: {stderr}");
+        assert_eq!(out.status.code(), Some(0), "{args:?}: {stderr}");
+        assert!(stderr.trim().is_empty(), "{args:?}: {stderr}");
     }
 }

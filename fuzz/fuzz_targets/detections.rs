@@ -1,5 +1,6 @@
 //! The detections set parsers (`inputs.dat`, `measurements.dat`, `gps.dat`) on arbitrary
-//! bytes: never panic; what parses is finite and time-ordered; errors name the file.
+//! bytes: never panic; what parses is finite, time-ordered and (detections) inside the
+//! laser's field of view; errors name the file.
 #![no_main]
 
 use std::path::Path;
@@ -29,7 +30,9 @@ fuzz_target!(|data: &[u8]| {
             // Equal times are one frame, so frame times strictly increase.
             assert!(frames.windows(2).all(|w| w[0].time < w[1].time));
             for d in frames.iter().flat_map(|fr| &fr.detections) {
-                assert!(d.range.is_finite() && d.bearing.is_finite() && d.diameter.is_finite());
+                assert!(d.range.is_finite() && d.range >= 0.0);
+                assert!((0.0..=std::f64::consts::PI).contains(&d.bearing));
+                assert!(d.diameter.is_finite() && d.diameter >= 0.0);
             }
         }
         Err(e) => check_err(&e),

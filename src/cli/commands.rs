@@ -15,6 +15,29 @@ use crate::eval::audit;
 use crate::output::Outputs;
 use crate::replay::{self, io as runio, ReplayOptions, ReplayResult};
 
+/// `print!` that returns write errors instead of panicking; a closed stdout
+/// (`vpslam … | head`) is not an error: the reader wants no more output.
+macro_rules! out {
+    ($($arg:tt)*) => {
+        write_stdout(format_args!($($arg)*))?
+    };
+}
+
+/// [`out!`] with a line break.
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        write_stdout(format_args!("{}\n", format_args!($($arg)*)))?
+    };
+}
+
+fn write_stdout(args: std::fmt::Arguments<'_>) -> Result<()> {
+    use std::io::Write;
+    match std::io::stdout().lock().write_fmt(args) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => r.context("writing to stdout"),
+    }
+}
+
 pub fn dispatch(cli: Cli) -> Result<Outcome> {
     match cli.command {
         Command::Replay(a) => cmd_replay(a),
@@ -105,13 +128,17 @@ fn run_replay(data: &Dataset, cfg: &Config, f: &FilterArgs, assoc: &str, dump: b
 }
 
 /// One screen of summary for a finished replay.
-fn print_summary(r: &ReplayResult, out: &Path) {
+fn print_summary(r: &ReplayResult, out: &Path) -> Result<()> {
     let s = &r.summary;
-    println!(
+    outln!(
         "{}: {} laser frames, {} odometry samples, {} GPS fixes ({} data)",
-        s.assoc, s.scans, s.odometry, s.gps, s.data_format
+        s.assoc,
+        s.scans,
+        s.odometry,
+        s.gps,
+        s.data_format
     );
-    println!(
+    outln!(
         "  decisions: {} measurements used of {} detections: {} matched, {} new, {} rejected; map {} landmarks{}",
         s.measurements_used,
         s.detections,
@@ -122,25 +149,39 @@ fn print_summary(r: &ReplayResult, out: &Path) {
         if s.landmarks_removed > 0 { format!(" ({} tentative removed)", s.landmarks_removed) } else { String::new() }
     );
     match &s.gps_error_m {
-        Some(g) => println!(
+        Some(g) => outln!(
             "  GPS error after rigid fit: RMSE {:.2} m, max {:.2} m, mean |x| {:.2} m, mean |y| {:.2} m over {} fixes ({} outliers dropped)",
             g.rmse, g.max, g.mean_abs_x, g.mean_abs_y, g.fixes_used, g.outliers
         ),
-        None => println!("  GPS error: not enough GPS fixes inside the replayed span"),
+        None => outln!("  GPS error: not enough GPS fixes inside the replayed span"),
     }
-    println!(
+    outln!(
         "  association ms: mean {:.4}, p50 {:.4}, p95 {:.4}, p99 {:.4}, max {:.4}, total {:.1}",
-        s.assoc_ms.mean, s.assoc_ms.p50, s.assoc_ms.p95, s.assoc_ms.p99, s.assoc_ms.max, s.assoc_ms.total
+        s.assoc_ms.mean,
+        s.assoc_ms.p50,
+        s.assoc_ms.p95,
+        s.assoc_ms.p99,
+        s.assoc_ms.max,
+        s.assoc_ms.total
     );
-    println!(
+    outln!(
         "  step ms:        mean {:.4}, p50 {:.4}, p95 {:.4}, p99 {:.4}, max {:.4}, total {:.1}",
-        s.step_ms.mean, s.step_ms.p50, s.step_ms.p95, s.step_ms.p99, s.step_ms.max, s.step_ms.total
+        s.step_ms.mean,
+        s.step_ms.p50,
+        s.step_ms.p95,
+        s.step_ms.p99,
+        s.step_ms.max,
+        s.step_ms.total
     );
-    println!(
+    outln!(
         "  budget {} ms: {} steps over on association time, {} on step time; wall {:.3} s",
-        s.budget_ms, s.over_budget_steps, s.over_budget_steps_step, s.wall_s
+        s.budget_ms,
+        s.over_budget_steps,
+        s.over_budget_steps_step,
+        s.wall_s
     );
-    println!("  written to {}", out.display());
+    outln!("  written to {}", out.display());
+    Ok(())
 }
 
 fn cmd_replay(a: ReplayArgs) -> Result<Outcome> {
@@ -169,7 +210,7 @@ fn cmd_replay(a: ReplayArgs) -> Result<Outcome> {
         o.commit(parent)?;
     }
     if !a.filter.quiet {
-        print_summary(&r, &out);
+        print_summary(&r, &out)?;
     }
     Ok(Outcome::Success)
 }
@@ -187,7 +228,7 @@ fn cmd_compare(a: CompareArgs) -> Result<Outcome> {
     for m in &a.assoc {
         let r = run_replay(&data, &cfg, &a.filter, m, false)?;
         if !a.filter.quiet {
-            print_summary(&r, &a.out.join(m));
+            print_summary(&r, &a.out.join(m))?;
         }
         all.add_under(m, runio::outputs(&r, &cfg)?);
         runs.push(runio::SavedRun {
@@ -210,8 +251,8 @@ fn cmd_compare(a: CompareArgs) -> Result<Outcome> {
     }
     all.commit(&a.out)?;
     if !a.filter.quiet {
-        println!("{}", crate::eval::compare::markdown(&rows));
-        println!("comparison and plots written to {}", a.out.display());
+        outln!("{}", crate::eval::compare::markdown(&rows));
+        outln!("comparison and plots written to {}", a.out.display());
     }
     Ok(Outcome::Success)
 }
@@ -236,10 +277,10 @@ fn cmd_audit(a: AuditArgs) -> Result<Outcome> {
         ));
     }
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&reports)?);
+        outln!("{}", serde_json::to_string_pretty(&reports)?);
     } else {
         for r in &reports {
-            print!("{r}");
+            out!("{r}");
         }
     }
     Ok(if reports.iter().all(|r| r.pass) {
@@ -260,7 +301,7 @@ fn cmd_plot(a: PlotArgs) -> Result<Outcome> {
         o.add(name, bytes);
     }
     o.commit(&a.out)?;
-    println!("plots written to {}", a.out.display());
+    outln!("plots written to {}", a.out.display());
     Ok(Outcome::Success)
 }
 
@@ -326,10 +367,10 @@ fn cmd_associate(a: AssociateArgs) -> Result<Outcome> {
         answers.push(o);
     }
     if answers.len() == 1 && a.pretty {
-        println!("{}", serde_json::to_string_pretty(&answers[0])?);
+        outln!("{}", serde_json::to_string_pretty(&answers[0])?);
     } else {
         for o in &answers {
-            println!("{}", serde_json::to_string(o)?);
+            outln!("{}", serde_json::to_string(o)?);
         }
     }
     Ok(Outcome::Success)
@@ -367,7 +408,7 @@ fn cmd_detect(a: DetectArgs) -> Result<Outcome> {
                 p.display()
             );
         }
-        None => print!("{text}"),
+        None => out!("{text}"),
     }
     Ok(Outcome::Success)
 }
@@ -381,9 +422,9 @@ fn cmd_inspect(a: InspectArgs) -> Result<Outcome> {
     }
     let inv = data::inspect(&a.data)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&inv)?);
+        outln!("{}", serde_json::to_string_pretty(&inv)?);
     } else {
-        print!("{inv}");
+        out!("{inv}");
     }
     Ok(Outcome::Success)
 }

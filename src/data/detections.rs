@@ -7,7 +7,7 @@
 use std::io::BufRead;
 use std::path::Path;
 
-use super::text::{self, read_rows};
+use super::text::{self, read_rows, read_rows_checked};
 use super::{DataError, Detection, GpsFix, LaserFrame, Odometry};
 
 /// Columns of `inputs.dat`.
@@ -37,13 +37,26 @@ pub fn read_inputs(path: &Path) -> Result<Vec<Odometry>, DataError> {
 
 /// Parses `measurements.dat` rows (time s, range m, bearing rad, diameter m); consecutive
 /// rows with the same time form one [`LaserFrame`]. Scans without trees have no rows, so
-/// every frame returned has at least one detection.
+/// every frame returned has at least one detection. Ranges and diameters must not be
+/// negative and bearings must lie in the laser's field of view [0, π] (a bearing in
+/// degrees would otherwise be used silently).
 pub fn parse_measurements<R: BufRead>(reader: R, file: &Path) -> Result<Vec<LaserFrame>, DataError> {
     let mut frames: Vec<LaserFrame> = Vec::new();
-    read_rows(
+    read_rows_checked(
         reader,
         file,
         MEASUREMENTS_COLUMNS,
+        |&[_, range, bearing, diameter]| {
+            if range < 0.0 {
+                Err((1, "a non-negative range (m)"))
+            } else if !(0.0..=std::f64::consts::PI).contains(&bearing) {
+                Err((2, "a bearing in [0, π] rad (the laser's field of view)"))
+            } else if diameter < 0.0 {
+                Err((3, "a non-negative diameter (m)"))
+            } else {
+                Ok(())
+            }
+        },
         |[time, range, bearing, diameter]| {
             let detection = Detection {
                 range,

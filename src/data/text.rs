@@ -296,6 +296,18 @@ pub(crate) fn read_rows<const N: usize, R: BufRead>(
     reader: R,
     file: &Path,
     names: &'static [&'static str; N],
+    emit: impl FnMut([f64; N]),
+) -> Result<(), DataError> {
+    read_rows_checked(reader, file, names, |_| Ok(()), emit)
+}
+
+/// [`read_rows`] that also checks each row's values: `check` returns `Err((k, expected))`
+/// when field `k` is outside its range, reported at that field's line and column.
+pub(crate) fn read_rows_checked<const N: usize, R: BufRead>(
+    reader: R,
+    file: &Path,
+    names: &'static [&'static str; N],
+    mut check: impl FnMut(&[f64; N]) -> Result<(), (usize, &'static str)>,
     mut emit: impl FnMut([f64; N]),
 ) -> Result<(), DataError> {
     let mut lines = LineReader::new(reader, file);
@@ -306,16 +318,18 @@ pub(crate) fn read_rows<const N: usize, R: BufRead>(
         any = true;
         let mut row = Row::new(line, line_no, file, columns);
         let mut values = [0.0; N];
-        let mut time_column = 1;
+        let mut value_columns = [1; N];
         for (k, value) in values.iter_mut().enumerate() {
             let (v, column) = row.float(k)?;
-            if k == 0 {
-                time_column = column;
-            }
+            value_columns[k] = column;
             *value = v;
         }
         row.end()?;
-        order.check(values[0], &row, time_column)?;
+        if let Err((k, expected)) = check(&values) {
+            let column = value_columns[k];
+            return Err(row.bad(k, column, expected, quote(&line[column - 1..])));
+        }
+        order.check(values[0], &row, value_columns[0])?;
         emit(values);
     }
     if !any {
