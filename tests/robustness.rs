@@ -1309,3 +1309,13 @@ fn closed_stdout_is_not_a_panic() {
         assert!(stderr.trim().is_empty(), "{args:?}: {stderr}");
     }
 }
+
+/// `--data` naming a file of the set instead of its folder says so.
+#[test]
+fn data_option_naming_a_file() {
+    let file = corpus().join("base/detections/inputs.dat");
+    for cmd in ["replay", "inspect"] {
+        let e = fails(vpslam().args([cmd, "--data"]).arg(&file));
+        assert!(e.contains("inputs.dat: is a file, not a data folder"), "{e}");
+    }
+}

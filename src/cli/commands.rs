@@ -68,7 +68,18 @@ fn load_config(f: &FilterArgs) -> Result<Config> {
     Ok(cfg)
 }
 
+/// The error for a `--data` path that is a file rather than a folder.
+fn data_is_a_file(path: &Path) -> anyhow::Error {
+    anyhow::anyhow!(
+        "{}: is a file, not a data folder: pass the folder holding it with --data",
+        path.display()
+    )
+}
+
 fn load_data(f: &FilterArgs) -> Result<Dataset> {
+    if f.data.is_file() {
+        return Err(data_is_a_file(&f.data));
+    }
     if !f.data.is_dir() {
         bail!(
             "data folder {} does not exist: run `./data-fetch.sh` (or `./data-fetch.sh --from DIR` with a local copy) first, or pass --data DIR",
@@ -414,6 +425,9 @@ fn cmd_detect(a: DetectArgs) -> Result<Outcome> {
 }
 
 fn cmd_inspect(a: InspectArgs) -> Result<Outcome> {
+    if a.data.is_file() {
+        return Err(data_is_a_file(&a.data));
+    }
     if !a.data.is_dir() {
         bail!(
             "data folder {} does not exist: run `./data-fetch.sh` first, or pass --data DIR",
