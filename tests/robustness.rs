@@ -178,6 +178,7 @@ const CASES: &[Case] = &[
     corpus_case(Config, "min-range-above-max-range.toml", &["min-range-above-max-range.toml:2:13:", "sensor.min_range: must be in [0, max_range), found 50"]),
     corpus_case(Config, "nan.toml", &["nan.toml:2:25:", "assoc.ocdjcbb.compensation_distance: must be a finite distance >= 0 (m), found NaN"]),
     corpus_case(Config, "negative-integer.toml", &["negative-integer.toml:3:17:", "invalid value: integer `-3`, expected u32"]),
+    corpus_case(Config, "jcbb-max-nodes-zero.toml", &["jcbb-max-nodes-zero.toml:3:18:", "assoc.jcbb_max_nodes: must be at least 1 (omit it for an exhaustive search)"]),
     corpus_case(Config, "syntax-error.toml", &["syntax-error.toml:1:7:", "invalid table header"]),
     corpus_case(Config, "duplicate-key.toml", &["duplicate-key.toml:3:1:", "duplicate key `max_range`"]),
     built(Config, "not-utf8.toml", not_utf8_toml, &["not-utf8.toml:2:15:", "not UTF-8 text"]),
