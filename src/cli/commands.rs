@@ -15,6 +15,29 @@ use crate::eval::audit;
 use crate::output::Outputs;
 use crate::replay::{self, io as runio, ReplayOptions, ReplayResult};
 
+/// `print!` that returns write errors instead of panicking; a closed stdout
+/// (`vpslam … | head`) is not an error: the reader wants no more output.
+macro_rules! out {
+    ($($arg:tt)*) => {
+        write_stdout(format_args!($($arg)*))?
+    };
+}
+
+/// [`out!`] with a line break.
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        write_stdout(format_args!("{}\n", format_args!($($arg)*)))?
+    };
+}
+
+fn write_stdout(args: std::fmt::Arguments<'_>) -> Result<()> {
+    use std::io::Write;
+    match std::io::stdout().lock().write_fmt(args) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => r.context("writing to stdout"),
+    }
+}
+
 pub fn dispatch(cli: Cli) -> Result<Outcome> {
     match cli.command {
         Command::Replay(a) => cmd_replay(a),
@@ -46,7 +69,18 @@ fn load_config(f: &FilterArgs) -> Result<Config> {
     Ok(cfg)
 }
 
+/// The error for a `--data` path that is a file rather than a folder.
+fn data_is_a_file(path: &Path) -> anyhow::Error {
+    anyhow::anyhow!(
+        "{}: is a file, not a data folder: pass the folder holding it with --data",
+        path.display()
+    )
+}
+
 fn load_data(f: &FilterArgs) -> Result<Dataset> {
+    if f.data.is_file() {
+        return Err(data_is_a_file(&f.data));
+    }
     if !f.data.is_dir() {
         bail!(
             "data folder {} does not exist: run `./data-fetch.sh` (or `./data-fetch.sh --from DIR` with a local copy) first, or pass --data DIR",
@@ -106,13 +140,17 @@ fn run_replay(data: &Dataset, cfg: &Config, f: &FilterArgs, assoc: &str, dump: b
 }
 
 /// One screen of summary for a finished replay.
-fn print_summary(r: &ReplayResult, out: &Path) {
+fn print_summary(r: &ReplayResult, out: &Path) -> Result<()> {
     let s = &r.summary;
-    println!(
+    outln!(
         "{}: {} laser frames, {} odometry samples, {} GPS fixes ({} data)",
-        s.assoc, s.scans, s.odometry, s.gps, s.data_format
+        s.assoc,
+        s.scans,
+        s.odometry,
+        s.gps,
+        s.data_format
     );
-    println!(
+    outln!(
         "  decisions: {} measurements used of {} detections: {} matched, {} new, {} rejected; map {} landmarks{}",
         s.measurements_used,
         s.detections,
@@ -123,25 +161,39 @@ fn print_summary(r: &ReplayResult, out: &Path) {
         if s.landmarks_removed > 0 { format!(" ({} tentative removed)", s.landmarks_removed) } else { String::new() }
     );
     match &s.gps_error_m {
-        Some(g) => println!(
+        Some(g) => outln!(
             "  GPS error after rigid fit: RMSE {:.2} m, max {:.2} m, mean |x| {:.2} m, mean |y| {:.2} m over {} fixes ({} outliers dropped)",
             g.rmse, g.max, g.mean_abs_x, g.mean_abs_y, g.fixes_used, g.outliers
         ),
-        None => println!("  GPS error: not enough GPS fixes inside the replayed span"),
+        None => outln!("  GPS error: not enough GPS fixes inside the replayed span"),
     }
-    println!(
+    outln!(
         "  association ms: mean {:.4}, p50 {:.4}, p95 {:.4}, p99 {:.4}, max {:.4}, total {:.1}",
-        s.assoc_ms.mean, s.assoc_ms.p50, s.assoc_ms.p95, s.assoc_ms.p99, s.assoc_ms.max, s.assoc_ms.total
+        s.assoc_ms.mean,
+        s.assoc_ms.p50,
+        s.assoc_ms.p95,
+        s.assoc_ms.p99,
+        s.assoc_ms.max,
+        s.assoc_ms.total
     );
-    println!(
+    outln!(
         "  step ms:        mean {:.4}, p50 {:.4}, p95 {:.4}, p99 {:.4}, max {:.4}, total {:.1}",
-        s.step_ms.mean, s.step_ms.p50, s.step_ms.p95, s.step_ms.p99, s.step_ms.max, s.step_ms.total
+        s.step_ms.mean,
+        s.step_ms.p50,
+        s.step_ms.p95,
+        s.step_ms.p99,
+        s.step_ms.max,
+        s.step_ms.total
     );
-    println!(
+    outln!(
         "  budget {} ms: {} steps over on association time, {} on step time; wall {:.3} s",
-        s.budget_ms, s.over_budget_steps, s.over_budget_steps_step, s.wall_s
+        s.budget_ms,
+        s.over_budget_steps,
+        s.over_budget_steps_step,
+        s.wall_s
     );
-    println!("  written to {}", out.display());
+    outln!("  written to {}", out.display());
+    Ok(())
 }
 
 fn cmd_replay(a: ReplayArgs) -> Result<Outcome> {
@@ -170,7 +222,7 @@ fn cmd_replay(a: ReplayArgs) -> Result<Outcome> {
         o.commit(parent)?;
     }
     if !a.filter.quiet {
-        print_summary(&r, &out);
+        print_summary(&r, &out)?;
     }
     Ok(Outcome::Success)
 }
@@ -181,15 +233,24 @@ fn cmd_compare(a: CompareArgs) -> Result<Outcome> {
         crate::assoc::build(m, &cfg.assoc)?;
     }
     let data = load_data(&a.filter)?;
+    // Every run folder and the comparison are committed together at the end, so a
+    // failure of any method (or of the plots) leaves the whole folder as it was.
     let mut runs = Vec::new();
     let mut all = Outputs::new();
     for m in &a.assoc {
         let r = run_replay(&data, &cfg, &a.filter, m, false)?;
         if !a.filter.quiet {
-            print_summary(&r, &a.out.join(m));
+            print_summary(&r, &a.out.join(m))?;
         }
-        runio::outputs(&r, &cfg)?.commit(&a.out.join(m))?;
-        runs.push(runio::read_run(&a.out.join(m))?);
+        all.add_under(m, runio::outputs(&r, &cfg)?);
+        runs.push(runio::SavedRun {
+            name: r.summary.assoc.clone(),
+            summary: r.summary,
+            steps: r.steps,
+            trajectory: r.trajectory,
+            map: r.map,
+            gps: r.gps_residuals,
+        });
     }
     let rows = crate::eval::compare::rows(&runs);
     all.add_json("comparison.json", &rows)?;
@@ -202,8 +263,8 @@ fn cmd_compare(a: CompareArgs) -> Result<Outcome> {
     }
     all.commit(&a.out)?;
     if !a.filter.quiet {
-        println!("{}", crate::eval::compare::markdown(&rows));
-        println!("comparison and plots written to {}", a.out.display());
+        outln!("{}", crate::eval::compare::markdown(&rows));
+        outln!("comparison and plots written to {}", a.out.display());
     }
     Ok(Outcome::Success)
 }
@@ -228,10 +289,10 @@ fn cmd_audit(a: AuditArgs) -> Result<Outcome> {
         ));
     }
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&reports)?);
+        outln!("{}", serde_json::to_string_pretty(&reports)?);
     } else {
         for r in &reports {
-            print!("{r}");
+            out!("{r}");
         }
     }
     Ok(if reports.iter().all(|r| r.pass) {
@@ -252,7 +313,7 @@ fn cmd_plot(a: PlotArgs) -> Result<Outcome> {
         o.add(name, bytes);
     }
     o.commit(&a.out)?;
-    println!("plots written to {}", a.out.display());
+    outln!("plots written to {}", a.out.display());
     Ok(Outcome::Success)
 }
 
@@ -260,26 +321,47 @@ fn cmd_associate(a: AssociateArgs) -> Result<Outcome> {
     use crate::assoc::problem;
     use crate::clock::Clock;
     let file = a.problem.display().to_string();
-    let text = std::fs::read_to_string(&a.problem).with_context(|| format!("{file}: cannot read"))?;
+    let bytes = std::fs::read(&a.problem).with_context(|| format!("{file}: cannot read"))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        let valid = e.utf8_error().valid_up_to();
+        let before = String::from_utf8_lossy(&e.as_bytes()[..valid]);
+        let (line, column) = crate::config::line_col(&before, before.len());
+        anyhow::anyhow!("{file}:{line}:{column}: not UTF-8 text (a problem file is JSON)")
+    })?;
     let cfg = crate::assoc::AssocConfig::default();
-    let trimmed = text.trim_start();
-    // One JSON document, or JSON lines.
-    let docs: Vec<(usize, &str)> = if serde_json::from_str::<serde_json::Value>(trimmed).is_ok() {
-        vec![(1, trimmed)]
-    } else {
-        text.lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty())
-            .map(|(k, l)| (k + 1, l))
-            .collect()
-    };
-    if docs.is_empty() {
+    let lines: Vec<(usize, &str)> = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(k, l)| (k + 1, l))
+        .collect();
+    if lines.is_empty() {
         bail!("{file}: empty problem file");
     }
+    // One JSON document, or JSON lines (recognised by a first line that is a document by
+    // itself); a document that is neither has its syntax error reported where it is.
+    let docs: Vec<(usize, &str)> = match serde_json::from_str::<serde_json::Value>(&text) {
+        Ok(_) => vec![(lines[0].0, text.as_str())],
+        Err(e) if lines.len() > 1 && serde_json::from_str::<serde_json::Value>(lines[0].1).is_err() => {
+            bail!(
+                "{file}:{}:{}: invalid JSON: {}",
+                e.line(),
+                e.column(),
+                json_message(&e)
+            )
+        }
+        Err(_) => lines,
+    };
     let clock = MonotonicClock::new();
     let mut answers = Vec::with_capacity(docs.len());
     for (line, doc) in docs {
-        let p = problem::parse(doc, &cfg).map_err(|e| anyhow::anyhow!("{file}:{line}: {e}"))?;
+        let p = problem::parse(doc, &cfg).map_err(|e| match &e {
+            // Only a JSON line can be invalid JSON here: its column is the file's.
+            problem::ProblemError::Json(j) if j.line() == 1 => {
+                anyhow::anyhow!("{file}:{line}:{}: invalid JSON: {}", j.column(), json_message(j))
+            }
+            _ => anyhow::anyhow!("{file}:{line}: {e}"),
+        })?;
         let solver = p
             .solver(&a.assoc)
             .map_err(|e| anyhow::anyhow!("{file}:{line}: {e}"))?;
@@ -297,13 +379,22 @@ fn cmd_associate(a: AssociateArgs) -> Result<Outcome> {
         answers.push(o);
     }
     if answers.len() == 1 && a.pretty {
-        println!("{}", serde_json::to_string_pretty(&answers[0])?);
+        outln!("{}", serde_json::to_string_pretty(&answers[0])?);
     } else {
         for o in &answers {
-            println!("{}", serde_json::to_string(o)?);
+            outln!("{}", serde_json::to_string(o)?);
         }
     }
     Ok(Outcome::Success)
+}
+
+/// serde_json's message without its trailing ` at line L column C`.
+fn json_message(e: &serde_json::Error) -> String {
+    let text = e.to_string();
+    match text.rfind(" at line ") {
+        Some(k) => text[..k].to_string(),
+        None => text,
+    }
 }
 
 fn cmd_detect(a: DetectArgs) -> Result<Outcome> {
@@ -329,12 +420,15 @@ fn cmd_detect(a: DetectArgs) -> Result<Outcome> {
                 p.display()
             );
         }
-        None => print!("{text}"),
+        None => out!("{text}"),
     }
     Ok(Outcome::Success)
 }
 
 fn cmd_inspect(a: InspectArgs) -> Result<Outcome> {
+    if a.data.is_file() {
+        return Err(data_is_a_file(&a.data));
+    }
     if !a.data.is_dir() {
         bail!(
             "data folder {} does not exist: run `./data-fetch.sh` first, or pass --data DIR",
@@ -343,9 +437,9 @@ fn cmd_inspect(a: InspectArgs) -> Result<Outcome> {
     }
     let inv = data::inspect(&a.data)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&inv)?);
+        outln!("{}", serde_json::to_string_pretty(&inv)?);
     } else {
-        print!("{inv}");
+        out!("{inv}");
     }
     Ok(Outcome::Success)
 }
