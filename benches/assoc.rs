@@ -1,7 +1,10 @@
 //! Associators on synthetic sweeps (m measurements × n map features) and on frames
 //! recorded from the real replay (`vpslam replay --dump-problems`).
 //!
-//! `cargo bench --bench assoc`; set `VPSLAM_PROBLEMS=FILE.jsonl` to bench recorded frames.
+//! `cargo bench --bench assoc`; set `VPSLAM_PROBLEMS=FILE.jsonl` to bench recorded frames
+//! (`vpslam replay --assoc jcbb --dump-problems FILE.jsonl`; each line holds a full
+//! covariance, so a whole replay writes tens of GB: `--max-frames` keeps it small). The
+//! time is per pass over all recorded frames.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -65,10 +68,15 @@ fn recorded(c: &mut Criterion) {
     let mut g = c.benchmark_group("assoc_recorded");
     g.sample_size(10).measurement_time(Duration::from_secs(5));
     for name in METHODS {
+        // Set up once (associator, χ² tables), as the replay does; time the associations.
+        let solvers: Vec<problem::Solver<'_>> = problems
+            .iter()
+            .map(|p| p.solver(name).expect("known method"))
+            .collect();
         g.bench_function(*name, |b| {
             b.iter(|| {
-                for p in &problems {
-                    black_box(problem::solve(p, name).expect("solves"));
+                for s in &solvers {
+                    black_box(s.run().expect("solves"));
                 }
             })
         });

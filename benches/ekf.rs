@@ -1,6 +1,8 @@
 #![allow(non_snake_case)]
 //! EKF prediction and update against map size: prediction is O(n), an update with k
-//! pairings O(k·n²).
+//! pairings O(k·n²). k = 2 takes nalgebra's small-product arithmetic (2k ≤ 5), k = 6 the
+//! matrixmultiply GEMM; n = 550 is the size of the Victoria Park map at the end of the
+//! replay with JCBB.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -18,7 +20,7 @@ fn ekf(c: &mut Criterion) {
     g.sample_size(30)
         .measurement_time(Duration::from_secs(2))
         .warm_up_time(Duration::from_millis(300));
-    for &n in &[10usize, 100, 300, 1000] {
+    for &n in &[10usize, 100, 300, 550, 1000] {
         let s = synthetic::scene(n, 5, 60.0, 3);
         g.bench_with_input(BenchmarkId::from_parameter(n), &s, |b, s| {
             let mut e = s.ekf.clone();
@@ -26,22 +28,23 @@ fn ekf(c: &mut Criterion) {
         });
     }
     g.finish();
-    let mut g = c.benchmark_group("ekf_update_k5");
-    g.sample_size(20)
-        .measurement_time(Duration::from_secs(2))
-        .warm_up_time(Duration::from_millis(300));
-    for &n in &[10usize, 100, 300, 1000] {
-        let s = synthetic::scene(n, 5, 60.0, 3);
-        let pairs: Vec<(usize, Vector2<f64>)> = s.truth.iter().copied().zip(s.z.iter().copied()).collect();
-        g.bench_with_input(BenchmarkId::from_parameter(n), &s, |b, s| {
-            b.iter_batched(
-                || s.ekf.clone(),
-                |mut e| black_box(e.update(&s.sensor, &pairs)),
-                criterion::BatchSize::LargeInput,
-            )
-        });
+    for k in [2usize, 6] {
+        let mut g = c.benchmark_group(format!("ekf_update_k{k}"));
+        g.sample_size(20)
+            .measurement_time(Duration::from_secs(2))
+            .warm_up_time(Duration::from_millis(300));
+        for &n in &[10usize, 100, 300, 550, 1000] {
+            let s = synthetic::scene(n, k, 60.0, 3);
+            let pairs: Vec<(usize, Vector2<f64>)> = s.truth.iter().copied().zip(s.z.iter().copied()).collect();
+            // The same filter is updated again and again (P shrinks a little each time, the
+            // cost does not depend on its values): no clone of P inside the timing.
+            g.bench_with_input(BenchmarkId::from_parameter(n), &s, |b, s| {
+                let mut e = s.ekf.clone();
+                b.iter(|| black_box(e.update(&s.sensor, &pairs)))
+            });
+        }
+        g.finish();
     }
-    g.finish();
 }
 
 criterion_group!(benches, ekf);
