@@ -29,7 +29,8 @@
 //! ```
 
 use nalgebra::{
-    Cholesky, DMatrix, DMatrixView, DVector, DVectorView, Matrix2, Matrix2x3, Matrix3, Vector2, Vector3,
+    Cholesky, DMatrix, DMatrixView, DMatrixViewMut, DVector, DVectorView, Matrix2, Matrix2x3, Matrix3, Vector2,
+    Vector3,
 };
 
 use crate::assoc::Frame;
@@ -87,6 +88,23 @@ pub struct Ekf {
     /// Capacity × capacity; the top-left `dim × dim` block is the covariance.
     P: DMatrix<f64>,
     dim: usize,
+    /// Buffers of [`Ekf::update`], kept between calls (no numerical state).
+    ws: UpdateWorkspace,
+}
+
+/// Scratch of [`Ekf::update`]: grown to the largest update seen, never shrunk.
+#[derive(Clone, Debug, Default)]
+struct UpdateWorkspace {
+    Hx: Vec<Matrix2x3<f64>>,
+    Hl: Vec<Matrix2<f64>>,
+    /// State index of the first coordinate of each paired landmark.
+    col: Vec<usize>,
+    /// `P Hᵀ`, d × 2k, column-major.
+    PHt: Vec<f64>,
+    /// `Wᵀ = P Hᵀ L⁻ᵀ`, d × 2k, column-major.
+    Wt: Vec<f64>,
+    /// `W`, 2k × d, column-major.
+    W: Vec<f64>,
 }
 
 impl Ekf {
@@ -99,7 +117,12 @@ impl Ekf {
         x[2] = wrap_angle(pose.z);
         let mut P = DMatrix::zeros(cap, cap);
         P.fixed_view_mut::<3, 3>(0, 0).copy_from(&P0);
-        Ekf { x, P, dim: 3 }
+        Ekf {
+            x,
+            P,
+            dim: 3,
+            ws: UpdateWorkspace::default(),
+        }
     }
 
     /// A filter with the given state `[pose, landmarks…]` and covariance.
@@ -112,7 +135,12 @@ impl Ekf {
                 cols: P.ncols(),
             });
         }
-        let mut e = Ekf { x, P, dim: d };
+        let mut e = Ekf {
+            x,
+            P,
+            dim: d,
+            ws: UpdateWorkspace::default(),
+        };
         e.x[2] = wrap_angle(e.x[2]);
         Ok(e)
     }
@@ -202,9 +230,10 @@ impl Ekf {
     /// Stacked innovation `ν` (bearings wrapped), `H` with row block `t` non-zero only in the
     /// pose columns and those of its landmark, `S = H P Hᵀ + R` (2k×2k), and with the
     /// Cholesky factor `L Lᵀ = S` and `W = L⁻¹ (P Hᵀ)ᵀ`: `x ← x + Wᵀ L⁻¹ ν` (that is
-    /// `x + K ν`, `K = P Hᵀ S⁻¹`) and `P ← P − Wᵀ W` (that is `P − K S Kᵀ`), then `P` is
-    /// symmetrised as `(P + Pᵀ)/2` (standard form, not Joseph). `P Hᵀ` is formed from the
-    /// sparsity of `H` in O(k·n); the whole update is O(k·n²).
+    /// `x + K ν`, `K = P Hᵀ S⁻¹`) and `P ← P − Wᵀ W` (that is `P − K S Kᵀ`; standard form,
+    /// not Joseph). `P Hᵀ` is formed from the sparsity of `H` in O(k·n); the whole update is
+    /// O(k·n²), one pass over `P`. The d × 2k intermediates live in buffers reused from one
+    /// update to the next.
     ///
     /// Errors leave the state untouched: an unknown landmark index, a landmark on the
     /// sensor, or `S` not positive definite (or not finite).
@@ -214,17 +243,19 @@ impl Ekf {
             return Ok(());
         }
         let d = self.dim;
+        let K = 2 * k;
         let n = self.n_landmarks();
         let pose = self.pose();
-        let mut Hx: Vec<Matrix2x3<f64>> = Vec::with_capacity(k);
-        let mut Hl: Vec<Matrix2<f64>> = Vec::with_capacity(k);
-        let mut col: Vec<usize> = Vec::with_capacity(k);
-        let mut nu = DVector::zeros(2 * k);
+        let ws = &mut self.ws;
+        ws.Hx.clear();
+        ws.Hl.clear();
+        ws.col.clear();
+        let mut nu = DVector::zeros(K);
         for (t, (j, z)) in pairs.iter().enumerate() {
             if *j >= n {
                 return Err(EkfError::UnknownLandmark { index: *j, n });
             }
-            let lm = self.landmark(*j);
+            let lm = Vector2::new(self.x[3 + 2 * j], self.x[4 + 2 * j]);
             let range = (lm - pose.xy()).norm();
             if range.is_nan() || range < MIN_RANGE {
                 return Err(EkfError::LandmarkOnSensor { index: *j });
@@ -233,24 +264,25 @@ impl Ekf {
             nu[2 * t] = v.x;
             nu[2 * t + 1] = v.y;
             let (hx, hl) = sensor.jacobians(&pose, &lm);
-            Hx.push(hx);
-            Hl.push(hl);
-            col.push(3 + 2 * j);
+            ws.Hx.push(hx);
+            ws.Hl.push(hl);
+            ws.col.push(3 + 2 * j);
         }
         let P = self.P.view((0, 0), (d, d));
         // P Hᵀ, d × 2k: column block t = P[:, v] Hx_tᵀ + P[:, f_t] Hl_tᵀ.
-        let mut PHt = DMatrix::zeros(d, 2 * k);
+        ws.PHt.resize(d * K, 0.0);
+        let mut PHt = DMatrixViewMut::from_slice(&mut ws.PHt[..d * K], d, K);
         for t in 0..k {
             let mut blk = PHt.columns_mut(2 * t, 2);
-            blk.gemm(1.0, &P.columns(0, 3), &Hx[t].transpose(), 0.0);
-            blk.gemm(1.0, &P.columns(col[t], 2), &Hl[t].transpose(), 1.0);
+            blk.gemm(1.0, &P.columns(0, 3), &ws.Hx[t].transpose(), 0.0);
+            blk.gemm(1.0, &P.columns(ws.col[t], 2), &ws.Hl[t].transpose(), 1.0);
         }
         // S = H (P Hᵀ) + R, block (s, t) from the pose rows and landmark rows of P Hᵀ.
-        let mut S = DMatrix::zeros(2 * k, 2 * k);
+        let mut S = DMatrix::zeros(K, K);
         for s in 0..k {
             for t in 0..k {
-                let mut b: Matrix2<f64> =
-                    Hx[s] * PHt.fixed_view::<3, 2>(0, 2 * t) + Hl[s] * PHt.fixed_view::<2, 2>(col[s], 2 * t);
+                let mut b: Matrix2<f64> = ws.Hx[s] * PHt.fixed_view::<3, 2>(0, 2 * t)
+                    + ws.Hl[s] * PHt.fixed_view::<2, 2>(ws.col[s], 2 * t);
                 if s == t {
                     b += sensor.R;
                 }
@@ -265,26 +297,36 @@ impl Ekf {
         let L = chol.l_dirty();
         // L⁻¹ explicitly (2k × 2k, cheap) so that W = L⁻¹ (P Hᵀ)ᵀ is one GEMM instead of d
         // small triangular solves.
-        let mut Linv = DMatrix::identity(2 * k, 2 * k);
+        let mut Linv = DMatrix::identity(K, K);
         if !L.solve_lower_triangular_mut(&mut Linv) {
             return Err(EkfError::NotPositiveDefinite);
         }
-        let Wt = &PHt * Linv.transpose();
-        let W = Wt.transpose();
+        ws.Wt.resize(d * K, 0.0);
+        let mut Wt = DMatrixViewMut::from_slice(&mut ws.Wt[..d * K], d, K);
+        Wt.gemm(1.0, &PHt, &Linv.transpose(), 0.0);
+        ws.W.resize(K * d, 0.0);
+        let mut W = DMatrixViewMut::from_slice(&mut ws.W[..K * d], K, d);
+        Wt.transpose_to(&mut W);
         let e = &Linv * nu;
-        if !(W.iter().all(|v| v.is_finite()) && e.iter().all(|v| v.is_finite())) {
+        if !(ws.Wt[..d * K].iter().all(|v| v.is_finite()) && e.iter().all(|v| v.is_finite())) {
             return Err(EkfError::NotPositiveDefinite);
         }
         // Nothing can fail from here on.
+        let W = DMatrixView::from_slice(&ws.W[..K * d], K, d);
         let dx = W.tr_mul(&e);
         let mut xs = self.x.rows_mut(0, d);
         xs += dx;
         self.x[2] = wrap_angle(self.x[2]);
-        let mut Pm = self.P.view_mut((0, 0), (d, d));
         // P − Wᵀ W keeps P exactly symmetric: entry (r, c) and (c, r) accumulate the same
         // products in the same order (tested bit for bit below), so no O(n²)
         // re-symmetrisation pass is needed.
-        Pm.gemm(-1.0, &Wt, &W, 1.0);
+        let Wt = DMatrixView::from_slice(&ws.Wt[..d * K], d, K);
+        if d > SMALL_GEMM && K > SMALL_GEMM {
+            self.P.view_mut((0, 0), (d, d)).gemm(-1.0, &Wt, &W, 1.0);
+        } else {
+            let ld = self.P.nrows();
+            sub_gram_small(self.P.as_mut_slice(), ld, &ws.Wt[..d * K], &ws.W[..K * d], d, K);
+        }
         Ok(())
     }
 
@@ -382,6 +424,52 @@ impl Ekf {
     }
 }
 
+/// nalgebra's `gemm` hands a product to matrixmultiply only when every dimension exceeds
+/// this; below it, it runs its own column loop ([`sub_gram_small`] reproduces that loop).
+const SMALL_GEMM: usize = 5;
+
+/// `P ← P − Wᵀ W` for `W` with `K ≤ SMALL_GEMM` rows (or `d ≤ SMALL_GEMM`): the arithmetic
+/// of nalgebra's `P.gemm(-1.0, &Wt, &W, 1.0)` on such shapes, bit for bit: per entry, the
+/// rounded products `Wt[r, t]·W[t, c]` are subtracted one at a time in order `t = 0, 1, …`.
+/// nalgebra makes K strided passes over each column; here the K terms are applied in one
+/// contiguous, vectorisable pass (same operations per entry, so the same bits).
+/// `P` is column-major with leading dimension `ld`; `Wt` is d × K, `W` K × d, both
+/// column-major and contiguous.
+fn sub_gram_small(P: &mut [f64], ld: usize, Wt: &[f64], W: &[f64], d: usize, K: usize) {
+    fn run<const K: usize>(P: &mut [f64], ld: usize, Wt: &[f64], W: &[f64], d: usize) {
+        let cols: [&[f64]; K] = std::array::from_fn(|t| &Wt[t * d..(t + 1) * d]);
+        for c in 0..d {
+            let w: [f64; K] = std::array::from_fn(|t| W[c * K + t]);
+            let col = &mut P[c * ld..c * ld + d];
+            for (r, y) in col.iter_mut().enumerate() {
+                let mut v = *y;
+                for t in 0..K {
+                    v = -cols[t][r] * w[t] + v;
+                }
+                *y = v;
+            }
+        }
+    }
+    match K {
+        1 => run::<1>(P, ld, Wt, W, d),
+        2 => run::<2>(P, ld, Wt, W, d),
+        3 => run::<3>(P, ld, Wt, W, d),
+        4 => run::<4>(P, ld, Wt, W, d),
+        5 => run::<5>(P, ld, Wt, W, d),
+        _ => {
+            // Only reached when d ≤ SMALL_GEMM (maps of at most one landmark).
+            for c in 0..d {
+                for t in 0..K {
+                    let w = W[c * K + t];
+                    for r in 0..d {
+                        P[c * ld + r] = -Wt[t * d + r] * w + P[c * ld + r];
+                    }
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -402,6 +490,112 @@ mod tests {
             assert_eq!(e.augment(&sensor(), &z), j);
         }
         e
+    }
+
+    /// The update as first written (plain nalgebra products, fresh allocations): the
+    /// optimised [`Ekf::update`] must reproduce it bit for bit.
+    fn reference_update(f: &mut Ekf, sensor: &RangeBearing, pairs: &[(usize, Vector2<f64>)]) -> Result<(), EkfError> {
+        let k = pairs.len();
+        if k == 0 {
+            return Ok(());
+        }
+        let d = f.dim;
+        let n = f.n_landmarks();
+        let pose = f.pose();
+        let mut Hx: Vec<Matrix2x3<f64>> = Vec::with_capacity(k);
+        let mut Hl: Vec<Matrix2<f64>> = Vec::with_capacity(k);
+        let mut col: Vec<usize> = Vec::with_capacity(k);
+        let mut nu = DVector::zeros(2 * k);
+        for (t, (j, z)) in pairs.iter().enumerate() {
+            if *j >= n {
+                return Err(EkfError::UnknownLandmark { index: *j, n });
+            }
+            let lm = f.landmark(*j);
+            let range = (lm - pose.xy()).norm();
+            if range.is_nan() || range < MIN_RANGE {
+                return Err(EkfError::LandmarkOnSensor { index: *j });
+            }
+            let v = RangeBearing::innovation(z, &sensor.predict(&pose, &lm));
+            nu[2 * t] = v.x;
+            nu[2 * t + 1] = v.y;
+            let (hx, hl) = sensor.jacobians(&pose, &lm);
+            Hx.push(hx);
+            Hl.push(hl);
+            col.push(3 + 2 * j);
+        }
+        let P = f.P.view((0, 0), (d, d));
+        // P Hᵀ, d × 2k: column block t = P[:, v] Hx_tᵀ + P[:, f_t] Hl_tᵀ.
+        let mut PHt = DMatrix::zeros(d, 2 * k);
+        for t in 0..k {
+            let mut blk = PHt.columns_mut(2 * t, 2);
+            blk.gemm(1.0, &P.columns(0, 3), &Hx[t].transpose(), 0.0);
+            blk.gemm(1.0, &P.columns(col[t], 2), &Hl[t].transpose(), 1.0);
+        }
+        // S = H (P Hᵀ) + R, block (s, t) from the pose rows and landmark rows of P Hᵀ.
+        let mut S = DMatrix::zeros(2 * k, 2 * k);
+        for s in 0..k {
+            for t in 0..k {
+                let mut b: Matrix2<f64> =
+                    Hx[s] * PHt.fixed_view::<3, 2>(0, 2 * t) + Hl[s] * PHt.fixed_view::<2, 2>(col[s], 2 * t);
+                if s == t {
+                    b += sensor.R;
+                }
+                S.fixed_view_mut::<2, 2>(2 * s, 2 * t).copy_from(&b);
+            }
+        }
+        let S = (&S + S.transpose()) * 0.5;
+        if !S.iter().all(|v| v.is_finite()) {
+            return Err(EkfError::NotPositiveDefinite);
+        }
+        let chol = Cholesky::new(S).ok_or(EkfError::NotPositiveDefinite)?;
+        let L = chol.l_dirty();
+        // L⁻¹ explicitly (2k × 2k, cheap) so that W = L⁻¹ (P Hᵀ)ᵀ is one GEMM instead of d
+        // small triangular solves.
+        let mut Linv = DMatrix::identity(2 * k, 2 * k);
+        if !L.solve_lower_triangular_mut(&mut Linv) {
+            return Err(EkfError::NotPositiveDefinite);
+        }
+        let Wt = &PHt * Linv.transpose();
+        let W = Wt.transpose();
+        let e = &Linv * nu;
+        if !(W.iter().all(|v| v.is_finite()) && e.iter().all(|v| v.is_finite())) {
+            return Err(EkfError::NotPositiveDefinite);
+        }
+        // Nothing can fail from here on.
+        let dx = W.tr_mul(&e);
+        let mut xs = f.x.rows_mut(0, d);
+        xs += dx;
+        f.x[2] = wrap_angle(f.x[2]);
+        let mut Pm = f.P.view_mut((0, 0), (d, d));
+        // P − Wᵀ W keeps P exactly symmetric: entry (r, c) and (c, r) accumulate the same
+        // products in the same order (tested bit for bit below), so no O(n²)
+        // re-symmetrisation pass is needed.
+        Pm.gemm(-1.0, &Wt, &W, 1.0);
+        Ok(())
+    }
+
+    #[test]
+    fn update_matches_the_reference_bit_for_bit() {
+        // k = 1, 2 take nalgebra's small-product path (2k ≤ 5), k ≥ 3 matrixmultiply; tiny
+        // maps (d ≤ 5) take the small path whatever k.
+        for (n, seed) in [(1usize, 1u64), (2, 2), (3, 3), (8, 4), (41, 5), (130, 6), (333, 7)] {
+            let s = crate::assoc::synthetic::scene(n, 14, 25.0, seed);
+            for k in 1..=s.z.len().min(14) {
+                let pairs: Vec<(usize, Vector2<f64>)> =
+                    s.truth.iter().copied().zip(s.z.iter().copied()).take(k).collect();
+                let mut a = s.ekf.clone();
+                let mut b = s.ekf.clone();
+                // Twice, so that the second update runs on reused (dirty) buffers.
+                for _ in 0..2 {
+                    a.update(&s.sensor, &pairs).expect("PD");
+                    reference_update(&mut b, &s.sensor, &pairs).expect("PD");
+                }
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(a.x().as_slice()), bits(b.x().as_slice()), "x, n = {n}, k = {k}");
+                let (pa, pb) = (a.P().into_owned(), b.P().into_owned());
+                assert_eq!(bits(pa.as_slice()), bits(pb.as_slice()), "P, n = {n}, k = {k}");
+            }
+        }
     }
 
     #[test]
