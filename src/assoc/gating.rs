@@ -32,6 +32,35 @@ impl Chi2Table {
     }
 }
 
+/// One quantile `χ²(dof, confidence)` computed once: associators keep one per gate so that
+/// a frame does not pay for the inverse CDF (an iterative root search in statrs).
+#[derive(Clone, Copy, Debug)]
+pub struct CachedQuantile {
+    confidence: f64,
+    dof: usize,
+    value: f64,
+}
+
+impl CachedQuantile {
+    pub fn new(confidence: f64, dof: usize) -> Self {
+        CachedQuantile {
+            confidence,
+            dof,
+            value: chi2_quantile(confidence, dof),
+        }
+    }
+
+    /// `χ²(dof, confidence)`: the cached value when `confidence` is the cached one, else
+    /// computed (the configuration of an associator is a public field and may change).
+    pub fn get(&self, confidence: f64) -> f64 {
+        if confidence == self.confidence {
+            self.value
+        } else {
+            chi2_quantile(confidence, self.dof)
+        }
+    }
+}
+
 /// `χ²(dof, confidence)`, the NIS below which a `dof`-dimensional Gaussian innovation falls
 /// with probability `confidence`. Returns 0 for dof 0 and +∞ for confidence ≥ 1.
 pub fn chi2_quantile(confidence: f64, dof: usize) -> f64 {

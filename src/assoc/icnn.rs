@@ -6,7 +6,7 @@
 
 use nalgebra::Vector2;
 
-use super::gating::{self, Compat};
+use super::gating::{self, CachedQuantile, Compat};
 use super::jcbb::{check_compat, whole_frame_association, Hypothesis};
 use super::linear::{joint_nis_direct, EkfModel};
 use super::{AssocConfig, AssocError, Association, Associator, Frame, JointModel};
@@ -48,11 +48,13 @@ pub fn solve(model: &dyn JointModel, z: &[Vector2<f64>], compat: &Compat) -> Res
 /// measurements are `New` (or `Rejected`, see [`AssocConfig::baseline_new_nis`]).
 pub struct Icnn {
     pub cfg: AssocConfig,
+    gate: CachedQuantile,
 }
 
 impl Icnn {
     pub fn new(cfg: AssocConfig) -> Self {
-        Icnn { cfg }
+        let gate = CachedQuantile::new(cfg.individual_confidence, 2);
+        Icnn { cfg, gate }
     }
 }
 
@@ -62,7 +64,7 @@ impl Associator for Icnn {
     }
     fn associate(&self, frame: &Frame<'_>) -> Result<Association, AssocError> {
         let model = EkfModel::all(frame)?;
-        let gate = gating::chi2_quantile(self.cfg.individual_confidence, 2);
+        let gate = self.gate.get(self.cfg.individual_confidence);
         let compat = gating::individual(&model, frame.z, gate)?;
         let h = solve(&model, frame.z, &compat)?;
         Ok(whole_frame_association(&model, &h, &compat, &self.cfg))

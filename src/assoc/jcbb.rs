@@ -10,7 +10,7 @@
 
 use nalgebra::Vector2;
 
-use super::gating::{self, Chi2Table, Compat};
+use super::gating::{self, CachedQuantile, Chi2Table, Compat};
 use super::linear::{EkfModel, JointNis};
 use super::{AssocConfig, AssocError, Association, Associator, Decision, Diagnostics, Frame, JointModel};
 
@@ -245,12 +245,14 @@ pub(crate) fn table_for(cached: &Chi2Table, confidence: f64, m: usize) -> std::b
 pub struct Jcbb {
     pub cfg: AssocConfig,
     chi2: Chi2Table,
+    gate: CachedQuantile,
 }
 
 impl Jcbb {
     pub fn new(cfg: AssocConfig) -> Self {
         let chi2 = Chi2Table::new(cfg.joint_confidence, CACHED_DOF);
-        Jcbb { cfg, chi2 }
+        let gate = CachedQuantile::new(cfg.individual_confidence, 2);
+        Jcbb { cfg, chi2, gate }
     }
 }
 
@@ -260,7 +262,7 @@ impl Associator for Jcbb {
     }
     fn associate(&self, frame: &Frame<'_>) -> Result<Association, AssocError> {
         let model = EkfModel::all(frame)?;
-        let gate = gating::chi2_quantile(self.cfg.individual_confidence, 2);
+        let gate = self.gate.get(self.cfg.individual_confidence);
         let compat = gating::individual(&model, frame.z, gate)?;
         let chi2 = table_for(&self.chi2, self.cfg.joint_confidence, frame.z.len());
         let h = search(&model, frame.z, &compat, &chi2, self.cfg.jcbb_max_nodes)?;

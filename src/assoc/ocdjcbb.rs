@@ -49,7 +49,7 @@ use nalgebra::{DMatrix, DVector, Vector2};
 use serde::{Deserialize, Serialize};
 
 use super::cdt::{self, CdtConfig, CdtModel, CovarianceMode, Individual};
-use super::gating::{self, Chi2Table};
+use super::gating::{self, CachedQuantile, Chi2Table};
 use super::jcbb;
 use super::linear::EkfModel;
 use super::optics::{self, GroupingConfig};
@@ -244,12 +244,36 @@ pub struct Ocdjcbb {
     pub cfg: AssocConfig,
     pub variant: Variant,
     chi2: Chi2Table,
+    /// `G_d` for the configured individual confidence.
+    gate: CachedQuantile,
+    /// `G_a` for a configured [`AugmentedThreshold::Confidence`] (unused for a raw NIS).
+    augmented: CachedQuantile,
 }
 
 impl Ocdjcbb {
     pub fn new(cfg: AssocConfig, variant: Variant) -> Self {
         let chi2 = Chi2Table::new(cfg.joint_confidence, jcbb::CACHED_DOF);
-        Ocdjcbb { cfg, variant, chi2 }
+        let gate = CachedQuantile::new(cfg.individual_confidence, 2);
+        let augmented = match cfg.ocdjcbb.augmented_threshold {
+            AugmentedThreshold::Confidence(c) => CachedQuantile::new(c, 2),
+            AugmentedThreshold::Nis(_) => CachedQuantile::new(0.0, 2),
+        };
+        Ocdjcbb {
+            cfg,
+            variant,
+            chi2,
+            gate,
+            augmented,
+        }
+    }
+
+    /// `G_a` as a NIS value (what [`AugmentedThreshold::nis`] gives, without recomputing
+    /// the quantile every frame).
+    fn g_a(&self) -> f64 {
+        match self.cfg.ocdjcbb.augmented_threshold {
+            AugmentedThreshold::Nis(g) => g,
+            AugmentedThreshold::Confidence(c) => self.augmented.get(c),
+        }
     }
 
     fn covariance(&self) -> CovarianceMode {
@@ -371,8 +395,8 @@ impl Associator for Ocdjcbb {
         cdt::check_frame(frame)?;
         let z = frame.z;
         let m = z.len();
-        let g_d = gating::chi2_quantile(self.cfg.individual_confidence, 2);
-        let g_a = ocfg.augmented_threshold.nis();
+        let g_d = self.gate.get(self.cfg.individual_confidence);
+        let g_a = self.g_a();
         let chi2 = jcbb::table_for(&self.chi2, self.cfg.joint_confidence, m);
 
         // 1. Local region.

@@ -9,7 +9,7 @@ use nalgebra::Vector2;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 
-use super::gating::{self, Chi2Table, Compat};
+use super::gating::{self, CachedQuantile, Chi2Table, Compat};
 use super::jcbb::{check_compat, table_for, whole_frame_association, Hypothesis, CACHED_DOF};
 use super::linear::{EkfModel, JointNis};
 use super::{AssocConfig, AssocError, Association, Associator, Frame, JointModel};
@@ -77,12 +77,14 @@ pub fn order(m: usize, seed: Option<u64>) -> Vec<usize> {
 pub struct Scnn {
     pub cfg: AssocConfig,
     chi2: Chi2Table,
+    gate: CachedQuantile,
 }
 
 impl Scnn {
     pub fn new(cfg: AssocConfig) -> Self {
         let chi2 = Chi2Table::new(cfg.joint_confidence, CACHED_DOF);
-        Scnn { cfg, chi2 }
+        let gate = CachedQuantile::new(cfg.individual_confidence, 2);
+        Scnn { cfg, chi2, gate }
     }
 }
 
@@ -92,7 +94,7 @@ impl Associator for Scnn {
     }
     fn associate(&self, frame: &Frame<'_>) -> Result<Association, AssocError> {
         let model = EkfModel::all(frame)?;
-        let gate = gating::chi2_quantile(self.cfg.individual_confidence, 2);
+        let gate = self.gate.get(self.cfg.individual_confidence);
         let compat = gating::individual(&model, frame.z, gate)?;
         let chi2 = table_for(&self.chi2, self.cfg.joint_confidence, frame.z.len());
         let ord = order(frame.z.len(), self.cfg.scnn_shuffle_seed);
