@@ -501,28 +501,176 @@ pub fn individual(
     features: &[usize],
     cfg: &CdtConfig,
 ) -> Result<Vec<Individual>, AssocError> {
+    let mut out = Vec::with_capacity(features.len());
+    individual_into(frame, features, cfg, &mut out)?;
+    Ok(out)
+}
+
+/// [`individual`] into `out` (cleared first), so that a caller can reuse the buffer.
+///
+/// The `L = 5` transform runs on fixed-size arrays with exactly the operations of the
+/// general transform ([`transform`] after the Cholesky root), so the results are the same
+/// bit for bit; a covariance whose Cholesky factorisation fails takes the general path
+/// (eigen-decomposition fallback).
+pub fn individual_into(
+    frame: &Frame<'_>,
+    features: &[usize],
+    cfg: &CdtConfig,
+    out: &mut Vec<Individual>,
+) -> Result<(), AssocError> {
     cfg.validate()?;
     check_frame(frame)?;
-    let sensor = frame.sensor;
-    let mut ws = Workspace::default();
-    features
-        .iter()
-        .map(|&j| {
-            ws.augmented(frame, &[j], cfg.covariance)?;
-            ws.run(frame, cfg.h);
-            let t = &ws.out;
-            let mut S = t.block(0, 0) + sensor.R;
-            let off = 0.5 * (S[(0, 1)] + S[(1, 0)]);
-            S[(0, 1)] = off;
-            S[(1, 0)] = off;
-            if S.iter().any(|v| !v.is_finite()) || !(t.zhat[0].x.is_finite() && t.zhat[0].y.is_finite()) {
-                return Err(AssocError::NotPositiveDefinite(format!(
-                    "central-difference transform of feature {j} gave non-finite values"
-                )));
+    out.clear();
+    let nf = frame.n_features();
+    let h = cfg.h;
+    let k = Steps::new(h);
+    let bd = cfg.covariance == CovarianceMode::BlockDiagonal;
+    let mut ws: Option<Workspace> = None;
+    for &j in features {
+        if j >= nf {
+            return Err(AssocError::Invalid(format!(
+                "feature {j} is not in the map ({nf} features)"
+            )));
+        }
+        let ind = match individual5(frame, j, bd, &k)? {
+            Some(ind) => ind,
+            None => individual_general(frame, j, cfg, ws.get_or_insert_with(Workspace::default))?,
+        };
+        out.push(ind);
+    }
+    Ok(())
+}
+
+/// The step-derived constants of the transform: `h`, `√w^{c1}`, `√w^{c2}` and `w_i^m`.
+struct Steps {
+    h: f64,
+    s1: f64,
+    s2: f64,
+    wm: f64,
+}
+
+impl Steps {
+    /// The same expressions as [`transform_into`].
+    fn new(h: f64) -> Steps {
+        Steps {
+            h,
+            s1: (0.25 / (h * h)).sqrt(),
+            s2: ((h * h - 1.0) / (4.0 * h.powi(4))).sqrt(),
+            wm: 0.5 / (h * h),
+        }
+    }
+}
+
+/// The individual transform of feature `j` through the general code path.
+fn individual_general(
+    frame: &Frame<'_>,
+    j: usize,
+    cfg: &CdtConfig,
+    ws: &mut Workspace,
+) -> Result<Individual, AssocError> {
+    ws.augmented(frame, &[j], cfg.covariance)?;
+    ws.run(frame, cfg.h);
+    let t = &ws.out;
+    finish_individual(j, t.zhat[0], t.block(0, 0) + frame.sensor.R)
+}
+
+/// Symmetrises `S` and checks both outputs.
+fn finish_individual(j: usize, zhat: Vector2<f64>, mut S: Matrix2<f64>) -> Result<Individual, AssocError> {
+    let off = 0.5 * (S[(0, 1)] + S[(1, 0)]);
+    S[(0, 1)] = off;
+    S[(1, 0)] = off;
+    if S.iter().any(|v| !v.is_finite()) || !(zhat.x.is_finite() && zhat.y.is_finite()) {
+        return Err(AssocError::NotPositiveDefinite(format!(
+            "central-difference transform of feature {j} gave non-finite values"
+        )));
+    }
+    Ok((zhat, S))
+}
+
+/// In-place lower Cholesky factor of a 5×5 matrix stored by columns (`a[c][r]`): the
+/// operations of [`cholesky_in_place`] in the same order.
+fn cholesky5(a: &mut [[f64; 5]; 5]) -> bool {
+    for j in 0..5 {
+        let mut d = a[j][j];
+        for k in 0..j {
+            d -= a[k][j] * a[k][j];
+        }
+        let scale = a[j][j].abs();
+        if !(d > 1e-14 * scale && d.is_finite()) {
+            return false;
+        }
+        let l = d.sqrt();
+        a[j][j] = l;
+        for i in j + 1..5 {
+            let mut s = a[j][i];
+            for k in 0..j {
+                s -= a[k][i] * a[k][j];
             }
-            Ok((t.zhat[0], S))
-        })
-        .collect()
+            a[j][i] = s / l;
+        }
+        for i in 0..j {
+            a[j][i] = 0.0;
+        }
+    }
+    true
+}
+
+/// The `L = 5` transform of feature `j` on fixed-size arrays (see [`individual_into`]);
+/// `Ok(None)` when the Cholesky factorisation fails (the caller takes the general path).
+fn individual5(frame: &Frame<'_>, j: usize, bd: bool, k: &Steps) -> Result<Option<Individual>, AssocError> {
+    let c0 = 3 + 2 * j;
+    let idx = [0, 1, 2, c0, c0 + 1];
+    let block = |r: usize| usize::from(r >= 3);
+    let mean: [f64; 5] = std::array::from_fn(|r| frame.x[idx[r]]);
+    let mut a = [[0.0; 5]; 5];
+    for (c, col) in a.iter_mut().enumerate() {
+        for (r, v) in col.iter_mut().enumerate() {
+            *v = if bd && block(r) != block(c) {
+                0.0
+            } else {
+                frame.P[(idx[r], idx[c])]
+            };
+        }
+    }
+    if mean.iter().chain(a.iter().flatten()).any(|v| !v.is_finite()) {
+        return Err(AssocError::NotPositiveDefinite(format!(
+            "augmented state or covariance has non-finite entries (pose and map features {:?})",
+            [j]
+        )));
+    }
+    if !cholesky5(&mut a) {
+        return Ok(None);
+    }
+    let sensor = frame.sensor;
+    let wrap = |mut d: Vector2<f64>| {
+        d.y = wrap_angle(d.y);
+        d
+    };
+    let pose0 = Vector3::new(mean[0], mean[1], mean[2]);
+    let f = Vector2::new(mean[3], mean[4]);
+    let n0 = sensor.predict(&pose0, &f);
+    let mut zsum = Vector2::zeros();
+    // Block (0, 0) of C Cᵀ + D Dᵀ, summed in the order of `Transformed::block`: by column,
+    // the C term then the D term.
+    let mut S = Matrix2::zeros();
+    for col in &a {
+        let pose_hit = col[0] != 0.0 || col[1] != 0.0 || col[2] != 0.0;
+        if !(pose_hit || col[3] != 0.0 || col[4] != 0.0) {
+            continue;
+        }
+        let dp = Vector3::new(col[0], col[1], col[2]) * k.h;
+        let (pp, pm) = (pose0 + dp, pose0 - dp);
+        let df = Vector2::new(col[3], col[4]) * k.h;
+        let dplus = wrap(sensor.predict(&pp, &(f + df)) - n0);
+        let dminus = wrap(sensor.predict(&pm, &(f - df)) - n0);
+        zsum += dplus + dminus;
+        let x1 = (dplus - dminus) * k.s1;
+        let x2 = (dplus + dminus) * k.s2;
+        S += x1 * x1.transpose();
+        S += x2 * x2.transpose();
+    }
+    let zhat = wrap(n0 + zsum * k.wm);
+    finish_individual(j, zhat, S + sensor.R).map(Some)
 }
 
 #[cfg(test)]
@@ -562,6 +710,42 @@ mod tests {
                 Vector2::new(y[2 * k] + 1.0, y[2 * k + 1] - 0.5),
                 epsilon = 1e-12
             );
+        }
+    }
+
+    #[test]
+    fn individual_fast_path_matches_the_general_transform_bit_for_bit() {
+        let s = crate::assoc::synthetic::scene(40, 5, 30.0, 9);
+        let z: Vec<Vector2<f64>> = vec![];
+        let x = s.ekf.x().into_owned();
+        let mut P = s.ekf.P().into_owned();
+        // A zero-variance landmark: its Cholesky fails and takes the eigen fallback.
+        for r in 0..P.nrows() {
+            P[(r, 5)] = 0.0;
+            P[(5, r)] = 0.0;
+        }
+        let frame = Frame {
+            x: x.as_view(),
+            P: P.as_view(),
+            z: &z,
+            sensor: &s.sensor,
+        };
+        let feats: Vec<usize> = (0..40).collect();
+        for covariance in [CovarianceMode::Joint, CovarianceMode::BlockDiagonal] {
+            for h in [3f64.sqrt(), 1.0, 2.5] {
+                let cfg = CdtConfig { h, covariance };
+                let bd = covariance == CovarianceMode::BlockDiagonal;
+                let fallback = individual5(&frame, 1, bd, &Steps::new(h)).unwrap_or_else(|e| panic!("{e}"));
+                assert!(fallback.is_none(), "landmark 1 must take the eigen fallback");
+                let fast = individual(&frame, &feats, &cfg).unwrap_or_else(|e| panic!("{e}"));
+                let mut ws = Workspace::default();
+                for (&j, (zhat, S)) in feats.iter().zip(&fast) {
+                    let (z0, S0) = individual_general(&frame, j, &cfg, &mut ws).unwrap_or_else(|e| panic!("{e}"));
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(zhat.as_slice()), bits(z0.as_slice()), "ẑ of {j}");
+                    assert_eq!(bits(S.as_slice()), bits(S0.as_slice()), "S of {j}");
+                }
+            }
         }
     }
 
