@@ -589,6 +589,7 @@ fn finish_individual(j: usize, zhat: Vector2<f64>, mut S: Matrix2<f64>) -> Resul
 
 /// In-place lower Cholesky factor of a 5×5 matrix stored by columns (`a[c][r]`): the
 /// operations of [`cholesky_in_place`] in the same order.
+#[allow(clippy::needless_range_loop)] // index form, as in the general algorithm
 fn cholesky5(a: &mut [[f64; 5]; 5]) -> bool {
     for j in 0..5 {
         let mut d = a[j][j];
@@ -740,7 +741,8 @@ mod tests {
                 let fast = individual(&frame, &feats, &cfg).unwrap_or_else(|e| panic!("{e}"));
                 let mut ws = Workspace::default();
                 for (&j, (zhat, S)) in feats.iter().zip(&fast) {
-                    let (z0, S0) = individual_general(&frame, j, &cfg, &mut ws).unwrap_or_else(|e| panic!("{e}"));
+                    let (z0, S0) =
+                        individual_general(&frame, j, &cfg, &mut ws).unwrap_or_else(|e| panic!("{e}"));
                     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                     assert_eq!(bits(zhat.as_slice()), bits(z0.as_slice()), "ẑ of {j}");
                     assert_eq!(bits(S.as_slice()), bits(S0.as_slice()), "S of {j}");

@@ -29,9 +29,11 @@
 //! ```
 
 use nalgebra::{
-    Cholesky, DMatrix, DMatrixView, DMatrixViewMut, DVector, DVectorView, Matrix2, Matrix2x3, Matrix3, Vector2,
-    Vector3,
+    Cholesky, DMatrix, DMatrixView, DMatrixViewMut, DVector, DVectorView, Matrix2, Matrix2x3, Matrix3,
+    Vector2, Vector3,
 };
+
+mod gram;
 
 use crate::assoc::Frame;
 use crate::geometry::wrap_angle;
@@ -105,6 +107,8 @@ struct UpdateWorkspace {
     Wt: Vec<f64>,
     /// `W`, 2k × d, column-major.
     W: Vec<f64>,
+    /// Packed copy of `Wᵀ` for the downdate kernel.
+    pack: Vec<f64>,
 }
 
 impl Ekf {
@@ -319,14 +323,17 @@ impl Ekf {
         self.x[2] = wrap_angle(self.x[2]);
         // P − Wᵀ W keeps P exactly symmetric: entry (r, c) and (c, r) accumulate the same
         // products in the same order (tested bit for bit below), so no O(n²)
-        // re-symmetrisation pass is needed.
-        let Wt = DMatrixView::from_slice(&ws.Wt[..d * K], d, K);
-        if d > SMALL_GEMM && K > SMALL_GEMM {
-            self.P.view_mut((0, 0), (d, d)).gemm(-1.0, &Wt, &W, 1.0);
-        } else {
-            let ld = self.P.nrows();
-            sub_gram_small(self.P.as_mut_slice(), ld, &ws.Wt[..d * K], &ws.W[..K * d], d, K);
-        }
+        // re-symmetrisation pass is needed. `gram` gives nalgebra's gemm result bit for bit.
+        let ld = self.P.nrows();
+        gram::sub_gram(
+            self.P.as_mut_slice(),
+            ld,
+            d,
+            &ws.Wt[..d * K],
+            &ws.W[..K * d],
+            K,
+            &mut ws.pack,
+        );
         Ok(())
     }
 
@@ -424,52 +431,6 @@ impl Ekf {
     }
 }
 
-/// nalgebra's `gemm` hands a product to matrixmultiply only when every dimension exceeds
-/// this; below it, it runs its own column loop ([`sub_gram_small`] reproduces that loop).
-const SMALL_GEMM: usize = 5;
-
-/// `P ← P − Wᵀ W` for `W` with `K ≤ SMALL_GEMM` rows (or `d ≤ SMALL_GEMM`): the arithmetic
-/// of nalgebra's `P.gemm(-1.0, &Wt, &W, 1.0)` on such shapes, bit for bit: per entry, the
-/// rounded products `Wt[r, t]·W[t, c]` are subtracted one at a time in order `t = 0, 1, …`.
-/// nalgebra makes K strided passes over each column; here the K terms are applied in one
-/// contiguous, vectorisable pass (same operations per entry, so the same bits).
-/// `P` is column-major with leading dimension `ld`; `Wt` is d × K, `W` K × d, both
-/// column-major and contiguous.
-fn sub_gram_small(P: &mut [f64], ld: usize, Wt: &[f64], W: &[f64], d: usize, K: usize) {
-    fn run<const K: usize>(P: &mut [f64], ld: usize, Wt: &[f64], W: &[f64], d: usize) {
-        let cols: [&[f64]; K] = std::array::from_fn(|t| &Wt[t * d..(t + 1) * d]);
-        for c in 0..d {
-            let w: [f64; K] = std::array::from_fn(|t| W[c * K + t]);
-            let col = &mut P[c * ld..c * ld + d];
-            for (r, y) in col.iter_mut().enumerate() {
-                let mut v = *y;
-                for t in 0..K {
-                    v = -cols[t][r] * w[t] + v;
-                }
-                *y = v;
-            }
-        }
-    }
-    match K {
-        1 => run::<1>(P, ld, Wt, W, d),
-        2 => run::<2>(P, ld, Wt, W, d),
-        3 => run::<3>(P, ld, Wt, W, d),
-        4 => run::<4>(P, ld, Wt, W, d),
-        5 => run::<5>(P, ld, Wt, W, d),
-        _ => {
-            // Only reached when d ≤ SMALL_GEMM (maps of at most one landmark).
-            for c in 0..d {
-                for t in 0..K {
-                    let w = W[c * K + t];
-                    for r in 0..d {
-                        P[c * ld + r] = -Wt[t * d + r] * w + P[c * ld + r];
-                    }
-                }
-            }
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -494,7 +455,11 @@ mod tests {
 
     /// The update as first written (plain nalgebra products, fresh allocations): the
     /// optimised [`Ekf::update`] must reproduce it bit for bit.
-    fn reference_update(f: &mut Ekf, sensor: &RangeBearing, pairs: &[(usize, Vector2<f64>)]) -> Result<(), EkfError> {
+    fn reference_update(
+        f: &mut Ekf,
+        sensor: &RangeBearing,
+        pairs: &[(usize, Vector2<f64>)],
+    ) -> Result<(), EkfError> {
         let k = pairs.len();
         if k == 0 {
             return Ok(());
@@ -569,7 +534,7 @@ mod tests {
         let mut Pm = f.P.view_mut((0, 0), (d, d));
         // P − Wᵀ W keeps P exactly symmetric: entry (r, c) and (c, r) accumulate the same
         // products in the same order (tested bit for bit below), so no O(n²)
-        // re-symmetrisation pass is needed.
+        // re-symmetrisation pass is needed. `gram` gives nalgebra's gemm result bit for bit.
         Pm.gemm(-1.0, &Wt, &W, 1.0);
         Ok(())
     }
@@ -578,7 +543,15 @@ mod tests {
     fn update_matches_the_reference_bit_for_bit() {
         // k = 1, 2 take nalgebra's small-product path (2k ≤ 5), k ≥ 3 matrixmultiply; tiny
         // maps (d ≤ 5) take the small path whatever k.
-        for (n, seed) in [(1usize, 1u64), (2, 2), (3, 3), (8, 4), (41, 5), (130, 6), (333, 7)] {
+        for (n, seed) in [
+            (1usize, 1u64),
+            (2, 2),
+            (3, 3),
+            (8, 4),
+            (41, 5),
+            (130, 6),
+            (333, 7),
+        ] {
             let s = crate::assoc::synthetic::scene(n, 14, 25.0, seed);
             for k in 1..=s.z.len().min(14) {
                 let pairs: Vec<(usize, Vector2<f64>)> =
@@ -591,7 +564,11 @@ mod tests {
                     reference_update(&mut b, &s.sensor, &pairs).expect("PD");
                 }
                 let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(a.x().as_slice()), bits(b.x().as_slice()), "x, n = {n}, k = {k}");
+                assert_eq!(
+                    bits(a.x().as_slice()),
+                    bits(b.x().as_slice()),
+                    "x, n = {n}, k = {k}"
+                );
                 let (pa, pb) = (a.P().into_owned(), b.P().into_owned());
                 assert_eq!(bits(pa.as_slice()), bits(pb.as_slice()), "P, n = {n}, k = {k}");
             }
@@ -615,7 +592,11 @@ mod tests {
             let P = e.P();
             for c in 0..e.dim() {
                 for r in 0..c {
-                    assert_eq!(P[(r, c)].to_bits(), P[(c, r)].to_bits(), "P[{r},{c}] after step {k}");
+                    assert_eq!(
+                        P[(r, c)].to_bits(),
+                        P[(c, r)].to_bits(),
+                        "P[{r},{c}] after step {k}"
+                    );
                 }
             }
         }
@@ -769,4 +750,3 @@ mod tests {
         ));
     }
 }
-
