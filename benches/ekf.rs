@@ -35,7 +35,8 @@ fn ekf(c: &mut Criterion) {
             .warm_up_time(Duration::from_millis(300));
         for &n in &[10usize, 100, 300, 550, 1000] {
             let s = synthetic::scene(n, k, 60.0, 3);
-            let pairs: Vec<(usize, Vector2<f64>)> = s.truth.iter().copied().zip(s.z.iter().copied()).collect();
+            let pairs: Vec<(usize, Vector2<f64>)> =
+                s.truth.iter().copied().zip(s.z.iter().copied()).collect();
             // The same filter is updated again and again (P shrinks a little each time, the
             // cost does not depend on its values): no clone of P inside the timing.
             g.bench_with_input(BenchmarkId::from_parameter(n), &s, |b, s| {

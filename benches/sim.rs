@@ -44,7 +44,10 @@ fn main() {
     let map = match SimMap::load_bailey(&dir, "example_densemap") {
         Ok(m) => m,
         Err(e) => {
-            eprintln!("sim: skipped, cannot read example_densemap from {}: {e}", dir.display());
+            eprintln!(
+                "sim: skipped, cannot read example_densemap from {}: {e}",
+                dir.display()
+            );
             return;
         }
     };
@@ -65,7 +68,10 @@ fn main() {
         ),
     ];
     for (name, eval) in configs {
-        if filter.as_deref().is_some_and(|f| !name.contains(f) && !"sim".contains(f)) {
+        if filter
+            .as_deref()
+            .is_some_and(|f| !name.contains(f) && !"sim".contains(f))
+        {
             continue;
         }
         let cfg = StudyConfig {
@@ -91,9 +97,9 @@ fn main() {
         times.sort();
         cpu.sort();
         let median = times[times.len() / 2];
-        let cpu_note = cpu
-            .get(cpu.len() / 2)
-            .map_or(String::new(), |c| format!(", CPU (both threads) median {:.2} s", c.as_secs_f64()));
+        let cpu_note = cpu.get(cpu.len() / 2).map_or(String::new(), |c| {
+            format!(", CPU (both threads) median {:.2} s", c.as_secs_f64())
+        });
         println!(
             "sim/{name}: median {:.2} s over {reps} (min {:.2} s, max {:.2} s){cpu_note}, {runs} runs × 3 methods, 2 threads",
             median.as_secs_f64(),
