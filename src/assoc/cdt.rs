@@ -249,29 +249,34 @@ fn transform_into<G>(
 
 /// In-place lower Cholesky factor of the symmetric matrix `a` (upper part zeroed).
 /// `false` when a pivot is not clearly positive (≤ 10⁻¹⁴ of its diagonal entry).
+///
+/// Column by column (left-looking): entry `(i, j)`, `i ≥ j`, is `a_ij` minus the products
+/// `L_ik L_jk` for `k = 0, 1, …, j − 1` in that order, then divided by `L_jj` — the
+/// textbook loop, applied to a whole column at a time so that it vectorises.
 fn cholesky_in_place(a: &mut DMatrix<f64>) -> bool {
     let n = a.nrows();
+    let data = a.as_mut_slice();
     for j in 0..n {
-        let mut d = a[(j, j)];
+        let (left, right) = data.split_at_mut(j * n);
+        let colj = &mut right[..n];
+        let scale = colj[j].abs();
         for k in 0..j {
-            d -= a[(j, k)] * a[(j, k)];
+            let colk = &left[k * n..(k + 1) * n];
+            let ljk = colk[j];
+            for (y, x) in colj[j..].iter_mut().zip(&colk[j..]) {
+                *y -= x * ljk;
+            }
         }
-        let scale = a[(j, j)].abs();
+        let d = colj[j];
         if !(d > 1e-14 * scale && d.is_finite()) {
             return false;
         }
         let l = d.sqrt();
-        a[(j, j)] = l;
-        for i in j + 1..n {
-            let mut s = a[(i, j)];
-            for k in 0..j {
-                s -= a[(i, k)] * a[(j, k)];
-            }
-            a[(i, j)] = s / l;
+        colj[j] = l;
+        for y in &mut colj[j + 1..] {
+            *y /= l;
         }
-        for i in 0..j {
-            a[(i, j)] = 0.0;
-        }
+        colj[..j].fill(0.0);
     }
     true
 }
@@ -347,13 +352,11 @@ impl Workspace {
         }
         let block = |r: usize| if r < 3 { 0 } else { 1 + (r - 3) / 2 };
         let bd = mode == CovarianceMode::BlockDiagonal;
-        for c in 0..L {
-            for r in 0..L {
-                self.root[(r, c)] = if bd && block(r) != block(c) {
-                    0.0
-                } else {
-                    frame.P[(idx[r], idx[c])]
-                };
+        for (c, dst) in self.root.as_mut_slice().chunks_exact_mut(L).enumerate() {
+            let src = frame.P.column(idx[c]);
+            let bc = block(c);
+            for (r, v) in dst.iter_mut().enumerate() {
+                *v = if bd && block(r) != bc { 0.0 } else { src[idx[r]] };
             }
         }
         if self.mean.iter().chain(self.root.iter()).any(|v| !v.is_finite()) {
@@ -420,10 +423,158 @@ pub struct CdtModel {
     S: DMatrix<f64>,
 }
 
+/// Reusable buffers of [`CdtModel::rebuild`] (one per thread is kept for [`CdtModel::new`]).
+#[derive(Default)]
+pub struct CdtScratch {
+    ws: Workspace,
+    /// Per feature `k`, slots `k·L .. k·L + count[k]`: the columns that move it.
+    col: Vec<usize>,
+    /// `[ξ1; ξ2]` of each slot of `col`.
+    xi: Vec<[Vector2<f64>; 2]>,
+    count: Vec<usize>,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<CdtScratch> = std::cell::RefCell::new(CdtScratch::default());
+}
+
 impl CdtModel {
     /// Transform of the pose and the map features `features` (state order indices) of
     /// `frame` with the sensor of the frame.
     pub fn new(frame: &Frame<'_>, features: &[usize], cfg: &CdtConfig) -> Result<CdtModel, AssocError> {
+        let mut m = CdtModel {
+            features: Vec::new(),
+            zhat: Vec::new(),
+            S: DMatrix::zeros(0, 0),
+        };
+        SCRATCH.with(|cell| match cell.try_borrow_mut() {
+            Ok(mut scratch) => m.rebuild(frame, features, cfg, &mut scratch),
+            Err(_) => m.rebuild(frame, features, cfg, &mut CdtScratch::default()),
+        })?;
+        Ok(m)
+    }
+
+    /// [`CdtModel::new`] into this model's buffers, with `scratch` for the transform: no
+    /// allocation once the buffers have grown to the problem size. On error the model is
+    /// left in an unspecified (but valid) state.
+    ///
+    /// The transform is the one of [`transform`] (same operations, same order, so the same
+    /// bits), with the `ξ` of each feature kept only for the columns that move it and each
+    /// block of `S` summed over the columns shared by its two features, in ascending order.
+    pub fn rebuild(
+        &mut self,
+        frame: &Frame<'_>,
+        features: &[usize],
+        cfg: &CdtConfig,
+        scratch: &mut CdtScratch,
+    ) -> Result<(), AssocError> {
+        cfg.validate()?;
+        check_frame(frame)?;
+        scratch.ws.augmented(frame, features, cfg.covariance)?;
+        let sensor = frame.sensor;
+        let g = |p: &Vector3<f64>, l: &Vector2<f64>| sensor.predict(p, l);
+        let wrap = |mut d: Vector2<f64>| {
+            d.y = wrap_angle(d.y);
+            d
+        };
+        let (mean, root) = (&scratch.ws.mean, &scratch.ws.root);
+        let L = mean.len();
+        let n = features.len();
+        let k = Steps::new(cfg.h);
+        let pose0 = Vector3::new(mean[0], mean[1], mean[2]);
+        let lm0 = |j: usize| Vector2::new(mean[3 + 2 * j], mean[4 + 2 * j]);
+        let nbar0 = &mut scratch.ws.nbar0;
+        nbar0.clear();
+        nbar0.extend((0..n).map(|j| g(&pose0, &lm0(j))));
+        // `zhat` accumulates Σ_i (δ_i + δ_{i+L}) first.
+        self.zhat.clear();
+        self.zhat.resize(n, Vector2::zeros());
+        scratch.count.clear();
+        scratch.count.resize(n, 0);
+        scratch.col.resize(n * L, 0);
+        scratch.xi.resize(n * L, [Vector2::zeros(); 2]);
+        for c in 0..L {
+            let a = &root.as_slice()[c * L..(c + 1) * L];
+            let pose_hit = a[0] != 0.0 || a[1] != 0.0 || a[2] != 0.0;
+            let dp = Vector3::new(a[0], a[1], a[2]) * k.h;
+            let (pp, pm) = (pose0 + dp, pose0 - dp);
+            for j in 0..n {
+                let (r0, r1) = (3 + 2 * j, 4 + 2 * j);
+                if !(pose_hit || a[r0] != 0.0 || a[r1] != 0.0) {
+                    continue;
+                }
+                let df = Vector2::new(a[r0], a[r1]) * k.h;
+                let f = lm0(j);
+                let dplus = wrap(g(&pp, &(f + df)) - nbar0[j]);
+                let dminus = wrap(g(&pm, &(f - df)) - nbar0[j]);
+                self.zhat[j] += dplus + dminus;
+                let slot = j * L + scratch.count[j];
+                scratch.col[slot] = c;
+                scratch.xi[slot] = [(dplus - dminus) * k.s1, (dplus + dminus) * k.s2];
+                scratch.count[j] += 1;
+            }
+        }
+        for (z, n0) in self.zhat.iter_mut().zip(nbar0.iter()) {
+            *z = wrap(n0 + *z * k.wm);
+        }
+        // S = C Cᵀ + D Dᵀ + blockdiag(R), block by block over the columns that matter
+        // (lower blocks computed, upper mirrored: exactly symmetric).
+        if self.S.shape() != (2 * n, 2 * n) {
+            self.S = DMatrix::zeros(2 * n, 2 * n);
+        }
+        for j in 0..n {
+            let (cj, xj) = (
+                &scratch.col[j * L..j * L + scratch.count[j]],
+                &scratch.xi[j * L..j * L + scratch.count[j]],
+            );
+            for l in 0..=j {
+                let (cl, xl) = (
+                    &scratch.col[l * L..l * L + scratch.count[l]],
+                    &scratch.xi[l * L..l * L + scratch.count[l]],
+                );
+                let mut b = Matrix2::zeros();
+                let (mut p, mut q) = (0, 0);
+                while p < cj.len() && q < cl.len() {
+                    match cj[p].cmp(&cl[q]) {
+                        std::cmp::Ordering::Less => p += 1,
+                        std::cmp::Ordering::Greater => q += 1,
+                        std::cmp::Ordering::Equal => {
+                            for t in 0..2 {
+                                b += xj[p][t] * xl[q][t].transpose();
+                            }
+                            p += 1;
+                            q += 1;
+                        }
+                    }
+                }
+                if j == l {
+                    b += sensor.R;
+                    let off = 0.5 * (b[(0, 1)] + b[(1, 0)]);
+                    b[(0, 1)] = off;
+                    b[(1, 0)] = off;
+                }
+                self.S.fixed_view_mut::<2, 2>(2 * j, 2 * l).copy_from(&b);
+                self.S
+                    .fixed_view_mut::<2, 2>(2 * l, 2 * j)
+                    .copy_from(&b.transpose());
+            }
+        }
+        if self.S.iter().any(|v| !v.is_finite())
+            || self.zhat.iter().any(|z| !(z.x.is_finite() && z.y.is_finite()))
+        {
+            return Err(AssocError::NotPositiveDefinite(format!(
+                "central-difference transform of features {features:?} gave non-finite values"
+            )));
+        }
+        self.features.clear();
+        self.features.extend_from_slice(features);
+        Ok(())
+    }
+
+    /// The model as first written (general transform, dense `M`): the reference
+    /// [`CdtModel::rebuild`] must reproduce bit for bit.
+    #[cfg(test)]
+    fn reference(frame: &Frame<'_>, features: &[usize], cfg: &CdtConfig) -> Result<CdtModel, AssocError> {
         cfg.validate()?;
         check_frame(frame)?;
         let mut ws = Workspace::default();
@@ -432,8 +583,6 @@ impl CdtModel {
         let sensor = frame.sensor;
         let t = ws.out;
         let n = features.len();
-        // S = C Cᵀ + D Dᵀ + blockdiag(R), block by block over the columns that matter
-        // (lower blocks computed, upper mirrored: exactly symmetric).
         let mut S = DMatrix::zeros(2 * n, 2 * n);
         for j in 0..n {
             for l in 0..=j {
@@ -447,11 +596,6 @@ impl CdtModel {
                 S.fixed_view_mut::<2, 2>(2 * j, 2 * l).copy_from(&b);
                 S.fixed_view_mut::<2, 2>(2 * l, 2 * j).copy_from(&b.transpose());
             }
-        }
-        if S.iter().any(|v| !v.is_finite()) || t.zhat.iter().any(|z| !(z.x.is_finite() && z.y.is_finite())) {
-            return Err(AssocError::NotPositiveDefinite(format!(
-                "central-difference transform of features {features:?} gave non-finite values"
-            )));
         }
         Ok(CdtModel {
             features: features.to_vec(),
@@ -679,6 +823,63 @@ mod tests {
     use super::*;
     use approx::assert_relative_eq;
 
+    /// The textbook Cholesky loop the vectorised one must reproduce bit for bit.
+    fn cholesky_reference(a: &mut DMatrix<f64>) -> bool {
+        let n = a.nrows();
+        for j in 0..n {
+            let mut d = a[(j, j)];
+            for k in 0..j {
+                d -= a[(j, k)] * a[(j, k)];
+            }
+            let scale = a[(j, j)].abs();
+            if !(d > 1e-14 * scale && d.is_finite()) {
+                return false;
+            }
+            let l = d.sqrt();
+            a[(j, j)] = l;
+            for i in j + 1..n {
+                let mut s = a[(i, j)];
+                for k in 0..j {
+                    s -= a[(i, k)] * a[(j, k)];
+                }
+                a[(i, j)] = s / l;
+            }
+            for i in 0..j {
+                a[(i, j)] = 0.0;
+            }
+        }
+        true
+    }
+
+    #[test]
+    fn cholesky_matches_the_textbook_loop_bit_for_bit() {
+        for (n, seed) in [(1usize, 1u64), (3, 2), (5, 3), (13, 4), (31, 5)] {
+            let mut st = seed;
+            let B = DMatrix::from_fn(n, n, |_, _| {
+                st = st
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                ((st >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+            });
+            // PD, and (n > 1) rank one: both must fail at the same pivot; the partial
+            // contents after a failure are never used.
+            let v = B.column(0).into_owned();
+            for P in [
+                &B * B.transpose() + DMatrix::identity(n, n) * 0.01,
+                &v * v.transpose(),
+            ] {
+                let (mut a, mut b) = (P.clone(), P.clone());
+                let ok = cholesky_in_place(&mut a);
+                assert_eq!(ok, cholesky_reference(&mut b), "n = {n}");
+                assert_eq!(ok, n == 1 || P != &v * v.transpose());
+                if ok {
+                    let bits = |m: &DMatrix<f64>| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&a), bits(&b), "n = {n}");
+                }
+            }
+        }
+    }
+
     #[test]
     fn weights_reproduce_a_linear_map_exactly() {
         // y_k = A_k [pose; f_k] + b_k: CDT gives ẑ = A x̄ + b and C Cᵀ + D Dᵀ = A P Aᵀ.
@@ -711,6 +912,55 @@ mod tests {
                 Vector2::new(y[2 * k] + 1.0, y[2 * k + 1] - 0.5),
                 epsilon = 1e-12
             );
+        }
+    }
+
+    #[test]
+    fn joint_model_matches_the_general_transform_bit_for_bit() {
+        let s = crate::assoc::synthetic::scene(30, 5, 25.0, 4);
+        let z: Vec<Vector2<f64>> = vec![];
+        let x = s.ekf.x().into_owned();
+        let mut P = s.ekf.P().into_owned();
+        // Landmark 2 uncorrelated with everything: exact zeros in the root (skipped columns).
+        for r in 0..P.nrows() {
+            if r != 7 && r != 8 {
+                for c in [7, 8] {
+                    P[(r, c)] = 0.0;
+                    P[(c, r)] = 0.0;
+                }
+            }
+        }
+        let frame = Frame {
+            x: x.as_view(),
+            P: P.as_view(),
+            z: &z,
+            sensor: &s.sensor,
+        };
+        let mut m = CdtModel::new(&frame, &[0], &CdtConfig::default()).unwrap_or_else(|e| panic!("{e}"));
+        let mut scratch = CdtScratch::default();
+        for feats in [
+            vec![3usize],
+            vec![5, 2, 9],
+            vec![0, 1, 2, 3, 4, 5, 6, 7],
+            (0..30).rev().collect(),
+        ] {
+            for covariance in [CovarianceMode::Joint, CovarianceMode::BlockDiagonal] {
+                for h in [3f64.sqrt(), 1.0] {
+                    let cfg = CdtConfig { h, covariance };
+                    m.rebuild(&frame, &feats, &cfg, &mut scratch)
+                        .unwrap_or_else(|e| panic!("{e}"));
+                    let r = CdtModel::reference(&frame, &feats, &cfg).unwrap_or_else(|e| panic!("{e}"));
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(m.features, r.features);
+                    assert_eq!(bits(m.S.as_slice()), bits(r.S.as_slice()), "S of {feats:?}");
+                    let zh = |v: &[Vector2<f64>]| {
+                        v.iter()
+                            .flat_map(|z| [z.x.to_bits(), z.y.to_bits()])
+                            .collect::<Vec<_>>()
+                    };
+                    assert_eq!(zh(&m.zhat), zh(&r.zhat), "ẑ of {feats:?}");
+                }
+            }
         }
     }
 
