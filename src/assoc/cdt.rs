@@ -415,7 +415,8 @@ impl Workspace {
 }
 
 /// The CDT joint model of a set of candidate features: every `ẑ_j` and the full joint
-/// innovation covariance `S` (Eq. 19) from one transform.
+/// innovation covariance `S` (Eq. 19) from one transform. `Default` is the model of no
+/// feature (a buffer for [`CdtModel::rebuild`]).
 #[derive(Clone, Debug)]
 pub struct CdtModel {
     features: Vec<usize>,
@@ -434,6 +435,16 @@ pub struct CdtScratch {
     count: Vec<usize>,
 }
 
+impl Default for CdtModel {
+    fn default() -> Self {
+        CdtModel {
+            features: Vec::new(),
+            zhat: Vec::new(),
+            S: DMatrix::zeros(0, 0),
+        }
+    }
+}
+
 thread_local! {
     static SCRATCH: std::cell::RefCell<CdtScratch> = std::cell::RefCell::new(CdtScratch::default());
 }
@@ -442,11 +453,7 @@ impl CdtModel {
     /// Transform of the pose and the map features `features` (state order indices) of
     /// `frame` with the sensor of the frame.
     pub fn new(frame: &Frame<'_>, features: &[usize], cfg: &CdtConfig) -> Result<CdtModel, AssocError> {
-        let mut m = CdtModel {
-            features: Vec::new(),
-            zhat: Vec::new(),
-            S: DMatrix::zeros(0, 0),
-        };
+        let mut m = CdtModel::default();
         SCRATCH.with(|cell| match cell.try_borrow_mut() {
             Ok(mut scratch) => m.rebuild(frame, features, cfg, &mut scratch),
             Err(_) => m.rebuild(frame, features, cfg, &mut CdtScratch::default()),

@@ -114,11 +114,23 @@ pub fn nis2(v: &Vector2<f64>, S: &nalgebra::Matrix2<f64>) -> Result<f64, AssocEr
 /// Tests every measurement against every feature of `model` with gate `gate` (a NIS
 /// threshold, usually `χ²(2, individual confidence)`).
 pub fn individual(model: &dyn JointModel, z: &[Vector2<f64>], gate: f64) -> Result<Compat, AssocError> {
+    let mut out = Compat::default();
+    individual_into(model, z, gate, &mut out)?;
+    Ok(out)
+}
+
+/// [`individual`] into `out`, reusing its vectors (no allocation once they have grown).
+pub fn individual_into(
+    model: &dyn JointModel,
+    z: &[Vector2<f64>],
+    gate: f64,
+    out: &mut Compat,
+) -> Result<(), AssocError> {
     let n = model.len();
-    let mut candidates = Vec::with_capacity(z.len());
-    let mut min_nis = Vec::with_capacity(z.len());
-    for zi in z {
-        let mut list = Vec::new();
+    out.candidates.resize_with(z.len(), Vec::new);
+    out.min_nis.clear();
+    for (zi, list) in z.iter().zip(out.candidates.iter_mut()) {
+        list.clear();
         let mut best = f64::INFINITY;
         for j in 0..n {
             let v = model.innovation(zi, j);
@@ -129,10 +141,9 @@ pub fn individual(model: &dyn JointModel, z: &[Vector2<f64>], gate: f64) -> Resu
             }
         }
         list.sort_by(|p, q| p.nis.total_cmp(&q.nis).then(p.j.cmp(&q.j)));
-        candidates.push(list);
-        min_nis.push(best);
+        out.min_nis.push(best);
     }
-    Ok(Compat { candidates, min_nis })
+    Ok(())
 }
 
 #[cfg(test)]

@@ -55,34 +55,73 @@ pub fn search(
     chi2: &Chi2Table,
     max_nodes: Option<u64>,
 ) -> Result<Hypothesis, AssocError> {
+    search_with(model, z, compat, chi2, max_nodes, &mut SearchScratch::default())
+}
+
+/// Buffers of [`search_with`], reused from one search to the next.
+#[derive(Clone, Debug, Default)]
+pub struct SearchScratch {
+    rem: Vec<usize>,
+    thresholds: Vec<f64>,
+    jn: Option<JointNis>,
+    used: Vec<bool>,
+    cur: Vec<Option<usize>>,
+}
+
+/// [`search`] with reused buffers (only the returned hypothesis is allocated).
+pub fn search_with(
+    model: &dyn JointModel,
+    z: &[Vector2<f64>],
+    compat: &Compat,
+    chi2: &Chi2Table,
+    max_nodes: Option<u64>,
+    scratch: &mut SearchScratch,
+) -> Result<Hypothesis, AssocError> {
     check_compat(model, z, compat)?;
     let m = z.len();
-    let mut rem = vec![0usize; m + 1];
+    let rem = &mut scratch.rem;
+    rem.clear();
+    rem.resize(m + 1, 0);
     for i in (0..m).rev() {
         rem[i] = rem[i + 1] + usize::from(!compat.candidates[i].is_empty());
     }
-    let thresholds: Vec<f64> = (0..=m).map(|k| chi2.get(2 * k)).collect();
+    scratch.thresholds.clear();
+    scratch.thresholds.extend((0..=m).map(|k| chi2.get(2 * k)));
+    let jn = match scratch.jn.take() {
+        Some(mut jn) if jn.capacity() >= m => {
+            jn.clear();
+            jn
+        }
+        _ => JointNis::new(m),
+    };
+    scratch.used.clear();
+    scratch.used.resize(model.len(), false);
+    scratch.cur.clear();
+    scratch.cur.resize(m, None);
     let mut s = Search {
         model,
         z,
         compat,
-        thresholds,
-        rem,
+        thresholds: &scratch.thresholds,
+        rem: &scratch.rem,
         max_nodes: max_nodes.unwrap_or(u64::MAX),
-        jn: JointNis::new(m),
-        used: vec![false; model.len()],
-        cur: vec![None; m],
+        jn,
+        used: &mut scratch.used,
+        cur: &mut scratch.cur,
         best: vec![None; m],
         best_k: 0,
         best_d: 0.0,
         nodes: 0,
         stopped: false,
     };
-    s.descend(0)?;
+    let r = s.descend(0);
+    let (best, best_d, nodes) = (s.best, s.best_d, s.nodes);
+    scratch.jn = Some(s.jn);
+    r?;
     Ok(Hypothesis {
-        pairs: s.best,
-        joint_nis: s.best_d,
-        nodes: s.nodes,
+        pairs: best,
+        joint_nis: best_d,
+        nodes,
     })
 }
 
@@ -115,13 +154,13 @@ struct Search<'m> {
     z: &'m [Vector2<f64>],
     compat: &'m Compat,
     /// `χ²(2k)` for k = 0..=m.
-    thresholds: Vec<f64>,
+    thresholds: &'m [f64],
     /// `rem[i]`: measurements in `i..m` with at least one candidate.
-    rem: Vec<usize>,
+    rem: &'m [usize],
     max_nodes: u64,
     jn: JointNis,
-    used: Vec<bool>,
-    cur: Vec<Option<usize>>,
+    used: &'m mut [bool],
+    cur: &'m mut [Option<usize>],
     best: Vec<Option<usize>>,
     best_k: usize,
     best_d: f64,
@@ -143,7 +182,7 @@ impl Search<'_> {
         if i == m {
             let d = self.jn.nis();
             if k > self.best_k || (k == self.best_k && d < self.best_d) {
-                self.best.copy_from_slice(&self.cur);
+                self.best.copy_from_slice(self.cur);
                 self.best_k = k;
                 self.best_d = d;
             }

@@ -199,6 +199,11 @@ impl JointNis {
         }
     }
 
+    /// Number of pairings it has room for.
+    pub fn capacity(&self) -> usize {
+        self.cap
+    }
+
     /// Number of pairings pushed.
     pub fn len(&self) -> usize {
         self.feats.len()

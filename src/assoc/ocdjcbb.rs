@@ -48,7 +48,7 @@
 use nalgebra::{DMatrix, DVector, Vector2};
 use serde::{Deserialize, Serialize};
 
-use super::cdt::{self, CdtConfig, CdtModel, CovarianceMode, Individual};
+use super::cdt::{self, CdtConfig, CdtModel, CdtScratch, CovarianceMode, Individual};
 use super::gating::{self, CachedQuantile, Chi2Table};
 use super::jcbb;
 use super::linear::EkfModel;
@@ -291,13 +291,20 @@ impl Ocdjcbb {
         }
     }
 
-    /// `(ẑ_j, S_jj)` of the map features `feats` with the model in use.
-    fn individual(&self, frame: &Frame<'_>, feats: &[usize]) -> Result<Vec<Individual>, AssocError> {
+    /// `(ẑ_j, S_jj)` of the map features `feats` with the model in use, into `out`.
+    fn individual(
+        &self,
+        frame: &Frame<'_>,
+        feats: &[usize],
+        out: &mut Vec<Individual>,
+    ) -> Result<(), AssocError> {
         if self.variant.central_difference {
-            return cdt::individual(frame, feats, &self.cdt_config());
+            return cdt::individual_into(frame, feats, &self.cdt_config(), out);
         }
         with_ekf(frame, feats, self.covariance(), |m| {
-            Ok((0..m.len()).map(|j| (m.zhat(j), m.s_block(j, j))).collect())
+            out.clear();
+            out.extend((0..m.len()).map(|j| (m.zhat(j), m.s_block(j, j))));
+            Ok(())
         })
     }
 
@@ -309,17 +316,60 @@ impl Ocdjcbb {
         z: &[Vector2<f64>],
         gate: f64,
         chi2: &Chi2Table,
+        sc: &mut GroupScratch,
     ) -> Result<jcbb::Hypothesis, AssocError> {
-        let run = |model: &dyn JointModel| {
-            let compat = gating::individual(model, z, gate)?;
-            jcbb::search(model, z, &compat, chi2, self.cfg.jcbb_max_nodes)
+        let max_nodes = self.cfg.jcbb_max_nodes;
+        let GroupScratch {
+            model,
+            cdt,
+            compat,
+            search,
+        } = sc;
+        let mut run = |model: &dyn JointModel| {
+            gating::individual_into(model, z, gate, compat)?;
+            jcbb::search_with(model, z, compat, chi2, max_nodes, search)
         };
         if self.variant.central_difference {
-            run(&CdtModel::new(frame, feats, &self.cdt_config())?)
+            model.rebuild(frame, feats, &self.cdt_config(), cdt)?;
+            run(model)
         } else {
             with_ekf(frame, feats, self.covariance(), |m| run(m))
         }
     }
+}
+
+/// Buffers of one frame's association, kept per thread between frames (the associator
+/// is shared by reference, possibly across threads, so it cannot own them).
+#[derive(Default)]
+struct Scratch {
+    local: Vec<usize>,
+    ind: Vec<Individual>,
+    /// Individually compatible local features, measurement `i`'s in
+    /// `compat[start[i]..start[i + 1]]`.
+    compat: Vec<usize>,
+    start: Vec<usize>,
+    pts: Vec<Vector2<f64>>,
+    grouping: optics::Grouping,
+    optics: optics::GroupScratch,
+    order: Vec<usize>,
+    used: Vec<bool>,
+    cands: Vec<usize>,
+    feats: Vec<usize>,
+    zg: Vec<Vector2<f64>>,
+    group: GroupScratch,
+}
+
+/// Buffers of one group's joint search.
+#[derive(Default)]
+struct GroupScratch {
+    model: CdtModel,
+    cdt: CdtScratch,
+    compat: gating::Compat,
+    search: jcbb::SearchScratch,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
 }
 
 /// Runs `f` on the EKF model of `feats` (local index `j` ↔ `feats[j]`), with the joint
@@ -375,13 +425,13 @@ pub fn unpaired_decision(min_nis: f64, g_d: f64, g_a: f64) -> Decision {
 }
 
 /// Order in which groups are searched: clusters by decreasing size (stable), noise last.
-fn search_order(grouping: &optics::Grouping) -> Vec<usize> {
+fn search_order(grouping: &optics::Grouping, order: &mut Vec<usize>) {
     let n = grouping.groups.len();
     let clusters = n - usize::from(grouping.has_noise_group);
-    let mut order: Vec<usize> = (0..clusters).collect();
+    order.clear();
+    order.extend(0..clusters);
     order.sort_by(|&a, &b| grouping.groups[b].len().cmp(&grouping.groups[a].len()));
     order.extend(clusters..n);
-    order
 }
 
 impl Associator for Ocdjcbb {
@@ -390,6 +440,15 @@ impl Associator for Ocdjcbb {
     }
 
     fn associate(&self, frame: &Frame<'_>) -> Result<Association, AssocError> {
+        SCRATCH.with(|cell| match cell.try_borrow_mut() {
+            Ok(mut sc) => self.associate_with(frame, &mut sc),
+            Err(_) => self.associate_with(frame, &mut Scratch::default()),
+        })
+    }
+}
+
+impl Ocdjcbb {
+    fn associate_with(&self, frame: &Frame<'_>, sc: &mut Scratch) -> Result<Association, AssocError> {
         let ocfg = &self.cfg.ocdjcbb;
         ocfg.validate()?;
         cdt::check_frame(frame)?;
@@ -407,11 +466,13 @@ impl Associator for Ocdjcbb {
                 frame.sensor.max_range
             )));
         }
-        let local: Vec<usize> = if self.variant.local_region {
-            region::local_features(frame, frame.sensor.max_range, ocfg.compensation_distance)
+        let local = &mut sc.local;
+        if self.variant.local_region {
+            region::local_features_into(frame, frame.sensor.max_range, ocfg.compensation_distance, local);
         } else {
-            (0..frame.n_features()).collect()
-        };
+            local.clear();
+            local.extend(0..frame.n_features());
+        }
         let mut diag = Diagnostics {
             individual_nis: vec![f64::INFINITY; m],
             local_features: local.len(),
@@ -421,51 +482,64 @@ impl Associator for Ocdjcbb {
 
         if m > 0 && !local.is_empty() {
             // 2. Individual compatibility over the local map.
-            let ind = self.individual(frame, &local)?;
-            let mut compatible: Vec<Vec<usize>> = Vec::with_capacity(m);
+            self.individual(frame, local, &mut sc.ind)?;
+            sc.compat.clear();
+            sc.start.clear();
+            sc.start.push(0);
             for (i, zi) in z.iter().enumerate() {
-                let mut list = Vec::new();
-                for (l, (zhat, S)) in ind.iter().enumerate() {
+                let mut best = f64::INFINITY;
+                for (l, (zhat, S)) in sc.ind.iter().enumerate() {
                     let v = RangeBearing::innovation(zi, zhat);
                     let d = gating::nis2(&v, S)?;
-                    diag.individual_nis[i] = diag.individual_nis[i].min(d);
+                    best = best.min(d);
                     if d <= g_d {
-                        list.push(l);
+                        sc.compat.push(l);
                     }
                 }
-                compatible.push(list);
+                diag.individual_nis[i] = best;
+                sc.start.push(sc.compat.len());
             }
 
             // 3. Grouping.
-            let grouping = if self.variant.grouping {
-                let pts = optics::sensor_points(z, frame.sensor.convention);
-                optics::group(&pts, &ocfg.grouping)
+            let grouping = &mut sc.grouping;
+            if self.variant.grouping {
+                sc.pts.clear();
+                optics::sensor_points_into(z, frame.sensor.convention, &mut sc.pts);
+                optics::group_into(&sc.pts, &ocfg.grouping, grouping, &mut sc.optics);
             } else {
-                one_group(m)
-            };
+                *grouping = one_group(m);
+            }
             diag.groups = grouping.groups.len();
 
             // 4. Per group, in search order; features paired earlier are not reused.
-            let mut used = vec![false; local.len()];
-            for g in search_order(&grouping) {
+            sc.used.clear();
+            sc.used.resize(local.len(), false);
+            search_order(grouping, &mut sc.order);
+            for &g in &sc.order {
                 let members = &grouping.groups[g];
-                let mut cands: Vec<usize> = members
-                    .iter()
-                    .flat_map(|&i| compatible[i].iter().copied())
-                    .filter(|&l| !used[l])
-                    .collect();
+                let cands = &mut sc.cands;
+                cands.clear();
+                for &i in members {
+                    cands.extend(
+                        sc.compat[sc.start[i]..sc.start[i + 1]]
+                            .iter()
+                            .filter(|&&l| !sc.used[l]),
+                    );
+                }
                 cands.sort_unstable();
                 cands.dedup();
                 if cands.is_empty() {
                     continue;
                 }
-                let feats: Vec<usize> = cands.iter().map(|&l| local[l]).collect();
-                let zg: Vec<Vector2<f64>> = members.iter().map(|&i| z[i]).collect();
-                let h = self.search(frame, &feats, &zg, g_d, &chi2)?;
+                sc.feats.clear();
+                sc.feats.extend(cands.iter().map(|&l| local[l]));
+                sc.zg.clear();
+                sc.zg.extend(members.iter().map(|&i| z[i]));
+                let h = self.search(frame, &sc.feats, &sc.zg, g_d, &chi2, &mut sc.group)?;
                 for (k, p) in h.pairs.iter().enumerate() {
                     if let Some(j) = *p {
-                        used[cands[j]] = true;
-                        pairs[members[k]] = Some(feats[j]);
+                        sc.used[cands[j]] = true;
+                        pairs[members[k]] = Some(sc.feats[j]);
                     }
                 }
                 diag.nodes += h.nodes;

@@ -91,7 +91,7 @@ impl Default for GroupingConfig {
 }
 
 /// The groups of a frame with the data of the reachability plot (for diagnostics).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Default)]
 pub struct Grouping {
     /// The groups: clusters in ordering order, then the noise group; indices ascending.
     pub groups: Vec<Vec<usize>>,
@@ -132,13 +132,18 @@ impl Grouping {
 /// Cartesian points in the sensor plane of range-bearing measurements `[r, b]`, with the
 /// convention's offset removed (x straight ahead, y to the left).
 pub fn sensor_points(z: &[Vector2<f64>], convention: BearingConvention) -> Vec<Vector2<f64>> {
+    let mut out = Vec::with_capacity(z.len());
+    sensor_points_into(z, convention, &mut out);
+    out
+}
+
+/// [`sensor_points`] appended to `out`.
+pub fn sensor_points_into(z: &[Vector2<f64>], convention: BearingConvention, out: &mut Vec<Vector2<f64>>) {
     let off = convention.offset();
-    z.iter()
-        .map(|zi| {
-            let (s, c) = (zi.y - off).sin_cos();
-            Vector2::new(zi.x * c, zi.x * s)
-        })
-        .collect()
+    out.extend(z.iter().map(|zi| {
+        let (s, c) = (zi.y - off).sin_cos();
+        Vector2::new(zi.x * c, zi.x * s)
+    }));
 }
 
 /// Lexicographic order of points by (x, y), then index: the tie-breaker.
@@ -180,12 +185,56 @@ fn knee(curve: &[f64]) -> f64 {
 
 /// Groups points per Table I (see the module docs).
 pub fn group(points: &[Vector2<f64>], cfg: &GroupingConfig) -> Grouping {
+    let mut out = Grouping::default();
+    group_into(points, cfg, &mut out, &mut GroupScratch::default());
+    out
+}
+
+/// Buffers of [`group_into`], reused from one frame to the next.
+#[derive(Clone, Debug, Default)]
+pub struct GroupScratch {
+    finite: Vec<usize>,
+    is_finite: Vec<bool>,
+    dist: Vec<f64>,
+    buf: Vec<f64>,
+    curve: Vec<f64>,
+    core: Vec<bool>,
+    rest: Vec<usize>,
+    processed: Vec<bool>,
+    /// Spare group vectors, kept for reuse.
+    spare: Vec<Vec<usize>>,
+}
+
+/// [`group`] into `out`, reusing its vectors and `scratch` (no allocation once they
+/// have grown to the frame size). Same result as [`group`].
+pub fn group_into(
+    points: &[Vector2<f64>],
+    cfg: &GroupingConfig,
+    out: &mut Grouping,
+    scratch: &mut GroupScratch,
+) {
     let m = points.len();
     let min_pts = cfg.min_pts.max(1);
-    let finite: Vec<usize> = (0..m)
-        .filter(|&i| points[i].x.is_finite() && points[i].y.is_finite())
-        .collect();
-    let mut dist = vec![0.0; m * m];
+    let GroupScratch {
+        finite,
+        is_finite,
+        dist,
+        buf,
+        curve,
+        core,
+        rest,
+        processed,
+        spare,
+    } = scratch;
+    finite.clear();
+    finite.extend((0..m).filter(|&i| points[i].x.is_finite() && points[i].y.is_finite()));
+    is_finite.clear();
+    is_finite.resize(m, false);
+    for &i in finite.iter() {
+        is_finite[i] = true;
+    }
+    dist.clear();
+    dist.resize(m * m, 0.0);
     for (a, &i) in finite.iter().enumerate() {
         for &j in &finite[a + 1..] {
             let d = (points[i] - points[j]).norm();
@@ -193,25 +242,24 @@ pub fn group(points: &[Vector2<f64>], cfg: &GroupingConfig) -> Grouping {
             dist[j * m + i] = d;
         }
     }
+    let dist = &*dist;
     let row = |i: usize| &dist[i * m..(i + 1) * m];
-    let mut buf = Vec::with_capacity(m);
 
     // Step 3: k-distance curve and ε.
-    let mut k_distance = vec![f64::INFINITY; m];
-    for &i in &finite {
-        k_distance[i] = kth_distance(row(i), &finite, min_pts - 1, &mut buf);
+    let k_distance = &mut out.k_distance;
+    k_distance.clear();
+    k_distance.resize(m, f64::INFINITY);
+    for &i in finite.iter() {
+        k_distance[i] = kth_distance(row(i), finite, min_pts - 1, buf);
     }
-    let mut curve: Vec<f64> = finite
-        .iter()
-        .map(|&i| k_distance[i])
-        .filter(|d| d.is_finite())
-        .collect();
+    curve.clear();
+    curve.extend(finite.iter().map(|&i| k_distance[i]).filter(|d| d.is_finite()));
     curve.sort_by(f64::total_cmp);
     let eps = if curve.is_empty() {
         0.0
     } else {
         // Ceiling first, then floor (no panic on a floor above the ceiling or NaN).
-        let e = knee(&curve);
+        let e = knee(curve);
         let e = if e > cfg.eps_max { cfg.eps_max } else { e };
         if e < cfg.eps_min {
             cfg.eps_min
@@ -221,10 +269,15 @@ pub fn group(points: &[Vector2<f64>], cfg: &GroupingConfig) -> Grouping {
     };
 
     // Steps 4–5: core and noise points.
-    let core: Vec<bool> = (0..m).map(|i| k_distance[i] <= eps).collect();
-    let mut rest = Vec::with_capacity(finite.len());
-    let mut noise: Vec<usize> = (0..m).filter(|i| !finite.contains(i)).collect();
-    for &i in &finite {
+    core.clear();
+    core.extend((0..m).map(|i| k_distance[i] <= eps));
+    rest.clear();
+    // Recycle last frame's groups; the noise group is built in one of them.
+    spare.append(&mut out.groups);
+    let mut noise = spare.pop().unwrap_or_default();
+    noise.clear();
+    noise.extend((0..m).filter(|&i| !is_finite[i]));
+    for &i in finite.iter() {
         if core[i] || finite.iter().any(|&j| core[j] && row(i)[j] <= eps) {
             rest.push(i);
         } else {
@@ -234,16 +287,22 @@ pub fn group(points: &[Vector2<f64>], cfg: &GroupingConfig) -> Grouping {
     noise.sort_unstable();
 
     // Step 6: OPTICS on the rest, generating distance ε.
-    let mut core_distance = vec![f64::INFINITY; m];
-    for &i in &rest {
-        let cd = kth_distance(row(i), &rest, min_pts - 1, &mut buf);
+    let core_distance = &mut out.core_distance;
+    core_distance.clear();
+    core_distance.resize(m, f64::INFINITY);
+    for &i in rest.iter() {
+        let cd = kth_distance(row(i), rest, min_pts - 1, buf);
         if cd <= eps {
             core_distance[i] = cd;
         }
     }
-    let mut reachability = vec![f64::INFINITY; m];
-    let mut processed = vec![false; m];
-    let mut order = Vec::with_capacity(rest.len());
+    let reachability = &mut out.reachability;
+    reachability.clear();
+    reachability.resize(m, f64::INFINITY);
+    processed.clear();
+    processed.resize(m, false);
+    let order = &mut out.order;
+    order.clear();
     while order.len() < rest.len() {
         // Next: the seed of smallest reachability, or else the densest unprocessed point.
         let next = rest
@@ -267,7 +326,7 @@ pub fn group(points: &[Vector2<f64>], cfg: &GroupingConfig) -> Grouping {
         order.push(p);
         let cd = core_distance[p];
         if cd.is_finite() {
-            for &o in &rest {
+            for &o in rest.iter() {
                 let d = row(p)[o];
                 if !processed[o] && d <= eps {
                     let r = cd.max(d);
@@ -280,7 +339,7 @@ pub fn group(points: &[Vector2<f64>], cfg: &GroupingConfig) -> Grouping {
     }
 
     // Step 7: clusters from the valleys of the reachability plot.
-    let mut groups: Vec<Vec<usize>> = Vec::new();
+    let groups = &mut out.groups;
     for (k, &p) in order.iter().enumerate() {
         let r = reachability[p];
         let steep = match (cfg.xi, k) {
@@ -292,31 +351,59 @@ pub fn group(points: &[Vector2<f64>], cfg: &GroupingConfig) -> Grouping {
         };
         match groups.last_mut() {
             Some(g) if r.is_finite() && !steep => g.push(p),
-            _ => groups.push(vec![p]),
+            _ => {
+                let mut g = spare.pop().unwrap_or_default();
+                g.clear();
+                g.push(p);
+                groups.push(g);
+            }
         }
     }
-    for g in &mut groups {
+    for g in groups.iter_mut() {
         g.sort_unstable();
     }
     // Step 8.
     let has_noise_group = !noise.is_empty();
     if has_noise_group {
         groups.push(noise);
+    } else {
+        spare.push(noise);
     }
-    Grouping {
-        groups,
-        has_noise_group,
-        eps,
-        order,
-        reachability,
-        core_distance,
-        k_distance,
-    }
+    out.has_noise_group = has_noise_group;
+    out.eps = eps;
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn reused_buffers_give_the_fresh_result() {
+        let mut st = 3u64;
+        let mut next = || {
+            st = st
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (st >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut out, mut scratch) = (Grouping::default(), GroupScratch::default());
+        for m in [7usize, 0, 1, 12, 3, 25, 2, 9] {
+            let mut pts: Vec<Vector2<f64>> = (0..m)
+                .map(|_| Vector2::new(30.0 * next(), 10.0 * next()))
+                .collect();
+            if m > 4 {
+                pts[3] = Vector2::new(f64::NAN, 1.0);
+            }
+            for xi in [None, Some(0.3)] {
+                let cfg = GroupingConfig {
+                    xi,
+                    ..GroupingConfig::default()
+                };
+                group_into(&pts, &cfg, &mut out, &mut scratch);
+                assert_eq!(out, group(&pts, &cfg), "m = {m}");
+            }
+        }
+    }
 
     #[test]
     fn knee_of_a_convex_curve_is_the_elbow() {

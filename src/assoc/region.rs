@@ -45,20 +45,28 @@ pub fn in_region(pose: &Vector3<f64>, cos_phi: f64, sin_phi: f64, radius: f64, l
 /// A non-finite or negative `r + d` selects nothing except that `+∞` selects the whole
 /// half plane ahead.
 pub fn local_features(frame: &Frame<'_>, r: f64, d: f64) -> Vec<usize> {
+    let mut out = Vec::new();
+    local_features_into(frame, r, d, &mut out);
+    out
+}
+
+/// [`local_features`] into `out` (cleared first), so that a caller can reuse the buffer.
+pub fn local_features_into(frame: &Frame<'_>, r: f64, d: f64, out: &mut Vec<usize>) {
+    out.clear();
     let radius = r + d;
     let n = frame.n_features();
     if n == 0 || radius.is_nan() || radius <= 0.0 {
-        return Vec::new();
+        return;
     }
     let x = &frame.x;
     let pose = Vector3::new(x[0], x[1], x[2]);
     let (sin_phi, cos_phi) = pose.z.sin_cos();
-    (0..n)
-        .filter(|&j| {
-            let lm = Vector2::new(x[3 + 2 * j], x[4 + 2 * j]);
-            in_region(&pose, cos_phi, sin_phi, radius, &lm)
-        })
-        .collect()
+    let lms = x.rows(3, 2 * n);
+    for (j, lm) in lms.as_slice().chunks_exact(2).enumerate() {
+        if in_region(&pose, cos_phi, sin_phi, radius, &Vector2::new(lm[0], lm[1])) {
+            out.push(j);
+        }
+    }
 }
 
 #[cfg(test)]
