@@ -113,15 +113,39 @@ pub fn nis2(v: &Vector2<f64>, S: &nalgebra::Matrix2<f64>) -> Result<f64, AssocEr
 
 /// Tests every measurement against every feature of `model` with gate `gate` (a NIS
 /// threshold, usually `χ²(2, individual confidence)`).
-pub fn individual(model: &dyn JointModel, z: &[Vector2<f64>], gate: f64) -> Result<Compat, AssocError> {
+pub fn individual<M: JointModel + ?Sized>(
+    model: &M,
+    z: &[Vector2<f64>],
+    gate: f64,
+) -> Result<Compat, AssocError> {
     let mut out = Compat::default();
     individual_into(model, z, gate, &mut out)?;
     Ok(out)
 }
 
+/// The terms of [`nis2`] that depend only on the block `S`.
+#[derive(Clone, Copy)]
+struct Block {
+    a: f64,
+    bc: f64,
+    d: f64,
+    det: f64,
+}
+
+/// Relative margin of the division-free rejection in [`individual_into`], far above the
+/// few ulps of rounding it has to cover.
+const SKIP_MARGIN: f64 = 1.0 + 1e-12;
+
 /// [`individual`] into `out`, reusing its vectors (no allocation once they have grown).
-pub fn individual_into(
-    model: &dyn JointModel,
+///
+/// The result is exactly that of evaluating [`nis2`] for every pair: the terms of each
+/// block are computed once per feature, and a pair whose numerator `q` exceeds
+/// `det · max(best, gate) · (1 + 10⁻¹²)` (a positive normal number) is passed over without the
+/// division, because then `q / det` rounds to more than both the gate and the best NIS
+/// so far: it can neither be a candidate nor the minimum. The first non positive
+/// definite block is an error whenever there is a measurement, as with [`nis2`].
+pub fn individual_into<M: JointModel + ?Sized>(
+    model: &M,
     z: &[Vector2<f64>],
     gate: f64,
     out: &mut Compat,
@@ -129,12 +153,36 @@ pub fn individual_into(
     let n = model.len();
     out.candidates.resize_with(z.len(), Vec::new);
     out.min_nis.clear();
+    if z.is_empty() {
+        return Ok(());
+    }
+    let mut blocks = Vec::with_capacity(n);
+    for j in 0..n {
+        let S = model.s_block(j, j);
+        let (a, b, c, d) = (S[(0, 0)], S[(0, 1)], S[(1, 0)], S[(1, 1)]);
+        let bc = 0.5 * (b + c);
+        let det = a * d - bc * bc;
+        if !(a > 0.0 && det > 0.0 && det.is_finite()) {
+            return Err(AssocError::NotPositiveDefinite(format!(
+                "2×2 block [[{a}, {b}], [{c}, {d}]]"
+            )));
+        }
+        blocks.push(Block { a, bc, d, det });
+    }
     for (zi, list) in z.iter().zip(out.candidates.iter_mut()) {
         list.clear();
         let mut best = f64::INFINITY;
-        for j in 0..n {
+        for (j, t) in blocks.iter().enumerate() {
             let v = model.innovation(zi, j);
-            let d = nis2(&v, &model.s_block(j, j))?;
+            // The numerator of `nis2`, the same expression.
+            let q = t.d * v.x * v.x - 2.0 * t.bc * v.x * v.y + t.a * v.y * v.y;
+            // Only a positive normal bound has the relative rounding error the margin
+            // covers (∞, zero, subnormal, negative or NaN bounds never skip).
+            let bound = t.det * best.max(gate) * SKIP_MARGIN;
+            if bound >= f64::MIN_POSITIVE && q > bound {
+                continue;
+            }
+            let d = q / t.det;
             best = best.min(d);
             if d <= gate {
                 list.push(Candidate { j, nis: d });
@@ -160,6 +208,94 @@ mod tests {
         let t = Chi2Table::new(0.99, 4);
         assert_relative_eq!(t.get(20), chi2_quantile(0.99, 20));
         assert_eq!(t.get(0), 0.0);
+    }
+
+    /// A model of given predictions and diagonal blocks (off-diagonal blocks zero).
+    struct Table {
+        zhat: Vec<Vector2<f64>>,
+        S: Vec<nalgebra::Matrix2<f64>>,
+    }
+    impl JointModel for Table {
+        fn len(&self) -> usize {
+            self.zhat.len()
+        }
+        fn feature(&self, j: usize) -> usize {
+            j
+        }
+        fn zhat(&self, j: usize) -> Vector2<f64> {
+            self.zhat[j]
+        }
+        fn s_block(&self, j: usize, l: usize) -> nalgebra::Matrix2<f64> {
+            if j == l {
+                self.S[j]
+            } else {
+                nalgebra::Matrix2::zeros()
+            }
+        }
+        fn angular(&self) -> [bool; 2] {
+            [false, true]
+        }
+    }
+
+    #[test]
+    fn gating_equals_nis2_on_every_pair() {
+        let mut st = 11u64;
+        let mut next = || {
+            st = st
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (st >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for case in 0..200 {
+            let n = 1 + case % 17;
+            let scale = [1e-3, 1.0, 1e3][case % 3];
+            let model = Table {
+                zhat: (0..n)
+                    .map(|_| Vector2::new(40.0 * next(), 6.0 * next() - 3.0))
+                    .collect(),
+                S: (0..n)
+                    .map(|_| {
+                        let (a, d) = (scale * (0.01 + next()), scale * (0.001 + next()));
+                        let b = (next() - 0.5) * (a * d).sqrt();
+                        nalgebra::Matrix2::new(a, b, b * (1.0 + 1e-15), d)
+                    })
+                    .collect(),
+            };
+            let mut z: Vec<Vector2<f64>> = (0..1 + case % 7)
+                .map(|_| Vector2::new(40.0 * next(), 6.0 * next() - 3.0))
+                .collect();
+            // Exactly on a prediction, and a NaN measurement.
+            z.push(model.zhat[0]);
+            if case % 5 == 0 {
+                z.push(Vector2::new(f64::NAN, 0.0));
+            }
+            for gate in [0.0, 9.21, 1e6, f64::INFINITY] {
+                let got = individual(&model, &z, gate).expect("PD");
+                for (i, zi) in z.iter().enumerate() {
+                    let mut want = Vec::new();
+                    let mut best = f64::INFINITY;
+                    for j in 0..n {
+                        let d = nis2(&model.innovation(zi, j), &model.S[j]).expect("PD");
+                        best = best.min(d);
+                        if d <= gate {
+                            want.push(Candidate { j, nis: d });
+                        }
+                    }
+                    want.sort_by(|p, q| p.nis.total_cmp(&q.nis).then(p.j.cmp(&q.j)));
+                    assert_eq!(got.candidates[i], want, "case {case}, gate {gate}");
+                    assert_eq!(got.min_nis[i].to_bits(), best.to_bits(), "case {case}");
+                }
+            }
+        }
+        let bad = Table {
+            zhat: vec![Vector2::zeros(); 2],
+            S: vec![
+                nalgebra::Matrix2::identity(),
+                nalgebra::Matrix2::new(1.0, 2.0, 2.0, 1.0),
+            ],
+        };
+        assert!(individual(&bad, &[Vector2::new(1.0, 0.0)], 9.0).is_err());
+        assert!(individual(&bad, &[], 9.0).is_ok());
     }
 
     #[test]

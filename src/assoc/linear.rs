@@ -18,6 +18,7 @@
 use nalgebra::{DMatrixView, Matrix2, Matrix2x3, Matrix3x2, Vector2, Vector3};
 
 use super::{AssocError, Frame, JointModel};
+use crate::geometry::wrap_angle;
 
 /// Landmarks closer to the sensor than this (m) make the range-bearing Jacobians singular.
 const MIN_RANGE: f64 = 1e-9;
@@ -65,6 +66,7 @@ impl<'a> EkfModel<'a> {
         let P = frame.P;
         let P_vv = P.fixed_view::<3, 3>(0, 0).into_owned();
         let R = frame.sensor.R;
+        let offset = frame.sensor.convention.offset();
         let mut m = EkfModel {
             P,
             features: Vec::with_capacity(k),
@@ -87,7 +89,13 @@ impl<'a> EkfModel<'a> {
             }
             let c = 3 + 2 * f;
             let lm = Vector2::new(frame.x[c], frame.x[c + 1]);
-            let range = (lm - pose.xy()).norm();
+            // `sensor.predict` and `sensor.jacobians` share dx, dy, q and r = √q (the same
+            // expressions, so the same bits as calling them; `(lm − pose).norm()` is √(0 + q)
+            // = r as well).
+            let dx = lm.x - pose.x;
+            let dy = lm.y - pose.y;
+            let q = dx * dx + dy * dy;
+            let range = q.sqrt();
             if range.is_nan() || range < MIN_RANGE {
                 return Err(AssocError::Invalid(format!(
                     "feature {f} at ({}, {}) lies on the sensor (range {range:e} m): \
@@ -95,11 +103,11 @@ impl<'a> EkfModel<'a> {
                     lm.x, lm.y
                 )));
             }
-            let zhat = frame.sensor.predict(&pose, &lm);
-            let (Hx, Hl) = frame.sensor.jacobians(&pose, &lm);
-            let P_jv = P.fixed_view::<2, 3>(c, 0).into_owned();
-            let P_vj = P.fixed_view::<3, 2>(0, c).into_owned();
-            let P_jj = P.fixed_view::<2, 2>(c, c).into_owned();
+            let zhat = Vector2::new(range, wrap_angle(dy.atan2(dx) - pose.z + offset));
+            let r = range;
+            let Hl = Matrix2::new(dx / r, dy / r, -dy / q, dx / q);
+            let Hx = Matrix2x3::new(-dx / r, -dy / r, 0.0, dy / q, -dx / q, -1.0);
+            let (P_jv, P_vj, P_jj) = blocks(&P, c);
             let T = Hx * P_vv + Hl * P_jv;
             let W = P_vj * Hl.transpose();
             let S = T * Hx.transpose() + Hx * W + Hl * P_jj * Hl.transpose() + R;
@@ -135,6 +143,19 @@ impl<'a> EkfModel<'a> {
     pub fn hl(&self, j: usize) -> &Matrix2<f64> {
         &self.Hl[j]
     }
+}
+
+/// `P_jv` (2×3), `P_vj` (3×2) and `P_jj` (2×2) of the landmark whose first state index is
+/// `c`, read column by column.
+#[inline]
+fn blocks(P: &DMatrixView<'_, f64>, c: usize) -> (Matrix2x3<f64>, Matrix3x2<f64>, Matrix2<f64>) {
+    let (c0, c1) = (P.column(c), P.column(c + 1));
+    let (v0, v1, v2) = (P.column(0), P.column(1), P.column(2));
+    (
+        Matrix2x3::new(v0[c], v1[c], v2[c], v0[c + 1], v1[c + 1], v2[c + 1]),
+        Matrix3x2::new(c0[0], c1[0], c0[1], c1[1], c0[2], c1[2]),
+        Matrix2::new(c0[c], c1[c], c0[c + 1], c1[c + 1]),
+    )
 }
 
 impl JointModel for EkfModel<'_> {
@@ -435,6 +456,56 @@ mod tests {
         let all = EkfModel::all(&frame).expect("valid frame");
         assert_eq!(all.len(), n);
         assert_eq!(all.angular(), [false, true]);
+    }
+
+    #[test]
+    fn model_is_bit_for_bit_the_textbook_construction() {
+        // The first implementation: sensor.predict / sensor.jacobians and owned P blocks.
+        let s = crate::assoc::synthetic::scene(60, 5, 40.0, 21);
+        let z: Vec<Vector2<f64>> = vec![];
+        for sensor in [
+            s.sensor.clone(),
+            RangeBearing::new(BearingConvention::Vehicle, 0.2, 0.01, 30.0),
+        ] {
+            let frame = s.ekf.frame(&z, &sensor);
+            let feats: Vec<usize> = (0..60).rev().step_by(3).collect();
+            let m = EkfModel::new(&frame, &feats).expect("valid");
+            let P = frame.P;
+            let pose = Vector3::new(frame.x[0], frame.x[1], frame.x[2]);
+            let P_vv = P.fixed_view::<3, 3>(0, 0).into_owned();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let mut T = Vec::new();
+            let mut W = Vec::new();
+            for (j, &f) in feats.iter().enumerate() {
+                let c = 3 + 2 * f;
+                let lm = Vector2::new(frame.x[c], frame.x[c + 1]);
+                let zhat = sensor.predict(&pose, &lm);
+                let (Hx, Hl) = sensor.jacobians(&pose, &lm);
+                let P_jv = P.fixed_view::<2, 3>(c, 0).into_owned();
+                let P_vj = P.fixed_view::<3, 2>(0, c).into_owned();
+                let P_jj = P.fixed_view::<2, 2>(c, c).into_owned();
+                T.push(Hx * P_vv + Hl * P_jv);
+                W.push(P_vj * Hl.transpose());
+                let S = T[j] * Hx.transpose() + Hx * W[j] + Hl * P_jj * Hl.transpose() + sensor.R;
+                assert_eq!(bits(m.zhat(j).as_slice()), bits(zhat.as_slice()));
+                assert_eq!(bits(m.hx(j).as_slice()), bits(Hx.as_slice()));
+                assert_eq!(bits(m.hl(j).as_slice()), bits(Hl.as_slice()));
+                assert_eq!(bits(m.s_block(j, j).as_slice()), bits(S.as_slice()));
+                assert!((lm - pose.xy()).norm().to_bits() == zhat.x.to_bits());
+            }
+            for j in 0..feats.len() {
+                for l in 0..feats.len() {
+                    if j == l {
+                        continue;
+                    }
+                    let (cj, cl) = (3 + 2 * feats[j], 3 + 2 * feats[l]);
+                    let P_jl = P.fixed_view::<2, 2>(cj, cl).into_owned();
+                    let want =
+                        T[j] * m.hx(l).transpose() + m.hx(j) * W[l] + m.hl(j) * P_jl * m.hl(l).transpose();
+                    assert_eq!(bits(m.s_block(j, l).as_slice()), bits(want.as_slice()));
+                }
+            }
+        }
     }
 
     #[test]
