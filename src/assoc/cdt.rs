@@ -677,13 +677,14 @@ pub fn individual_into(
     let k = Steps::new(h);
     let bd = cfg.covariance == CovarianceMode::BlockDiagonal;
     let mut ws: Option<Workspace> = None;
+    let pose = PoseFactor::of(frame);
     for &j in features {
         if j >= nf {
             return Err(AssocError::Invalid(format!(
                 "feature {j} is not in the map ({nf} features)"
             )));
         }
-        let ind = match individual5(frame, j, bd, &k)? {
+        let ind = match individual5(frame, j, bd, &k, &pose)? {
             Some(ind) => ind,
             None => individual_general(frame, j, cfg, ws.get_or_insert_with(Workspace::default))?,
         };
@@ -738,11 +739,70 @@ fn finish_individual(j: usize, zhat: Vector2<f64>, mut S: Matrix2<f64>) -> Resul
     Ok((zhat, S))
 }
 
+/// The first three columns of the 5×5 Cholesky factor restricted to the pose rows: the
+/// same for every feature (they depend on `P_vv` only), so computed once per frame.
+struct PoseFactor {
+    /// `L_vv` by columns, upper part zero; meaningless unless `ok`.
+    l: [[f64; 3]; 3],
+    /// Whether the three pose pivots pass the test of [`cholesky_in_place`].
+    ok: bool,
+}
+
+impl PoseFactor {
+    /// The operations of [`cholesky5`] for columns 0..3, rows 0..3.
+    #[allow(clippy::needless_range_loop)] // index form, as in the general algorithm
+    fn of(frame: &Frame<'_>) -> PoseFactor {
+        let mut l = [[0.0; 3]; 3];
+        for (c, col) in l.iter_mut().enumerate() {
+            for (r, v) in col.iter_mut().enumerate() {
+                *v = frame.P[(r, c)];
+            }
+        }
+        for j in 0..3 {
+            let mut d = l[j][j];
+            for k in 0..j {
+                d -= l[k][j] * l[k][j];
+            }
+            let scale = l[j][j].abs();
+            if !(d > 1e-14 * scale && d.is_finite()) {
+                return PoseFactor { l, ok: false };
+            }
+            let lj = d.sqrt();
+            l[j][j] = lj;
+            for i in j + 1..3 {
+                let mut s = l[j][i];
+                for k in 0..j {
+                    s -= l[k][i] * l[k][j];
+                }
+                l[j][i] = s / lj;
+            }
+            for i in 0..j {
+                l[j][i] = 0.0;
+            }
+        }
+        PoseFactor { l, ok: true }
+    }
+}
+
 /// In-place lower Cholesky factor of a 5×5 matrix stored by columns (`a[c][r]`): the
-/// operations of [`cholesky_in_place`] in the same order.
+/// operations of [`cholesky_in_place`] in the same order, with the pose part taken from
+/// `pose` (computed by the same operations once per frame).
 #[allow(clippy::needless_range_loop)] // index form, as in the general algorithm
-fn cholesky5(a: &mut [[f64; 5]; 5]) -> bool {
-    for j in 0..5 {
+fn cholesky5(a: &mut [[f64; 5]; 5], pose: &PoseFactor) -> bool {
+    if !pose.ok {
+        return false;
+    }
+    for j in 0..3 {
+        a[j][..3].copy_from_slice(&pose.l[j]);
+        for i in 3..5 {
+            let mut s = a[j][i];
+            for k in 0..j {
+                s -= a[k][i] * a[k][j];
+            }
+            a[j][i] = s / pose.l[j][j];
+        }
+    }
+    for j in 3..5 {
         let mut d = a[j][j];
         for k in 0..j {
             d -= a[k][j] * a[k][j];
@@ -769,7 +829,13 @@ fn cholesky5(a: &mut [[f64; 5]; 5]) -> bool {
 
 /// The `L = 5` transform of feature `j` on fixed-size arrays (see [`individual_into`]);
 /// `Ok(None)` when the Cholesky factorisation fails (the caller takes the general path).
-fn individual5(frame: &Frame<'_>, j: usize, bd: bool, k: &Steps) -> Result<Option<Individual>, AssocError> {
+fn individual5(
+    frame: &Frame<'_>,
+    j: usize,
+    bd: bool,
+    k: &Steps,
+    pose: &PoseFactor,
+) -> Result<Option<Individual>, AssocError> {
     let c0 = 3 + 2 * j;
     let idx = [0, 1, 2, c0, c0 + 1];
     let block = |r: usize| usize::from(r >= 3);
@@ -790,7 +856,7 @@ fn individual5(frame: &Frame<'_>, j: usize, bd: bool, k: &Steps) -> Result<Optio
             [j]
         )));
     }
-    if !cholesky5(&mut a) {
+    if !cholesky5(&mut a, pose) {
         return Ok(None);
     }
     let sensor = frame.sensor;
@@ -989,11 +1055,29 @@ mod tests {
             sensor: &s.sensor,
         };
         let feats: Vec<usize> = (0..40).collect();
+        // And a frame with a zero pose covariance (start-up): every feature takes the
+        // general path.
+        let mut P0 = P.clone();
+        P0.rows_mut(0, 3).fill(0.0);
+        P0.columns_mut(0, 3).fill(0.0);
+        let frame0 = Frame {
+            P: P0.as_view(),
+            ..frame
+        };
+        assert!(!PoseFactor::of(&frame0).ok);
+        let cfg = CdtConfig::default();
+        let fast = individual(&frame0, &feats, &cfg).unwrap_or_else(|e| panic!("{e}"));
+        let mut ws = Workspace::default();
+        for (&j, (zhat, S)) in feats.iter().zip(&fast) {
+            let (z0, S0) = individual_general(&frame0, j, &cfg, &mut ws).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!((zhat, S), (&z0, &S0));
+        }
         for covariance in [CovarianceMode::Joint, CovarianceMode::BlockDiagonal] {
             for h in [3f64.sqrt(), 1.0, 2.5] {
                 let cfg = CdtConfig { h, covariance };
                 let bd = covariance == CovarianceMode::BlockDiagonal;
-                let fallback = individual5(&frame, 1, bd, &Steps::new(h)).unwrap_or_else(|e| panic!("{e}"));
+                let fallback = individual5(&frame, 1, bd, &Steps::new(h), &PoseFactor::of(&frame))
+                    .unwrap_or_else(|e| panic!("{e}"));
                 assert!(fallback.is_none(), "landmark 1 must take the eigen fallback");
                 let fast = individual(&frame, &feats, &cfg).unwrap_or_else(|e| panic!("{e}"));
                 let mut ws = Workspace::default();
