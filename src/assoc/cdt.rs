@@ -468,6 +468,8 @@ impl CdtModel {
     /// The transform is the one of [`transform`] (same operations, same order, so the same
     /// bits), with the `ξ` of each feature kept only for the columns that move it and each
     /// block of `S` summed over the columns shared by its two features, in ascending order.
+    // The per-feature loop indexes several parallel buffers (`nbar0`, `zhat`, `count`) by j.
+    #[allow(clippy::needless_range_loop)]
     pub fn rebuild(
         &mut self,
         frame: &Frame<'_>,

@@ -15,7 +15,7 @@ pub const INPUTS_COLUMNS: &[&str; 3] = &["time", "speed", "steering"];
 /// Columns of `measurements.dat`.
 pub const MEASUREMENTS_COLUMNS: &[&str; 4] = &["time", "range", "bearing", "diameter"];
 /// Columns of `gps.dat`.
-pub const GPS_COLUMNS: &[&str; 3] = &["time", "x", "y"];
+pub use super::ascii::GPS_COLUMNS;
 
 /// Parses `inputs.dat` rows (time s, speed m/s, steering rad).
 pub fn parse_inputs<R: BufRead>(reader: R, file: &Path) -> Result<Vec<Odometry>, DataError> {
@@ -80,13 +80,9 @@ pub fn read_measurements(path: &Path) -> Result<Vec<LaserFrame>, DataError> {
     parse_measurements(text::open(path)?, path)
 }
 
-/// Parses `gps.dat` rows (time s, x m, y m).
+/// Parses `gps.dat` rows (time s, x m, y m): the same row format as the ACFR `GPS.txt`.
 pub fn parse_gps<R: BufRead>(reader: R, file: &Path) -> Result<Vec<GpsFix>, DataError> {
-    let mut out = Vec::new();
-    read_rows(reader, file, GPS_COLUMNS, |[time, x, y]| {
-        out.push(GpsFix { time, x, y })
-    })?;
-    Ok(out)
+    super::ascii::parse_gps(reader, file)
 }
 
 /// Reads `gps.dat`.
