@@ -422,3 +422,47 @@ fn dumped_problems_replay_through_associate_with_the_same_decisions() {
         assert_eq!(count("rejected").to_string(), row[col("rejected")]);
     }
 }
+
+#[test]
+fn plot_draws_saved_runs_without_replaying() {
+    let data = cut(30.0);
+    let out = tempfile::tempdir().expect("tempdir");
+    let run = out.path().join("icnn");
+    vpslam()
+        .args(["replay", "--assoc", "icnn", "--quiet", "--data"])
+        .arg(data.path())
+        .arg("--out")
+        .arg(&run)
+        .assert()
+        .success();
+    let plots = out.path().join("plots");
+    vpslam()
+        .arg("plot")
+        .arg(&run)
+        .arg("--out")
+        .arg(&plots)
+        .assert()
+        .success();
+    for p in [
+        "map_icnn",
+        "map_all",
+        "assoc_time",
+        "run_time",
+        "gps_error",
+        "map_size",
+    ] {
+        for ext in ["png", "svg"] {
+            assert!(plots.join(format!("{p}.{ext}")).is_file(), "missing {p}.{ext}");
+        }
+    }
+    // Not a run folder: exit 2, nothing written.
+    let elsewhere = out.path().join("nothing");
+    vpslam()
+        .arg("plot")
+        .arg(data.path())
+        .arg("--out")
+        .arg(&elsewhere)
+        .assert()
+        .code(2);
+    assert!(!elsewhere.exists());
+}
