@@ -207,6 +207,10 @@ impl AssocConfig {
                 format!("must be a finite distance >= 0 (m), found {d}"),
             ));
         }
+        // The rest of OCDJCBB's parameters (grouping, CDT step, augmented threshold).
+        if let Err(e) = self.ocdjcbb.validate() {
+            return Err(("ocdjcbb", e.to_string()));
+        }
         Ok(())
     }
 }
