@@ -141,7 +141,10 @@ proptest! {
         ranges in proptest::collection::vec(prop_oneof![Just(81.91), 0.0f64..80.0], BEAMS)
     ) {
         for d in detect(&ranges).unwrap() {
-            prop_assert!(d.range > vpslam::detect::MIN_RANGE && d.range < vpslam::detect::MAX_RANGE + 1.0);
+            // Step 7 bounds the segment's first range, not the middle beams' (step 9 uses
+            // those), so a tree can come out nearer than MIN_RANGE, but never at or behind
+            // the sensor.
+            prop_assert!(d.range > 0.0 && d.range < vpslam::detect::MAX_RANGE + 1.0);
             prop_assert!(d.bearing > vpslam::detect::EDGE_MARGIN && d.bearing < std::f64::consts::PI);
             prop_assert!(d.diameter > 0.0 && d.diameter.is_finite());
         }
