@@ -106,20 +106,7 @@ impl CdtConfig {
 
 /// Checks that `x` and `P` have the shapes of a state-form frame.
 pub fn check_frame(frame: &Frame<'_>) -> Result<(), AssocError> {
-    let dim = frame.x.len();
-    if dim < 3 || (dim - 3) % 2 != 0 {
-        return Err(AssocError::Invalid(format!(
-            "state has length {dim}; expected 3 + 2n (pose, then n landmarks)"
-        )));
-    }
-    if frame.P.nrows() != dim || frame.P.ncols() != dim {
-        return Err(AssocError::Invalid(format!(
-            "covariance is {}×{}; expected {dim}×{dim} to match the state",
-            frame.P.nrows(),
-            frame.P.ncols()
-        )));
-    }
-    Ok(())
+    frame.check_shape()
 }
 
 /// Result of [`transform`]: predicted outputs and the factors of Eq. 15.

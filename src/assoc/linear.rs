@@ -47,19 +47,7 @@ impl<'a> EkfModel<'a> {
     /// prediction, or a landmark on top of the sensor (range below 1e-9 m, where the
     /// Jacobians are undefined).
     pub fn new(frame: &Frame<'a>, features: &[usize]) -> Result<EkfModel<'a>, AssocError> {
-        let dim = frame.x.len();
-        if dim < 3 || (dim - 3) % 2 != 0 {
-            return Err(AssocError::Invalid(format!(
-                "state has length {dim}; expected 3 + 2n (pose, then n landmarks)"
-            )));
-        }
-        if frame.P.nrows() != dim || frame.P.ncols() != dim {
-            return Err(AssocError::Invalid(format!(
-                "covariance is {}×{}; expected {dim}×{dim} to match the state",
-                frame.P.nrows(),
-                frame.P.ncols()
-            )));
-        }
+        frame.check_shape()?;
         let n_map = frame.n_features();
         let k = features.len();
         let pose = Vector3::new(frame.x[0], frame.x[1], frame.x[2]);

@@ -92,6 +92,24 @@ impl Frame<'_> {
     pub fn n_features(&self) -> usize {
         (self.x.len() - 3) / 2
     }
+
+    /// Checks that `x` has length 3 + 2n and `P` is (3 + 2n)².
+    pub fn check_shape(&self) -> Result<(), AssocError> {
+        let dim = self.x.len();
+        if dim < 3 || (dim - 3) % 2 != 0 {
+            return Err(AssocError::Invalid(format!(
+                "state has length {dim}; expected 3 + 2n (pose, then n landmarks)"
+            )));
+        }
+        if self.P.nrows() != dim || self.P.ncols() != dim {
+            return Err(AssocError::Invalid(format!(
+                "covariance is {}×{}; expected {dim}×{dim} to match the state",
+                self.P.nrows(),
+                self.P.ncols()
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// Errors of association (numerical failures; bad problems are caught when parsing).
