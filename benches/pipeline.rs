@@ -83,6 +83,24 @@ fn whole_replay(c: &mut Criterion) {
         });
     }
     g.finish();
+
+    // The cost of the timing itself: the same OCDJCBB replay with the full clock (wall,
+    // thread CPU time and context switches at every span: two system calls per reading)
+    // and with wall time only.
+    let mut g = c.benchmark_group("replay_clock");
+    g.sample_size(10)
+        .measurement_time(Duration::from_secs(30))
+        .warm_up_time(Duration::from_secs(1));
+    let opts = ReplayOptions::default();
+    for (name, clock) in [
+        ("wall_and_cpu", MonotonicClock::new()),
+        ("wall_only", MonotonicClock::wall_only()),
+    ] {
+        g.bench_with_input(BenchmarkId::from_parameter(name), &clock, |b, clock| {
+            b.iter(|| black_box(replay::replay(&data, &cfg, &opts, clock, &mut |_, _| {}).expect("replays")))
+        });
+    }
+    g.finish();
 }
 
 criterion_group!(benches, parse, whole_replay);

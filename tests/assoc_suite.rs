@@ -289,6 +289,7 @@ assoc_suite!(icnn, "icnn");
 assoc_suite!(scnn, "scnn");
 assoc_suite!(jcbb, "jcbb");
 assoc_suite!(ocdjcbb, "ocdjcbb");
+assoc_suite!(ocdjcbb_wide, "ocdjcbb-wide");
 assoc_suite!(ocdjcbb_noregion, "ocdjcbb-noregion");
 assoc_suite!(ocdjcbb_nogroup, "ocdjcbb-nogroup");
 assoc_suite!(ocdjcbb_ekf, "ocdjcbb-ekf");

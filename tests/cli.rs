@@ -90,6 +90,9 @@ fn replay_writes_a_consistent_run_folder() {
         "over_budget_steps",
         "wall_s",
         "version",
+        "data_dir",
+        "work",
+        "budget_hit_steps",
     ] {
         assert!(s.get(key).is_some(), "summary.json lacks {key}: {s}");
     }
@@ -112,6 +115,17 @@ fn replay_writes_a_consistent_run_folder() {
         );
     }
     assert!(g["fixes_used"].as_u64().is_some_and(|n| n > 10));
+    #[cfg(target_os = "linux")]
+    for key in ["assoc_cpu_ms", "step_cpu_ms"] {
+        assert!(
+            s[key]["max"].as_f64().is_some_and(
+                |v| v >= 0.0 && v <= s[key.replace("_cpu", "")]["max"].as_f64().unwrap_or(0.0) + 1e-3
+            ),
+            "{key}: {}",
+            s[key]
+        );
+    }
+    assert!(s["work"]["nodes"]["total"].as_u64().is_some_and(|n| n > 0));
     assert_eq!(s["assoc"], "jcbb");
     assert_eq!(s["data_format"], "detections");
 
@@ -128,7 +142,22 @@ fn replay_writes_a_consistent_run_folder() {
             "new",
             "rejected",
             "assoc_ms",
-            "step_ms"
+            "step_ms",
+            "assoc_cpu_ms",
+            "step_cpu_ms",
+            "assoc_ctx_switches",
+            "ctx_switches",
+            "assoc_preempted",
+            "preempted",
+            "budget_hit",
+            "gating_tests",
+            "nodes",
+            "tree_nodes",
+            "cdt_transforms",
+            "cdt_dim_sum",
+            "cdt_dim_max",
+            "update_k",
+            "update_n"
         ]
     );
     assert_eq!(steps.len() as u64, s["scans"].as_u64().expect("scans"));
@@ -144,6 +173,21 @@ fn replay_writes_a_consistent_run_folder() {
             "decisions add up per frame"
         );
         assert!(f("assoc_ms") >= 0.0 && f("step_ms") >= f("assoc_ms"));
+        // CPU time (Linux): never more than the wall time of the same span (the CPU
+        // interval is read inside the wall one), and a step costs at least its association.
+        #[cfg(target_os = "linux")]
+        {
+            assert!(f("assoc_cpu_ms") <= f("assoc_ms") + 1e-3, "{row:?}");
+            assert!(f("step_cpu_ms") <= f("step_ms") + 1e-3, "{row:?}");
+            assert!(f("step_cpu_ms") >= f("assoc_cpu_ms"));
+            let switched = u("ctx_switches") > 0;
+            let flagged = row[col("preempted")] == "true";
+            assert!(!switched || flagged, "a switched-out step is flagged: {row:?}");
+        }
+        // The work counters: JCBB tests every measurement against every feature.
+        assert_eq!(u("gating_tests"), u("measurements") * u("update_n"));
+        assert_eq!(u("update_k"), u("matched"));
+        assert!(u("tree_nodes") >= u("nodes"));
         assert!(f("time") >= last_time);
         last_time = f("time");
         m += u("matched");
@@ -192,6 +236,75 @@ fn two_replays_are_byte_identical() {
         strip(out.path().join("a/steps.csv")),
         strip(out.path().join("b/steps.csv"))
     );
+    // The work counters are deterministic too (everything from `budget_hit` on).
+    let work = |p: PathBuf| -> Vec<String> {
+        let (h, rows) = csv_rows(&p);
+        let k = h
+            .iter()
+            .position(|c| c == "budget_hit")
+            .expect("budget_hit column");
+        rows.into_iter().map(|r| r[k..].join(",")).collect()
+    };
+    assert_eq!(
+        work(out.path().join("a/steps.csv")),
+        work(out.path().join("b/steps.csv"))
+    );
+    assert_eq!(
+        fs::read(out.path().join("a/decisions.csv")).expect("a"),
+        fs::read(out.path().join("b/decisions.csv")).expect("b"),
+        "decisions.csv differs"
+    );
+}
+
+#[test]
+fn decisions_csv_has_one_row_per_measurement_and_names_landmarks() {
+    let data = cut(80.0);
+    let out = tempfile::tempdir().expect("tempdir");
+    let run = out.path().join("run");
+    vpslam()
+        .args(["replay", "--quiet", "--data"])
+        .arg(data.path())
+        .arg("--out")
+        .arg(&run)
+        .assert()
+        .success();
+    let (h, rows) = csv_rows(&run.join("decisions.csv"));
+    assert_eq!(
+        h,
+        [
+            "frame",
+            "time",
+            "measurement",
+            "range",
+            "bearing",
+            "decision",
+            "landmark",
+            "nis"
+        ]
+    );
+    let s = read_json(&run.join("summary.json"));
+    assert_eq!(rows.len() as u64, s["measurements_used"].as_u64().expect("used"));
+    let (_, map) = csv_rows(&run.join("map.csv"));
+    let ids: std::collections::BTreeSet<&str> = map.iter().map(|r| r[0].as_str()).collect();
+    let mut new = 0;
+    for r in &rows {
+        match r[5].as_str() {
+            "matched" => assert!(
+                ids.contains(r[6].as_str()),
+                "matched to a landmark of map.csv: {r:?}"
+            ),
+            "new" => {
+                new += 1;
+                assert!(
+                    ids.contains(r[6].as_str()),
+                    "created landmark is in map.csv: {r:?}"
+                );
+            }
+            "rejected" => assert!(r[6].is_empty(), "{r:?}"),
+            d => panic!("decision {d}"),
+        }
+    }
+    assert_eq!(new, s["new"].as_u64().expect("new"));
 }
 
 #[test]
@@ -238,6 +351,143 @@ fn audit_reports_and_gates() {
         .assert()
         .code(2)
         .stderr(predicate::str::contains("steps.csv"));
+    // The deterministic gate on work: no frame of this cut needs 10⁶ nodes; every frame
+    // with a pairing tests at least one.
+    vpslam()
+        .args(["audit", "--max-nodes", "1000000"])
+        .arg(&run)
+        .assert()
+        .success();
+    vpslam()
+        .args(["audit", "--max-nodes", "0"])
+        .arg(&run)
+        .assert()
+        .code(1)
+        .stdout(predicate::str::contains("FAIL on work"));
+    // Bad arguments: exit 2, one line, nothing on stdout.
+    for args in [&["--clock", "gpu"][..], &["--retime", "0"][..]] {
+        vpslam()
+            .arg("audit")
+            .args(args)
+            .arg(&run)
+            .assert()
+            .code(2)
+            .stdout(predicate::str::is_empty());
+    }
+}
+
+#[cfg(target_os = "linux")]
+#[test]
+fn audit_on_cpu_time_and_retime() {
+    let data = cut(60.0);
+    let out = tempfile::tempdir().expect("tempdir");
+    let run = out.path().join("jcbb");
+    vpslam()
+        .args(["replay", "--assoc", "jcbb", "--quiet", "--data"])
+        .arg(data.path())
+        .arg("--out")
+        .arg(&run)
+        .assert()
+        .success();
+    let a = vpslam()
+        .args([
+            "audit", "--clock", "cpu", "--retime", "3", "--repeat", "5", "--json",
+        ])
+        .arg(&run)
+        .assert()
+        .success();
+    let v: Value = serde_json::from_slice(&a.get_output().stdout).expect("JSON");
+    let r = &v[0];
+    assert_eq!(r["clock"], "cpu");
+    assert!(r["assoc_cpu_ms"]["max"].as_f64().is_some());
+    let rt = r["retimed"].as_array().expect("retimed");
+    assert_eq!(rt.len(), 3);
+    let (_, steps) = csv_rows(&run.join("steps.csv"));
+    let mut prev = f64::INFINITY;
+    for x in rt {
+        for key in ["frame", "recorded_ms", "recorded_cpu_ms", "median_ms", "min_ms"] {
+            assert!(x.get(key).is_some_and(|v| !v.is_null()), "{key} in {x}");
+        }
+        assert_eq!(x["repeat"], 5);
+        assert_eq!(
+            x["rebuilt_exactly"], true,
+            "the rebuilt frame is the recorded one: {x}"
+        );
+        assert!(x["min_ms"].as_f64() <= x["median_ms"].as_f64());
+        // The slowest frames by CPU time, slowest first, and their recorded times are the
+        // run's.
+        let k = x["frame"].as_u64().expect("frame") as usize;
+        let cpu = x["recorded_cpu_ms"].as_f64().expect("cpu");
+        assert!(cpu <= prev);
+        prev = cpu;
+        assert_eq!(
+            format!("{}", x["recorded_ms"]),
+            steps[k][8],
+            "recorded wall time of frame {k}"
+        );
+    }
+    // The run's data folder is gone: --retime says which, --data points elsewhere.
+    let moved = tempfile::tempdir().expect("tempdir");
+    let run2 = moved.path().join("jcbb");
+    fs::create_dir(&run2).expect("mkdir");
+    for f in ["steps.csv", "summary.json", "config.toml"] {
+        fs::copy(run.join(f), run2.join(f)).expect("copy");
+    }
+    let mut s = read_json(&run2.join("summary.json"));
+    s["data_dir"] = Value::from("/nonexistent/vpslam-data");
+    fs::write(run2.join("summary.json"), s.to_string()).expect("write");
+    vpslam()
+        .args(["audit", "--retime", "1"])
+        .arg(&run2)
+        .assert()
+        .code(2)
+        .stdout(predicate::str::is_empty())
+        .stderr(predicate::str::contains("/nonexistent/vpslam-data").and(predicate::str::contains("--data")));
+    vpslam()
+        .args(["audit", "--retime", "1", "--repeat", "2", "--data"])
+        .arg(data.path())
+        .arg(&run2)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("exact"));
+    fs::remove_file(run2.join("config.toml")).expect("rm");
+    vpslam()
+        .args(["audit", "--retime", "1", "--data"])
+        .arg(data.path())
+        .arg(&run2)
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("config.toml"));
+}
+
+#[test]
+fn audit_of_a_run_folder_without_cpu_columns() {
+    // steps.csv as vpslam 0.1 wrote it.
+    let out = tempfile::tempdir().expect("tempdir");
+    let run = out.path().join("old");
+    fs::create_dir(&run).expect("mkdir");
+    fs::write(
+        run.join("steps.csv"),
+        "time,measurements,map_features,local_features,groups,matched,new,rejected,assoc_ms,step_ms\n\
+         0.1,3,3,3,1,0,3,0,0.02,0.1\n0.3,3,3,3,1,3,0,0,0.03,0.2\n",
+    )
+    .expect("write");
+    vpslam().arg("audit").arg(&run).assert().success();
+    vpslam()
+        .args(["audit", "--clock", "wall"])
+        .arg(&run)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("no CPU times"));
+    vpslam()
+        .args(["audit", "--clock", "cpu"])
+        .arg(&run)
+        .assert()
+        .code(2)
+        .stdout(predicate::str::is_empty())
+        .stderr(
+            predicate::str::contains("has no CPU times").and(predicate::str::contains("replay it again")),
+        );
 }
 
 #[test]

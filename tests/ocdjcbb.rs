@@ -123,6 +123,10 @@ fn assert_no_feature_twice(d: &[Decision]) {
 // Local region, Eq. 7
 
 fn region_of(pose: [f64; 3], lms: &[[f64; 2]], r: f64, d: f64) -> Vec<usize> {
+    region_rear(pose, lms, r, d, 0.0)
+}
+
+fn region_rear(pose: [f64; 3], lms: &[[f64; 2]], r: f64, d: f64, rear: f64) -> Vec<usize> {
     let x = state(pose, lms);
     let o = Owned {
         P: DMatrix::identity(x.len(), x.len()),
@@ -130,7 +134,7 @@ fn region_of(pose: [f64; 3], lms: &[[f64; 2]], r: f64, d: f64) -> Vec<usize> {
         z: vec![],
         sensor: RangeBearing::new(BearingConvention::Laser, 0.1, 0.01, r),
     };
-    region::local_features(&o.frame(), r, d)
+    region::local_features(&o.frame(), r, d, rear)
 }
 
 #[test]
@@ -192,20 +196,25 @@ proptest! {
         lms in proptest::collection::vec((-100.0..100.0f64, -100.0..100.0f64), 0..60),
         r in 0.0..60.0f64,
         d in 0.0..10.0f64,
+        rear in prop_oneof![Just(0.0f64), 0.0..10.0f64],
     ) {
         let lm: Vec<[f64; 2]> = lms.iter().map(|&(a, b)| [a, b]).collect();
-        let got = region_of([pose.0, pose.1, pose.2], &lm, r, d);
+        let got = region_rear([pose.0, pose.1, pose.2], &lm, r, d, rear);
         let want: Vec<usize> = (0..lm.len()).filter(|&j| {
             let (dx, dy) = (lm[j][0] - pose.0, lm[j][1] - pose.1);
-            dx * pose.2.cos() + dy * pose.2.sin() > 0.0 && dx.hypot(dy) < r + d
+            dx * pose.2.cos() + dy * pose.2.sin() > -rear && dx.hypot(dy) < r + d
         }).collect();
         // The box test is implied by the circle test; hypot and the squared form may
         // disagree only within rounding of the boundary.
         for j in got.iter().chain(&want) {
             let (dx, dy) = (lm[*j][0] - pose.0, lm[*j][1] - pose.1);
-            let on_edge = (dx.hypot(dy) - (r + d)).abs() < 1e-9;
+            let on_edge = (dx.hypot(dy) - (r + d)).abs() < 1e-9
+                || (dx * pose.2.cos() + dy * pose.2.sin() + rear).abs() < 1e-9;
             prop_assert!(on_edge || (got.contains(j) == want.contains(j)));
         }
+        // A margin only adds features: Eq. 7's region is a subset.
+        let eq7 = region_of([pose.0, pose.1, pose.2], &lm, r, d);
+        prop_assert!(eq7.iter().all(|j| got.contains(j)));
     }
 }
 
@@ -936,7 +945,7 @@ fn augmented_threshold_separates_matched_noise_and_new() {
         sensor,
     };
     let f = o.frame();
-    assert_eq!(region::local_features(&f, 40.0, 5.0), vec![0, 1]);
+    assert_eq!(region::local_features(&f, 40.0, 5.0, 0.0), vec![0, 1]);
     let z_match = at_nis(&f, 0, 2.0, Vector2::new(1.0, 1.0));
     let z_noise = at_nis(&f, 1, 16.0, Vector2::new(1.0, -0.5));
     let z_new = at_nis(&f, 1, 60.0, Vector2::new(0.0, 1.0));
@@ -1228,7 +1237,7 @@ fn ekf_with_block_diagonal_covariance_custom_variant() {
     );
     // Its individual NIS uses Hx P_vv Hxᵀ + Hl P_jj Hlᵀ + R (cross terms dropped).
     let (mut o, _) = grid_world(2, BearingConvention::Laser, false);
-    let local = region::local_features(&o.frame(), 30.0, 5.0);
+    let local = region::local_features(&o.frame(), 30.0, 5.0, 0.0);
     let j = local[0];
     let pose = Vector3::new(o.x[0], o.x[1], o.x[2]);
     let lm = Vector2::new(o.x[3 + 2 * j], o.x[4 + 2 * j]);
@@ -1260,4 +1269,39 @@ fn invalid_sensor_range_is_an_error_when_the_region_is_used() {
     assert!(matches!(a.associate(&o.frame()), Err(AssocError::Invalid(_))));
     let b = Ocdjcbb::new(AssocConfig::default(), variant("ocdjcbb-noregion"));
     assert!(b.associate(&o.frame()).is_ok());
+}
+
+#[test]
+fn wide_variant_keeps_a_feature_just_behind_the_sensor() {
+    // A feature estimated 0.3 m behind the line through the sensor, 12 m to its left
+    // (laser bearing ≈ π): Eq. 7 leaves its feature out, so `ocdjcbb` cannot pair the measurement and,
+    // with nothing else near, calls it new (a duplicate); `ocdjcbb-wide` (rear margin d = 5 m)
+    // pairs it.
+    let sensor = RangeBearing::new(BearingConvention::Laser, 0.2, 0.01, 40.0);
+    let x = state([0.0, 0.0, 0.0], &[[-0.3, 12.0], [20.0, 3.0]]);
+    let P = slam_covariance(
+        &x,
+        &nalgebra::Matrix3::new(0.04, 0.0, 0.0, 0.0, 0.04, 0.0, 0.0, 0.0, 1e-4),
+        0.1,
+    );
+    let pose = Vector3::new(0.0, 0.0, 0.0);
+    // Measured from the true tree at (0.02, 12): laser bearing just below π.
+    let z: Vec<Vector2<f64>> = [[0.02, 12.0], [20.0, 3.0]]
+        .iter()
+        .map(|l| sensor.predict(&pose, &Vector2::new(l[0], l[1])))
+        .collect();
+    let o = Owned { x, P, z, sensor };
+    let plain = Ocdjcbb::new(AssocConfig::default(), variant("ocdjcbb"));
+    let wide = Ocdjcbb::new(AssocConfig::default(), variant("ocdjcbb-wide"));
+    assert_eq!(plain.local_features(&o.frame()), vec![1]);
+    assert_eq!(wide.local_features(&o.frame()), vec![0, 1]);
+    let a = plain.associate(&o.frame()).expect("ok");
+    assert_eq!(a.decisions, vec![Decision::New, Decision::Matched(1)]);
+    let b = wide.associate(&o.frame()).expect("ok");
+    assert_eq!(b.decisions, vec![Decision::Matched(0), Decision::Matched(1)]);
+    // The configured margin does the same for the plain variant.
+    let mut cfg = AssocConfig::default();
+    cfg.ocdjcbb.rear_margin = 1.0;
+    let c = Ocdjcbb::new(cfg, variant("ocdjcbb"));
+    assert_eq!(c.associate(&o.frame()).expect("ok").decisions, b.decisions);
 }

@@ -73,6 +73,7 @@ fn run(
             rejected: 0,
             assoc_ms: a,
             step_ms: a + 0.5 + rng.random::<f64>(),
+            ..StepRow::default()
         });
         let in_gap = k > steps / 3 && k < steps / 2;
         if gps && k % 5 == 0 && !in_gap {
@@ -139,6 +140,7 @@ fn run(
             over_budget_steps_step: 0,
             wall_s: sm.iter().sum::<f64>() / 1e3,
             version: "test".into(),
+            ..Summary::default()
         },
         steps: steps_v,
         trajectory,

@@ -12,6 +12,7 @@ use approx::assert_relative_eq;
 use nalgebra::{Vector2, Vector3};
 
 use vpslam::assoc::{build, AssocConfig};
+use vpslam::clock::{FakeCpuClock, Tick};
 use vpslam::eval::metrics::{Counts, JcModel};
 use vpslam::sim::map::{generate_dense_map, EmbeddedMapSpec};
 use vpslam::sim::montecarlo::{monte_carlo, Progress, StudyConfig, StudyResult};
@@ -587,14 +588,72 @@ fn timing_goes_through_the_injected_clock() {
         &FakeClock::new(tick),
     )
     .expect("run");
-    // Each timed call is bracketed by two readings of the clock, one tick apart.
+    // Per scan the clock is read five times, a tick apart: before the predictions since
+    // the previous scan, around the association, around the update. So the association
+    // takes one tick, the step (predictions + association, then update) three.
     for s in &r.steps {
         assert_eq!(s.assoc_time, tick);
-        assert_eq!(s.step_time, 3 * tick, "prediction + association + update");
+        assert_eq!(s.step_time, 3 * tick, "predictions and association + update");
+        assert_eq!(s.assoc_cpu, None, "the fake clock has no CPU time");
+        assert_eq!(s.preempted, None);
     }
     let obs = r.steps.len() as u32;
     assert_eq!(r.assoc_time, obs * tick);
-    assert_eq!(r.slam_time, r.control_steps as u32 * tick + 2 * obs * tick);
+    // Predictions after the last scan are one more span.
+    let trailing = u32::from(r.steps.last().is_some_and(|s| s.step + 1 < r.control_steps));
+    assert_eq!(r.slam_time, (3 * obs + trailing) * tick);
+    assert_eq!(r.slam_cpu, None);
+}
+
+#[test]
+fn cpu_time_and_preemption_come_from_the_clock() {
+    let m = generate_dense_map(&small_spec()).expect("valid spec");
+    let cfg = SimConfig {
+        loops: 1,
+        ..SimConfig::default()
+    };
+    let assoc = build("jcbb", &AssocConfig::default()).expect("jcbb");
+    // Every reading: 1 ms of wall time, 1 ms of CPU; every fifth reading also 10 ms of
+    // wall time off the CPU and one context switch.
+    let ms = Duration::from_millis;
+    let mut ticks = vec![
+        Tick {
+            wall: ms(1),
+            cpu: ms(1),
+            switches: 0
+        };
+        4
+    ];
+    ticks.push(Tick {
+        wall: ms(11),
+        cpu: ms(1),
+        switches: 1,
+    });
+    let r = run_once(
+        &m,
+        &cfg,
+        &SlamParams::from_sim(&cfg),
+        &EvalConfig::default(),
+        assoc.as_ref(),
+        RunSeed::from(1),
+        &FakeCpuClock::new(&ticks),
+    )
+    .expect("run");
+    // Five readings per scan: the fifth (closing the update) is the slow one, so every
+    // step takes 3 ms of CPU and 13 ms of wall time and was switched out once.
+    for s in &r.steps {
+        assert_eq!(s.assoc_cpu, Some(ms(1)));
+        assert_eq!(s.assoc_time, ms(1));
+        assert_eq!(s.step_cpu, Some(ms(3)));
+        assert_eq!(s.step_time, ms(13));
+        assert_eq!(s.preempted, Some(true));
+    }
+    let obs = r.steps.len() as u32;
+    assert_eq!(r.assoc_cpu, Some(obs * ms(1)));
+    assert!(r.slam_cpu.expect("cpu") >= obs * ms(3));
+    let t = vpslam::sim::montecarlo::timing(std::slice::from_ref(&r));
+    assert_eq!(t.preempted_steps, Some(obs as u64));
+    assert!(t.step_cpu_ms.expect("cpu").max < t.step_ms.max);
 }
 
 // ---------------------------------------------------------------- Monte Carlo
@@ -618,9 +677,12 @@ fn without_timing(mut r: StudyResult) -> StudyResult {
         }
     }
     for row in &mut r.rows {
-        row.slam_s = 0.0;
-        row.assoc_s = 0.0;
+        row.slam_wall_s = 0.0;
+        row.assoc_wall_s = 0.0;
+        row.slam_cpu_s = None;
+        row.assoc_cpu_s = None;
         row.assoc_ms_max = 0.0;
+        row.assoc_cpu_ms_max = None;
     }
     r
 }

@@ -95,6 +95,8 @@ pub struct Compat {
     pub candidates: Vec<Vec<Candidate>>,
     /// Per measurement, the smallest NIS over all features of the model (∞ if none).
     pub min_nis: Vec<f64>,
+    /// Individual tests made: measurements × features.
+    pub tests: u64,
 }
 
 /// NIS `νᵀ S⁻¹ ν` of a 2-vector with a 2×2 covariance; an error if `S` is not positive
@@ -153,6 +155,7 @@ pub fn individual_into<M: JointModel + ?Sized>(
     let n = model.len();
     out.candidates.resize_with(z.len(), Vec::new);
     out.min_nis.clear();
+    out.tests = (z.len() * n) as u64;
     if z.is_empty() {
         return Ok(());
     }

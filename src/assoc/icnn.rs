@@ -41,6 +41,8 @@ pub fn solve(model: &dyn JointModel, z: &[Vector2<f64>], compat: &Compat) -> Res
         pairs,
         joint_nis,
         nodes: 0,
+        tree_nodes: 0,
+        stopped: false,
     })
 }
 

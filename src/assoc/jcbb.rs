@@ -12,7 +12,10 @@ use nalgebra::Vector2;
 
 use super::gating::{self, CachedQuantile, Chi2Table, Compat};
 use super::linear::{EkfModel, JointNis};
-use super::{AssocConfig, AssocError, Association, Associator, Decision, Diagnostics, Frame, JointModel};
+use super::{
+    AssocConfig, AssocError, Association, Associator, Decision, Diagnostics, Frame, JointModel, Never, Stop,
+    Work,
+};
 
 /// The best hypothesis of a branch-and-bound search.
 #[derive(Clone, Debug, PartialEq)]
@@ -21,8 +24,13 @@ pub struct Hypothesis {
     pub pairs: Vec<Option<usize>>,
     /// Joint NIS of the pairings (0 when there is none).
     pub joint_nis: f64,
-    /// Interpretation-tree nodes explored.
+    /// Interpretation-tree nodes tested for joint compatibility (joint-NIS extensions).
     pub nodes: u64,
+    /// Interpretation-tree nodes visited: those tested (`nodes`) and the "unpaired"
+    /// branches explored.
+    pub tree_nodes: u64,
+    /// The search stopped early (node cap or [`Stop`]): the best hypothesis found so far.
+    pub stopped: bool,
 }
 
 impl Hypothesis {
@@ -45,7 +53,8 @@ impl Hypothesis {
 /// strict `>` bound, may return a same-size hypothesis with a higher NIS).
 ///
 /// `nodes` counts joint-compatibility tests. With `max_nodes = Some(c)` the search stops
-/// after `c` tests and returns the best hypothesis found so far. Errors when a block of `S`
+/// after `c` tests and returns the best hypothesis found so far; so it does when `stop`
+/// (asked every [`STOP_CHECK_EVERY`] tests) says so. Errors when a block of `S`
 /// makes the extended Cholesky factor non-positive-definite, or when `compat` does not
 /// match `z` / `model`.
 pub fn search(
@@ -55,8 +64,20 @@ pub fn search(
     chi2: &Chi2Table,
     max_nodes: Option<u64>,
 ) -> Result<Hypothesis, AssocError> {
-    search_with(model, z, compat, chi2, max_nodes, &mut SearchScratch::default())
+    search_with(
+        model,
+        z,
+        compat,
+        chi2,
+        max_nodes,
+        &Never,
+        &mut SearchScratch::default(),
+    )
 }
+
+/// The search asks its [`Stop`] once every this many joint-compatibility tests (a test
+/// costs well under a microsecond; asking may read a clock).
+pub const STOP_CHECK_EVERY: u64 = 64;
 
 /// Buffers of [`search_with`], reused from one search to the next.
 #[derive(Clone, Debug, Default)]
@@ -75,6 +96,7 @@ pub fn search_with(
     compat: &Compat,
     chi2: &Chi2Table,
     max_nodes: Option<u64>,
+    stop: &dyn Stop,
     scratch: &mut SearchScratch,
 ) -> Result<Hypothesis, AssocError> {
     check_compat(model, z, compat)?;
@@ -105,6 +127,7 @@ pub fn search_with(
         thresholds: &scratch.thresholds,
         rem: &scratch.rem,
         max_nodes: max_nodes.unwrap_or(u64::MAX),
+        stop,
         jn,
         used: &mut scratch.used,
         cur: &mut scratch.cur,
@@ -112,16 +135,20 @@ pub fn search_with(
         best_k: 0,
         best_d: 0.0,
         nodes: 0,
+        tree_nodes: 0,
         stopped: false,
     };
     let r = s.descend(0);
-    let (best, best_d, nodes) = (s.best, s.best_d, s.nodes);
+    let (best, best_d, nodes, tree_nodes, stopped) =
+        (s.best, s.best_d, s.nodes, s.tree_nodes + s.nodes, s.stopped);
     scratch.jn = Some(s.jn);
     r?;
     Ok(Hypothesis {
         pairs: best,
         joint_nis: best_d,
         nodes,
+        tree_nodes,
+        stopped,
     })
 }
 
@@ -158,6 +185,7 @@ struct Search<'m> {
     /// `rem[i]`: measurements in `i..m` with at least one candidate.
     rem: &'m [usize],
     max_nodes: u64,
+    stop: &'m dyn Stop,
     jn: JointNis,
     used: &'m mut [bool],
     cur: &'m mut [Option<usize>],
@@ -165,6 +193,7 @@ struct Search<'m> {
     best_k: usize,
     best_d: f64,
     nodes: u64,
+    tree_nodes: u64,
     stopped: bool,
 }
 
@@ -195,7 +224,9 @@ impl Search<'_> {
                 if self.used[cand.j] {
                     continue;
                 }
-                if self.nodes >= self.max_nodes {
+                if self.nodes >= self.max_nodes
+                    || (self.nodes % STOP_CHECK_EVERY == STOP_CHECK_EVERY - 1 && self.stop.stop())
+                {
                     self.stopped = true;
                 }
                 if self.stopped {
@@ -216,6 +247,8 @@ impl Search<'_> {
             }
         }
         if !self.stopped && self.promising(k, extra, self.jn.nis()) {
+            // The "unpaired" branch: a node of the tree without a joint test.
+            self.tree_nodes += 1;
             self.descend(i + 1)?;
         }
         Ok(())
@@ -261,6 +294,12 @@ pub(crate) fn whole_frame_association(
             nodes: h.nodes,
             groups: 1,
             local_features: model.len(),
+            work: Work {
+                gating_tests: compat.tests,
+                tree_nodes: h.tree_nodes,
+                ..Work::default()
+            },
+            budget_hit: h.stopped,
         },
     }
 }
@@ -300,11 +339,22 @@ impl Associator for Jcbb {
         "jcbb"
     }
     fn associate(&self, frame: &Frame<'_>) -> Result<Association, AssocError> {
+        self.associate_until(frame, &Never)
+    }
+    fn associate_until(&self, frame: &Frame<'_>, stop: &dyn Stop) -> Result<Association, AssocError> {
         let model = EkfModel::all(frame)?;
         let gate = self.gate.get(self.cfg.individual_confidence);
         let compat = gating::individual(&model, frame.z, gate)?;
         let chi2 = table_for(&self.chi2, self.cfg.joint_confidence, frame.z.len());
-        let h = search(&model, frame.z, &compat, &chi2, self.cfg.jcbb_max_nodes)?;
+        let h = search_with(
+            &model,
+            frame.z,
+            &compat,
+            &chi2,
+            self.cfg.jcbb_max_nodes,
+            stop,
+            &mut SearchScratch::default(),
+        )?;
         Ok(whole_frame_association(&model, &h, &compat, &self.cfg))
     }
 }

@@ -64,6 +64,73 @@ pub struct Diagnostics {
     pub groups: usize,
     /// Map features considered (the local region for OCDJCBB, the whole map otherwise).
     pub local_features: usize,
+    /// Deterministic counts of the work done (the same on any machine).
+    pub work: Work,
+    /// The search was stopped by a time budget or a node cap before it was exhaustive;
+    /// the answer is the best hypothesis found until then.
+    pub budget_hit: bool,
+}
+
+/// Deterministic work counters of one association: the same on any machine, so methods
+/// can be compared on a noisy shared machine and a frame's cost projected to other
+/// hardware. [`Diagnostics::nodes`] counts the interpretation-tree nodes tested for joint
+/// compatibility, each one joint-NIS extension (an O(k²) update of the Cholesky factor of
+/// `S` for a hypothesis of k pairings).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Work {
+    /// Individual compatibility tests: (measurement, feature) pairs whose NIS was evaluated
+    /// against the gate.
+    pub gating_tests: u64,
+    /// Interpretation-tree nodes visited, the "unpaired" branches included (≥ `nodes`).
+    pub tree_nodes: u64,
+    /// Central-difference transforms (OCDJCBB: one per local feature, L = 5, and one per
+    /// searched group, L = 3 + 2N).
+    pub cdt_transforms: u64,
+    /// Sum of the dimensions L of those transforms (a transform costs O(L²) sigma points
+    /// through the model and O(L³) for the square root).
+    pub cdt_dim_sum: u64,
+    /// Largest L of one transform.
+    pub cdt_dim_max: u64,
+}
+
+impl Work {
+    /// Adds the counts of `o`.
+    pub fn add(&mut self, o: &Work) {
+        self.gating_tests += o.gating_tests;
+        self.tree_nodes += o.tree_nodes;
+        self.cdt_transforms += o.cdt_transforms;
+        self.cdt_dim_sum += o.cdt_dim_sum;
+        self.cdt_dim_max = self.cdt_dim_max.max(o.cdt_dim_max);
+    }
+
+    /// Records one central-difference transform of dimension `l`.
+    pub fn transform(&mut self, l: usize) {
+        self.cdt_transforms += 1;
+        self.cdt_dim_sum += l as u64;
+        self.cdt_dim_max = self.cdt_dim_max.max(l as u64);
+    }
+}
+
+/// Asked now and then during a search: should it stop and return the best hypothesis
+/// found so far? The associators never read a clock; the caller (the replay, the
+/// simulator) passes a deadline built on its injected clock.
+pub trait Stop {
+    fn stop(&self) -> bool;
+}
+
+/// Never stops: an exhaustive search.
+pub struct Never;
+
+impl Stop for Never {
+    fn stop(&self) -> bool {
+        false
+    }
+}
+
+impl<F: Fn() -> bool> Stop for F {
+    fn stop(&self) -> bool {
+        self()
+    }
 }
 
 /// The answer for one frame.
@@ -129,6 +196,15 @@ pub trait Associator: Send + Sync {
     fn name(&self) -> &str;
     /// Associates the frame's measurements with the map.
     fn associate(&self, frame: &Frame<'_>) -> Result<Association, AssocError>;
+
+    /// [`Associator::associate`] with an anytime budget: a method with a search (JCBB,
+    /// OCDJCBB) asks `stop` now and then and, when it says so, returns the best hypothesis
+    /// found so far with [`Diagnostics::budget_hit`] set. Methods without a search ignore
+    /// it (the default).
+    fn associate_until(&self, frame: &Frame<'_>, stop: &dyn Stop) -> Result<Association, AssocError> {
+        let _ = stop;
+        self.associate(frame)
+    }
 }
 
 /// Predicted measurements of a set of candidate features and blocks of their joint
@@ -174,9 +250,14 @@ pub struct AssocConfig {
     pub baseline_new_nis: Option<f64>,
     /// SCNN: process measurements in a seeded random order instead of the given order.
     pub scnn_shuffle_seed: Option<u64>,
-    /// JCBB: stop after this many interpretation-tree nodes and return the best hypothesis
-    /// found so far (`None`: exhaustive, the default).
+    /// JCBB (and each OCDJCBB group search): stop after this many interpretation-tree
+    /// nodes and return the best hypothesis found so far (`None`: exhaustive, the default).
     pub jcbb_max_nodes: Option<u64>,
+    /// Anytime budget of one frame's association (ms): JCBB's search and OCDJCBB's group
+    /// searches return the best hypothesis found so far when it runs out, and the step
+    /// records that the budget was hit. `None` (the default): no time limit. Measured on
+    /// the caller's clock, so a result with a budget depends on the machine.
+    pub time_budget_ms: Option<f64>,
     /// OCDJCBB's own parameters.
     pub ocdjcbb: ocdjcbb::OcdjcbbConfig,
 }
@@ -189,6 +270,7 @@ impl Default for AssocConfig {
             baseline_new_nis: None,
             scnn_shuffle_seed: None,
             jcbb_max_nodes: None,
+            time_budget_ms: None,
             ocdjcbb: ocdjcbb::OcdjcbbConfig::default(),
         }
     }
@@ -218,11 +300,26 @@ impl AssocConfig {
                 "must be at least 1 (omit it for an exhaustive search)".to_string(),
             ));
         }
+        if let Some(t) = self.time_budget_ms {
+            if !(t.is_finite() && t > 0.0) {
+                return Err((
+                    "time_budget_ms",
+                    format!("must be a positive number of milliseconds, found {t}"),
+                ));
+            }
+        }
         let d = self.ocdjcbb.compensation_distance;
         if !(d.is_finite() && d >= 0.0) {
             return Err((
                 "ocdjcbb.compensation_distance",
                 format!("must be a finite distance >= 0 (m), found {d}"),
+            ));
+        }
+        let m = self.ocdjcbb.rear_margin;
+        if !(m.is_finite() && m >= 0.0) {
+            return Err((
+                "ocdjcbb.rear_margin",
+                format!("must be a finite distance >= 0 (m), found {m}"),
             ));
         }
         // The rest of OCDJCBB's parameters (grouping, CDT step, augmented threshold).
@@ -239,6 +336,7 @@ pub const METHOD_NAMES: &[&str] = &[
     "scnn",
     "jcbb",
     "ocdjcbb",
+    "ocdjcbb-wide",
     "ocdjcbb-noregion",
     "ocdjcbb-nogroup",
     "ocdjcbb-ekf",

@@ -54,7 +54,10 @@ use super::jcbb;
 use super::linear::EkfModel;
 use super::optics::{self, GroupingConfig};
 use super::region;
-use super::{AssocConfig, AssocError, Association, Associator, Decision, Diagnostics, Frame, JointModel};
+use super::{
+    AssocConfig, AssocError, Association, Associator, Decision, Diagnostics, Frame, JointModel, Never, Stop,
+    Work,
+};
 use crate::model::RangeBearing;
 
 /// The augmented threshold `G_a` of Section 3.4.
@@ -93,6 +96,11 @@ impl Default for AugmentedThreshold {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OcdjcbbConfig {
+    /// How far behind the sensor (m) the local region reaches: a feature takes part when
+    /// `(x_i − x_v)·cos θ + (y_i − y_v)·sin θ > −rear_margin` (and it lies inside the circle
+    /// of radius `r + d`). Default 0: Eq. 7 as written, the open half disc ahead of the
+    /// sensor. `ocdjcbb-wide` sets it to the compensation distance d.
+    pub rear_margin: f64,
     /// Compensation distance d of the local region, Eq. 7 (m). Default 5: the paper gives
     /// no value; d must cover the position error of the predicted pose plus that of a
     /// landmark (a feature whose estimate lies just beyond `r` may be observed inside it),
@@ -111,6 +119,7 @@ pub struct OcdjcbbConfig {
 impl Default for OcdjcbbConfig {
     fn default() -> Self {
         OcdjcbbConfig {
+            rear_margin: 0.0,
             compensation_distance: 5.0,
             grouping: GroupingConfig::default(),
             cdt: CdtConfig::default(),
@@ -128,6 +137,9 @@ impl OcdjcbbConfig {
         let d = self.compensation_distance;
         if !(d.is_finite() && d >= 0.0) {
             return Err(bad("compensation_distance", d));
+        }
+        if !(self.rear_margin.is_finite() && self.rear_margin >= 0.0) {
+            return Err(bad("rear_margin", self.rear_margin));
         }
         let g = &self.grouping;
         for (what, v) in [
@@ -175,6 +187,9 @@ pub struct Variant {
     /// model); otherwise `cdt.covariance` of the config decides.
     pub block_diagonal: bool,
     pub augmented_threshold: bool,
+    /// Widens the local region behind the sensor by the compensation distance d
+    /// (`rear_margin = d`, whatever the configured margin).
+    pub wide: bool,
 }
 
 const FULL: Variant = Variant {
@@ -183,10 +198,12 @@ const FULL: Variant = Variant {
     central_difference: true,
     block_diagonal: false,
     augmented_threshold: true,
+    wide: false,
 };
 
-const NAMED: [(&str, Variant); 6] = [
+const NAMED: [(&str, Variant); 7] = [
     ("ocdjcbb", FULL),
+    ("ocdjcbb-wide", Variant { wide: true, ..FULL }),
     (
         "ocdjcbb-noregion",
         Variant {
@@ -276,6 +293,15 @@ impl Ocdjcbb {
         }
     }
 
+    /// The rear margin of the local region in use (m).
+    pub fn rear_margin(&self) -> f64 {
+        if self.variant.wide {
+            self.cfg.ocdjcbb.compensation_distance
+        } else {
+            self.cfg.ocdjcbb.rear_margin
+        }
+    }
+
     fn covariance(&self) -> CovarianceMode {
         if self.variant.block_diagonal {
             CovarianceMode::BlockDiagonal
@@ -297,8 +323,12 @@ impl Ocdjcbb {
         frame: &Frame<'_>,
         feats: &[usize],
         out: &mut Vec<Individual>,
+        work: &mut Work,
     ) -> Result<(), AssocError> {
         if self.variant.central_difference {
+            for _ in feats {
+                work.transform(5);
+            }
             return cdt::individual_into(frame, feats, &self.cdt_config(), out);
         }
         with_ekf(frame, feats, self.covariance(), |m| {
@@ -314,10 +344,11 @@ impl Ocdjcbb {
         frame: &Frame<'_>,
         feats: &[usize],
         z: &[Vector2<f64>],
-        gate: f64,
-        chi2: &Chi2Table,
+        tests: &Tests<'_>,
         sc: &mut GroupScratch,
+        work: &mut Work,
     ) -> Result<jcbb::Hypothesis, AssocError> {
+        let Tests { gate, chi2, stop } = *tests;
         let max_nodes = self.cfg.jcbb_max_nodes;
         let GroupScratch {
             model,
@@ -327,15 +358,29 @@ impl Ocdjcbb {
         } = sc;
         let mut run = |model: &dyn JointModel| {
             gating::individual_into(model, z, gate, compat)?;
-            jcbb::search_with(model, z, compat, chi2, max_nodes, search)
+            work.gating_tests += compat.tests;
+            jcbb::search_with(model, z, compat, chi2, max_nodes, stop, search)
         };
-        if self.variant.central_difference {
+        let h = if self.variant.central_difference {
             model.rebuild(frame, feats, &self.cdt_config(), cdt)?;
             run(model)
         } else {
             with_ekf(frame, feats, self.covariance(), |m| run(m))
+        }?;
+        if self.variant.central_difference {
+            work.transform(3 + 2 * feats.len());
         }
+        work.tree_nodes += h.tree_nodes;
+        Ok(h)
     }
+}
+
+/// The tests of a group's search: the individual gate, the joint χ² table and when to stop.
+#[derive(Clone, Copy)]
+struct Tests<'a> {
+    gate: f64,
+    chi2: &'a Chi2Table,
+    stop: &'a dyn Stop,
 }
 
 /// Buffers of one frame's association, kept per thread between frames (the associator
@@ -440,15 +485,47 @@ impl Associator for Ocdjcbb {
     }
 
     fn associate(&self, frame: &Frame<'_>) -> Result<Association, AssocError> {
+        self.associate_until(frame, &Never)
+    }
+
+    fn associate_until(&self, frame: &Frame<'_>, stop: &dyn Stop) -> Result<Association, AssocError> {
         SCRATCH.with(|cell| match cell.try_borrow_mut() {
-            Ok(mut sc) => self.associate_with(frame, &mut sc),
-            Err(_) => self.associate_with(frame, &mut Scratch::default()),
+            Ok(mut sc) => self.associate_with(frame, stop, &mut sc),
+            Err(_) => self.associate_with(frame, stop, &mut Scratch::default()),
         })
     }
 }
 
 impl Ocdjcbb {
-    fn associate_with(&self, frame: &Frame<'_>, sc: &mut Scratch) -> Result<Association, AssocError> {
+    /// The map features of `frame` in the local region this variant uses (all of them
+    /// without the region).
+    pub fn local_features(&self, frame: &Frame<'_>) -> Vec<usize> {
+        let mut out = Vec::new();
+        self.local_into(frame, &mut out);
+        out
+    }
+
+    fn local_into(&self, frame: &Frame<'_>, out: &mut Vec<usize>) {
+        if self.variant.local_region {
+            region::local_features_into(
+                frame,
+                frame.sensor.max_range,
+                self.cfg.ocdjcbb.compensation_distance,
+                self.rear_margin(),
+                out,
+            );
+        } else {
+            out.clear();
+            out.extend(0..frame.n_features());
+        }
+    }
+
+    fn associate_with(
+        &self,
+        frame: &Frame<'_>,
+        stop: &dyn Stop,
+        sc: &mut Scratch,
+    ) -> Result<Association, AssocError> {
         let ocfg = &self.cfg.ocdjcbb;
         ocfg.validate()?;
         cdt::check_frame(frame)?;
@@ -467,12 +544,7 @@ impl Ocdjcbb {
             )));
         }
         let local = &mut sc.local;
-        if self.variant.local_region {
-            region::local_features_into(frame, frame.sensor.max_range, ocfg.compensation_distance, local);
-        } else {
-            local.clear();
-            local.extend(0..frame.n_features());
-        }
+        self.local_into(frame, local);
         let mut diag = Diagnostics {
             individual_nis: vec![f64::INFINITY; m],
             local_features: local.len(),
@@ -482,7 +554,8 @@ impl Ocdjcbb {
 
         if m > 0 && !local.is_empty() {
             // 2. Individual compatibility over the local map.
-            self.individual(frame, local, &mut sc.ind)?;
+            self.individual(frame, local, &mut sc.ind, &mut diag.work)?;
+            diag.work.gating_tests += (m * local.len()) as u64;
             sc.compat.clear();
             sc.start.clear();
             sc.start.push(0);
@@ -535,7 +608,13 @@ impl Ocdjcbb {
                 sc.feats.extend(cands.iter().map(|&l| local[l]));
                 sc.zg.clear();
                 sc.zg.extend(members.iter().map(|&i| z[i]));
-                let h = self.search(frame, &sc.feats, &sc.zg, g_d, &chi2, &mut sc.group)?;
+                let tests = Tests {
+                    gate: g_d,
+                    chi2: &chi2,
+                    stop,
+                };
+                let h = self.search(frame, &sc.feats, &sc.zg, &tests, &mut sc.group, &mut diag.work)?;
+                diag.budget_hit |= h.stopped;
                 for (k, p) in h.pairs.iter().enumerate() {
                     if let Some(j) = *p {
                         sc.used[cands[j]] = true;

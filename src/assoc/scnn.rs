@@ -59,6 +59,8 @@ pub fn solve(
         pairs,
         joint_nis: jn.nis(),
         nodes,
+        tree_nodes: nodes,
+        stopped: false,
     })
 }
 

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
-use crate::eval::audit::AuditOn;
+use crate::eval::audit::{AuditClock, AuditOn};
 
 /// EKF-SLAM on the Sydney Victoria Park dataset with OCDJCBB, JCBB, SCNN and ICNN data
 /// association; timing audit against the 214 ms laser period; GPS evaluation; the OCDJCBB
@@ -69,8 +69,9 @@ pub struct FilterArgs {
 pub struct ReplayArgs {
     #[command(flatten)]
     pub filter: FilterArgs,
-    /// Association method: icnn, scnn, jcbb, ocdjcbb or an OCDJCBB ablation
-    /// (ocdjcbb-noregion, ocdjcbb-nogroup, ocdjcbb-ekf, ocdjcbb-blockdiag, ocdjcbb-noaug).
+    /// Association method: icnn, scnn, jcbb, ocdjcbb, ocdjcbb-wide (the local region
+    /// reaching d behind the sensor) or an OCDJCBB ablation (ocdjcbb-noregion,
+    /// ocdjcbb-nogroup, ocdjcbb-ekf, ocdjcbb-blockdiag, ocdjcbb-noaug).
     #[arg(long, default_value = "ocdjcbb")]
     pub assoc: String,
     /// Run folder (default `runs/METHOD`).
@@ -107,9 +108,27 @@ pub struct AuditArgs {
     /// Which time to audit.
     #[arg(long, value_enum, default_value_t = AuditOn::Assoc)]
     pub on: AuditOn,
+    /// Which clock is judged against the budget: wall time (what a real-time system sees)
+    /// or the thread's CPU time (what the method costs).
+    #[arg(long, value_enum, default_value_t = AuditClock::Wall)]
+    pub clock: AuditClock,
+    /// Fail (exit 1) when a step tests more than N interpretation-tree nodes (a
+    /// deterministic gate, the same on any machine).
+    #[arg(long)]
+    pub max_nodes: Option<u64>,
     /// How many of the slowest steps to list.
     #[arg(long, default_value_t = 5)]
     pub worst: usize,
+    /// Re-solve the K slowest frames (association time, on the audited clock): each frame
+    /// is rebuilt exactly by replaying the run's data with its config and method.
+    #[arg(long, value_name = "K")]
+    pub retime: Option<usize>,
+    /// Solves per re-timed frame.
+    #[arg(long, default_value_t = 50, value_name = "R")]
+    pub repeat: usize,
+    /// Data folder for --retime (default: the one the run recorded).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
     /// Print the reports as JSON.
     #[arg(long)]
     pub json: bool,

@@ -136,7 +136,17 @@ fn run_replay(data: &Dataset, cfg: &Config, f: &FilterArgs, assoc: &str, dump: b
     if let Some(pb) = pb {
         pb.finish_and_clear();
     }
-    result.with_context(|| format!("replay with {assoc}"))
+    let mut r = result.with_context(|| format!("replay with {assoc}"))?;
+    r.summary.data_dir = Some(data_dir_label(&f.data));
+    Ok(r)
+}
+
+/// The data folder as recorded in `summary.json`: absolute where it can be resolved.
+fn data_dir_label(dir: &Path) -> String {
+    std::fs::canonicalize(dir)
+        .unwrap_or_else(|_| dir.to_path_buf())
+        .display()
+        .to_string()
 }
 
 /// One screen of summary for a finished replay.
@@ -276,17 +286,73 @@ fn cmd_audit(a: AuditArgs) -> Result<Outcome> {
             a.budget_ms
         );
     }
-    let mut reports = Vec::new();
+    if a.retime == Some(0) {
+        bail!("--retime must be at least 1 (the number of slowest frames to solve again)");
+    }
+    if a.repeat == 0 {
+        bail!("--repeat must be at least 1");
+    }
+    let spec = audit::AuditSpec {
+        budget_ms: a.budget_ms,
+        on: a.on,
+        clock: a.clock,
+        max_over: a.max_over,
+        max_nodes: a.max_nodes,
+        worst: a.worst,
+    };
+    // Everything is read and checked before anything is printed.
+    let mut inputs = Vec::new();
     for dir in &a.runs {
-        let steps = runio::read_steps(dir)?;
-        reports.push(audit::audit(
-            &dir.display().to_string(),
-            &steps,
-            a.budget_ms,
-            a.on,
-            a.max_over,
-            a.worst,
-        ));
+        let file = runio::read_steps_file(dir)?;
+        let note = file.cpu_unavailable(dir);
+        if a.clock == audit::AuditClock::Cpu {
+            if let Some(n) = &note {
+                bail!("--clock cpu: {n}");
+            }
+        }
+        if a.max_nodes.is_some() && !file.has_work_columns {
+            bail!(
+                "--max-nodes: {} has no work counters (written before vpslam counted them): replay it again",
+                dir.join(runio::STEPS).display()
+            );
+        }
+        let context = match a.retime {
+            Some(_) => Some(RunContext::load(dir, a.data.as_deref())?),
+            None => None,
+        };
+        inputs.push((dir, file, note, context));
+    }
+    let clock = MonotonicClock::new();
+    let mut reports = Vec::new();
+    for (dir, file, note, context) in inputs {
+        let mut r = audit::audit(&dir.display().to_string(), &file.rows, &spec, note);
+        if let (Some(k), Some(ctx)) = (a.retime, context) {
+            let by_cpu = a.clock == audit::AuditClock::Cpu;
+            let t = |s: &replay::StepRow| {
+                if by_cpu {
+                    s.assoc_cpu_ms.unwrap_or(s.assoc_ms)
+                } else {
+                    s.assoc_ms
+                }
+            };
+            let mut order: Vec<usize> = (0..file.rows.len()).collect();
+            order.sort_by(|&x, &y| t(&file.rows[y]).total_cmp(&t(&file.rows[x])).then(x.cmp(&y)));
+            order.truncate(k);
+            let associator = crate::assoc::build(&ctx.summary.assoc, &ctx.cfg.assoc)?;
+            let frames = replay::retime::capture(&ctx.data, &ctx.cfg, associator.as_ref(), &order, &clock)
+                .with_context(|| format!("{}: rebuilding frames", dir.display()))?;
+            let mut retimed = replay::retime::retime(
+                associator.as_ref(),
+                &frames,
+                &file.rows,
+                file.has_work_columns,
+                a.repeat,
+                &clock,
+            )?;
+            retimed.sort_by_key(|x| order.iter().position(|&i| i == x.frame));
+            r.retimed = Some(retimed);
+        }
+        reports.push(r);
     }
     if a.json {
         outln!("{}", serde_json::to_string_pretty(&reports)?);
@@ -300,6 +366,60 @@ fn cmd_audit(a: AuditArgs) -> Result<Outcome> {
     } else {
         Outcome::CheckFailed
     })
+}
+
+/// What rebuilds a saved run's frames exactly: its configuration, its data and its method.
+pub(super) struct RunContext {
+    pub cfg: Config,
+    pub data: Dataset,
+    pub summary: replay::Summary,
+}
+
+impl RunContext {
+    /// Reads `dir/summary.json` and `dir/config.toml` and loads the data folder the run
+    /// recorded (or `data`); every missing piece is an error that names it.
+    pub fn load(dir: &Path, data: Option<&Path>) -> Result<RunContext> {
+        let summary = runio::read_summary(dir)?;
+        let cfg_path = dir.join(runio::CONFIG);
+        if !cfg_path.is_file() {
+            bail!(
+                "{}: no such file: the run folder lacks its configuration, which rebuilding its frames needs",
+                cfg_path.display()
+            );
+        }
+        let cfg = Config::from_toml_file(&cfg_path)?;
+        let data_dir = match (data, &summary.data_dir) {
+            (Some(d), _) => d.to_path_buf(),
+            (None, Some(d)) => PathBuf::from(d),
+            (None, None) => bail!(
+                "{}: records no data folder (written before vpslam kept it): pass --data DIR",
+                dir.join(runio::SUMMARY).display()
+            ),
+        };
+        if !data_dir.is_dir() {
+            bail!(
+                "{}: the run's data folder {} does not exist: pass --data DIR",
+                dir.display(),
+                data_dir.display()
+            );
+        }
+        let format = match summary.data_format.as_str() {
+            "detections" => Some(DataFormat::Detections),
+            "ascii" => Some(DataFormat::Ascii),
+            "matlab" => Some(DataFormat::Matlab),
+            _ => None,
+        };
+        let data = data::load(&data_dir, format).with_context(|| {
+            format!(
+                "{}: loading the run's data folder {}",
+                dir.display(),
+                data_dir.display()
+            )
+        })?;
+        crate::assoc::build(&summary.assoc, &cfg.assoc)
+            .with_context(|| format!("{}: the run's method", dir.join(runio::SUMMARY).display()))?;
+        Ok(RunContext { cfg, data, summary })
+    }
 }
 
 fn cmd_plot(a: PlotArgs) -> Result<Outcome> {

@@ -4,6 +4,7 @@ use serde::Serialize;
 
 use crate::eval::stats::TimeStats;
 use crate::replay::io::SavedRun;
+use crate::replay::CounterStats;
 
 /// One method's row of the comparison.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -21,6 +22,12 @@ pub struct CompareRow {
     pub gps_fixes_used: Option<usize>,
     pub assoc_ms: TimeStats,
     pub step_ms: TimeStats,
+    /// CPU time of the association calls (where measured).
+    pub assoc_cpu_ms: Option<TimeStats>,
+    /// Steps switched out or waited (where measured).
+    pub preempted_steps: Option<usize>,
+    /// Interpretation-tree nodes tested (deterministic): total and most in one step.
+    pub nodes: CounterStats,
     pub budget_ms: f64,
     pub over_budget_steps: usize,
     pub wall_s: f64,
@@ -45,6 +52,9 @@ pub fn rows(runs: &[SavedRun]) -> Vec<CompareRow> {
                 gps_fixes_used: g.map(|g| g.fixes_used),
                 assoc_ms: s.assoc_ms,
                 step_ms: s.step_ms,
+                assoc_cpu_ms: s.assoc_cpu_ms,
+                preempted_steps: s.preempted_steps,
+                nodes: s.work.nodes,
                 budget_ms: s.budget_ms,
                 over_budget_steps: s.over_budget_steps,
                 wall_s: s.wall_s,
@@ -60,11 +70,12 @@ fn opt(v: Option<f64>, digits: usize) -> String {
 /// The comparison as a Markdown table.
 pub fn markdown(rows: &[CompareRow]) -> String {
     let mut s = String::new();
-    s.push_str("| method | landmarks | matched | new | rejected | GPS RMSE (m) | GPS max (m) | assoc mean (ms) | assoc p99 (ms) | assoc max (ms) | assoc total (s) | step mean (ms) | step max (ms) | over budget | wall (s) |\n");
-    s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    s.push_str("| method | landmarks | matched | new | rejected | GPS RMSE (m) | GPS max (m) | assoc mean (ms) | assoc p99 (ms) | assoc max (ms) | assoc CPU p99 (ms) | assoc CPU max (ms) | assoc total (s) | nodes total | nodes max | step mean (ms) | step max (ms) | preempted steps | over budget | wall (s) |\n");
+    s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for r in rows {
+        let cpu = r.assoc_cpu_ms.as_ref();
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {:.4} | {:.4} | {:.3} | {:.3} | {:.4} | {:.3} | {} | {:.2} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {:.4} | {:.4} | {:.3} | {} | {} | {:.3} | {} | {} | {:.4} | {:.3} | {} | {} | {:.2} |\n",
             r.method,
             r.landmarks,
             r.matched,
@@ -75,9 +86,14 @@ pub fn markdown(rows: &[CompareRow]) -> String {
             r.assoc_ms.mean,
             r.assoc_ms.p99,
             r.assoc_ms.max,
+            opt(cpu.map(|c| c.p99), 4),
+            opt(cpu.map(|c| c.max), 3),
             r.assoc_ms.total / 1e3,
+            r.nodes.total,
+            r.nodes.max,
             r.step_ms.mean,
             r.step_ms.max,
+            r.preempted_steps.map_or_else(|| "–".to_string(), |p| p.to_string()),
             r.over_budget_steps,
             r.wall_s
         ));

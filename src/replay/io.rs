@@ -5,7 +5,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use serde::de::DeserializeOwned;
 
-use super::{MapRow, ReplayResult, StepRow, Summary, TrajectoryRow};
+use super::{DecisionRow, MapRow, ReplayResult, StepRow, Summary, TrajectoryRow};
 use crate::config::Config;
 use crate::eval::gps::GpsResidual;
 use crate::output::Outputs;
@@ -16,6 +16,7 @@ pub const STEPS: &str = "steps.csv";
 pub const TRAJECTORY: &str = "trajectory.csv";
 pub const MAP: &str = "map.csv";
 pub const GPS: &str = "gps.csv";
+pub const DECISIONS: &str = "decisions.csv";
 pub const CONFIG: &str = "config.toml";
 
 /// The outputs of a replay, ready to be committed into a run folder.
@@ -26,6 +27,7 @@ pub fn outputs(result: &ReplayResult, cfg: &Config) -> Result<Outputs> {
     o.add_csv(TRAJECTORY, &result.trajectory)?;
     o.add_csv(MAP, &result.map)?;
     o.add_csv(GPS, &result.gps_residuals)?;
+    o.add_csv(DECISIONS, &result.decisions)?;
     o.add(CONFIG, cfg.to_toml().into_bytes());
     Ok(o)
 }
@@ -55,8 +57,44 @@ pub fn read_csv<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>> {
     Ok(rows)
 }
 
+/// `steps.csv` of a run folder read back, with what its columns hold.
+#[derive(Clone, Debug)]
+pub struct StepsFile {
+    pub rows: Vec<StepRow>,
+    /// The file has the CPU-time columns (written by vpslam 0.2 or later)…
+    pub has_cpu_columns: bool,
+    /// … and they hold values (empty where the system had no thread CPU clock).
+    pub cpu_measured: bool,
+    /// The file has the work-counter columns.
+    pub has_work_columns: bool,
+}
+
+impl StepsFile {
+    /// Why CPU times cannot be audited, or `None` when they can.
+    pub fn cpu_unavailable(&self, dir: &Path) -> Option<String> {
+        if !self.has_cpu_columns {
+            Some(format!(
+                "{}: has no CPU times (written before vpslam measured them): replay it again with `vpslam replay` to get them, or audit wall time (`--clock wall`)",
+                dir.join(STEPS).display()
+            ))
+        } else if !self.cpu_measured {
+            Some(format!(
+                "{}: has no CPU times: the system it ran on gives no thread CPU clock; audit wall time (`--clock wall`)",
+                dir.join(STEPS).display()
+            ))
+        } else {
+            None
+        }
+    }
+}
+
 /// Reads `steps.csv` of a run folder.
 pub fn read_steps(dir: &Path) -> Result<Vec<StepRow>> {
+    Ok(read_steps_file(dir)?.rows)
+}
+
+/// Reads `steps.csv` of a run folder and which columns it has.
+pub fn read_steps_file(dir: &Path) -> Result<StepsFile> {
     let path = dir.join(STEPS);
     if !path.exists() {
         anyhow::bail!(
@@ -65,6 +103,10 @@ pub fn read_steps(dir: &Path) -> Result<Vec<StepRow>> {
             dir.display()
         );
     }
+    let header: Vec<String> = csv::Reader::from_path(&path)
+        .and_then(|mut r| r.headers().map(|h| h.iter().map(str::to_string).collect()))
+        .with_context(|| format!("{}: cannot read", path.display()))?;
+    let has = |c: &str| header.iter().any(|h| h == c);
     let steps: Vec<StepRow> = read_csv(&path)?;
     for (k, s) in steps.iter().enumerate() {
         for (field, v) in [("time", s.time), ("assoc_ms", s.assoc_ms), ("step_ms", s.step_ms)] {
@@ -77,16 +119,56 @@ pub fn read_steps(dir: &Path) -> Result<Vec<StepRow>> {
             }
         }
     }
-    Ok(steps)
+    for (k, s) in steps.iter().enumerate() {
+        for (field, v) in [("assoc_cpu_ms", s.assoc_cpu_ms), ("step_cpu_ms", s.step_cpu_ms)] {
+            if v.is_some_and(|v| !v.is_finite() || v < 0.0) {
+                anyhow::bail!(
+                    "{}:{}: {field}: expected a finite non-negative number, found {}",
+                    path.display(),
+                    k + 2,
+                    v.unwrap_or_default()
+                );
+            }
+        }
+    }
+    let has_cpu_columns = has("assoc_cpu_ms") && has("step_cpu_ms");
+    let cpu_measured = has_cpu_columns
+        && !steps.is_empty()
+        && steps
+            .iter()
+            .all(|s| s.assoc_cpu_ms.is_some() && s.step_cpu_ms.is_some());
+    Ok(StepsFile {
+        rows: steps,
+        has_cpu_columns,
+        cpu_measured,
+        has_work_columns: has("nodes") && has("gating_tests"),
+    })
+}
+
+/// Reads `decisions.csv` of a run folder.
+pub fn read_decisions(dir: &Path) -> Result<Vec<DecisionRow>> {
+    let path = dir.join(DECISIONS);
+    if !path.exists() {
+        anyhow::bail!(
+            "{}: no such file: the run folder was written before vpslam kept per-measurement decisions; replay it again",
+            path.display()
+        );
+    }
+    read_csv(&path)
+}
+
+/// Reads `summary.json` of a run folder.
+pub fn read_summary(dir: &Path) -> Result<Summary> {
+    let sp = dir.join(SUMMARY);
+    let text = std::fs::read_to_string(&sp).with_context(|| format!("{}: cannot read", sp.display()))?;
+    serde_json::from_str(&text)
+        .map_err(|e| anyhow::anyhow!("{}:{}:{}: {e}", sp.display(), e.line(), e.column()))
 }
 
 /// Reads a whole run folder.
 pub fn read_run(dir: &Path) -> Result<SavedRun> {
     let steps = read_steps(dir)?;
-    let sp = dir.join(SUMMARY);
-    let text = std::fs::read_to_string(&sp).with_context(|| format!("{}: cannot read", sp.display()))?;
-    let summary: Summary = serde_json::from_str(&text)
-        .map_err(|e| anyhow::anyhow!("{}:{}:{}: {e}", sp.display(), e.line(), e.column()))?;
+    let summary = read_summary(dir)?;
     Ok(SavedRun {
         name: summary.assoc.clone(),
         summary,

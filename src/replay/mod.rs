@@ -4,17 +4,25 @@
 //! The step at a laser frame reads like the paper: predict to the frame's time → select
 //! the frame's measurements → associate (timed) → update with the pairings → add the new
 //! landmarks (and, optionally, manage tentative ones).
+//!
+//! [`replay`] builds the method from its name; [`replay_with`] takes any [`Associator`]
+//! (a method written outside this crate) and an [`Observer`] that sees every frame: the
+//! predicted state before the association, and the outcome after the update.
 
 pub mod io;
+pub mod retime;
 mod rows;
 
-pub use rows::{DecisionCounts, GpsSummary, MapRow, StepRow, Summary, TrajectoryRow};
+pub use rows::{
+    CounterStats, DecisionCounts, DecisionRow, GpsSummary, MapRow, StepRow, Summary, TrajectoryRow,
+    WorkSummary,
+};
 
 use anyhow::{anyhow, Context, Result};
 use nalgebra::{Matrix3, Vector2, Vector3};
 
-use crate::assoc::{self, Decision};
-use crate::clock::Clock;
+use crate::assoc::{self, Association, Associator, Decision, Frame};
+use crate::clock::{Clock, Span};
 use crate::config::Config;
 use crate::data::{Dataset, Event, GpsFix, LaserFrame};
 use crate::ekf::Ekf;
@@ -25,7 +33,8 @@ use crate::model::{MotionModel, RangeBearing};
 /// Options of one replay that are not part of the filter's configuration.
 #[derive(Clone, Debug)]
 pub struct ReplayOptions {
-    /// The association method (a name of [`assoc::METHOD_NAMES`]).
+    /// The association method (a name of [`assoc::METHOD_NAMES`]); [`replay_with`] reports
+    /// the associator's own name instead.
     pub assoc: String,
     /// The time budget per step (ms): 214 ms, the laser period.
     pub budget_ms: f64,
@@ -57,8 +66,59 @@ pub struct ReplayResult {
     pub trajectory: Vec<TrajectoryRow>,
     pub map: Vec<MapRow>,
     pub gps_residuals: Vec<GpsResidual>,
+    /// Per measurement of every frame, its decision (`decisions.csv`).
+    pub decisions: Vec<DecisionRow>,
     /// One JSON problem per laser frame with measurements, when asked for.
     pub problems: Vec<String>,
+}
+
+/// What the replay shows an [`Observer`] after a laser frame's update.
+pub struct FrameOutcome<'a> {
+    /// 0-based laser frame.
+    pub index: usize,
+    /// Time of the frame in the log (s).
+    pub time: f64,
+    /// The frame's measurements inside the range limits, `[range, bearing]`.
+    pub z: &'a [Vector2<f64>],
+    /// The associator's answer, at the predicted state.
+    pub association: &'a Association,
+    /// The frame's row of `steps.csv`.
+    pub step: &'a StepRow,
+    /// The filter after the update, the new landmarks and landmark management.
+    pub ekf: &'a Ekf,
+    /// The `id` (as in `map.csv`) of each landmark of `ekf`, in state order.
+    pub landmark_ids: &'a [u64],
+}
+
+/// Sees every laser frame of a replay. Every method has a default that does nothing.
+pub trait Observer {
+    /// Before the association of frame `index`, with the predicted state and the frame's
+    /// measurements (what `--dump-problems` writes).
+    fn predicted(&mut self, index: usize, time: f64, frame: &Frame<'_>) {
+        let _ = (index, time, frame);
+    }
+    /// After the frame's update.
+    fn updated(&mut self, outcome: &FrameOutcome<'_>) {
+        let _ = outcome;
+    }
+    /// Laser frames done, of the total to do.
+    fn progress(&mut self, done: usize, total: usize) {
+        let _ = (done, total);
+    }
+    /// Whether the replay may stop after this frame (e.g. the frame of interest is past).
+    fn done(&self, index: usize) -> bool {
+        let _ = index;
+        false
+    }
+}
+
+/// An observer that only reports progress.
+pub struct Progress<F: FnMut(usize, usize)>(pub F);
+
+impl<F: FnMut(usize, usize)> Observer for Progress<F> {
+    fn progress(&mut self, done: usize, total: usize) {
+        (self.0)(done, total)
+    }
 }
 
 /// A landmark's bookkeeping beside the filter state.
@@ -79,6 +139,8 @@ struct Slam<'a> {
     time: Option<f64>,
     control: Vector2<f64>,
     landmarks: Vec<LandmarkInfo>,
+    /// `landmarks[j].id`, kept in step for [`FrameOutcome::landmark_ids`].
+    ids: Vec<u64>,
     next_id: u64,
 }
 
@@ -92,6 +154,7 @@ impl<'a> Slam<'a> {
             time: None,
             control: Vector2::zeros(),
             landmarks: Vec::new(),
+            ids: Vec::new(),
             next_id: 0,
         }
     }
@@ -120,12 +183,25 @@ impl<'a> Slam<'a> {
     }
 
     /// Applies the decisions: one batch update with the pairings, then the new landmarks.
-    fn apply(&mut self, z: &[Vector2<f64>], decisions: &[Decision], frame_index: usize) -> Result<()> {
+    /// Returns, per measurement, the id of the landmark it was matched to or created.
+    fn apply(
+        &mut self,
+        z: &[Vector2<f64>],
+        decisions: &[Decision],
+        frame_index: usize,
+    ) -> Result<Vec<Option<u64>>> {
         let pairs: Vec<(usize, Vector2<f64>)> = decisions
             .iter()
             .zip(z)
             .filter_map(|(d, zi)| match d {
                 Decision::Matched(j) => Some((*j, *zi)),
+                _ => None,
+            })
+            .collect();
+        let mut ids: Vec<Option<u64>> = decisions
+            .iter()
+            .map(|d| match d {
+                Decision::Matched(j) => self.landmarks.get(*j).map(|l| l.id),
                 _ => None,
             })
             .collect();
@@ -137,7 +213,7 @@ impl<'a> Slam<'a> {
                 self.landmarks[*j].hits += 1;
             }
         }
-        for (d, zi) in decisions.iter().zip(z) {
+        for ((d, zi), id) in decisions.iter().zip(z).zip(ids.iter_mut()) {
             if *d == Decision::New {
                 self.ekf.augment(&self.sensor, zi);
                 self.landmarks.push(LandmarkInfo {
@@ -146,10 +222,12 @@ impl<'a> Slam<'a> {
                     hits: 0,
                     tentative: self.cfg.landmarks.tentative,
                 });
+                self.ids.push(self.next_id);
+                *id = Some(self.next_id);
                 self.next_id += 1;
             }
         }
-        Ok(())
+        Ok(ids)
     }
 
     /// Tentative-landmark management: confirms landmarks re-observed often enough and
@@ -170,6 +248,7 @@ impl<'a> Slam<'a> {
             } else if frame_index >= info.created_frame + lm.window_frames as usize {
                 self.ekf.remove_landmark(j);
                 self.landmarks.remove(j);
+                self.ids.remove(j);
                 removed += 1;
             }
         }
@@ -194,8 +273,8 @@ impl<'a> Slam<'a> {
     }
 }
 
-/// Replays `data` with the method and configuration given. Progress is reported as
-/// (laser frames done, total) through `progress`.
+/// Replays `data` with the method named `opts.assoc` and the configuration given. Progress
+/// is reported as (laser frames done, total) through `progress`.
 pub fn replay(
     data: &Dataset,
     cfg: &Config,
@@ -204,20 +283,44 @@ pub fn replay(
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<ReplayResult> {
     let associator = assoc::build(&opts.assoc, &cfg.assoc)?;
+    let mut observer = Progress(progress);
+    replay_with(data, cfg, associator.as_ref(), opts, clock, &mut observer)
+}
+
+/// Replays `data` with `associator` (any [`Associator`], e.g. one written outside this
+/// crate): at every laser frame, predict to the frame's time → select the measurements →
+/// associate (timed; with `cfg.assoc.time_budget_ms` as an anytime budget) → update → add
+/// new landmarks → manage landmarks. `observer` sees every frame. `opts.assoc` is ignored:
+/// the run is named after [`Associator::name`].
+pub fn replay_with(
+    data: &Dataset,
+    cfg: &Config,
+    associator: &dyn Associator,
+    opts: &ReplayOptions,
+    clock: &dyn Clock,
+    observer: &mut dyn Observer,
+) -> Result<ReplayResult> {
     let total_frames = data
         .events
         .iter()
         .filter(|e| matches!(e, Event::Laser(_)))
         .count();
     let total_frames = opts.max_frames.map_or(total_frames, |m| m.min(total_frames));
+    let budget = cfg
+        .assoc
+        .time_budget_ms
+        .map(|ms| std::time::Duration::from_secs_f64(ms / 1e3));
     let mut slam = Slam::new(cfg);
     let mut steps = Vec::with_capacity(total_frames);
+    let mut decision_rows = Vec::new();
     let mut trajectory = Vec::with_capacity(data.events.len());
     let mut fixes: Vec<GpsFix> = Vec::new();
     let mut problems = Vec::new();
     let mut counts = DecisionCounts::default();
     let (mut n_odometry, mut n_detections, mut removed) = (0usize, 0usize, 0usize);
-    let start = clock.now();
+    // Each step's span opens with a `start` reading (wall, then CPU) right after the
+    // previous one closed (CPU, then wall), so its CPU interval is nested in its wall one.
+    let start = clock.start();
     let mut step_start = start;
 
     for event in &data.events {
@@ -241,12 +344,24 @@ pub fn replay(
                 if opts.dump_problems && !z.is_empty() {
                     problems.push(assoc::problem::frame_to_json(&problem, Some(&cfg.assoc)).to_string());
                 }
-                let a0 = clock.now();
-                let a = associator.associate(&problem).with_context(|| {
+                observer.predicted(k, frame.time, &problem);
+                let a0 = clock.start();
+                let a = match budget {
+                    Some(b) => {
+                        let over = || clock.now().saturating_sub(a0.wall) > b;
+                        associator.associate_until(&problem, &over)
+                    }
+                    None => associator.associate(&problem),
+                }
+                .with_context(|| {
                     format!("association failed at laser frame {k} (t = {:.3} s)", frame.time)
                 })?;
-                let a1 = clock.now();
-                slam.apply(&z, &a.decisions, k)
+                let a1 = clock.stop();
+                check_answer(&a, z.len(), slam.ekf.n_landmarks())
+                    .with_context(|| format!("associator `{}` at laser frame {k}", associator.name()))?;
+                let update_n = slam.ekf.n_landmarks();
+                let ids = slam
+                    .apply(&z, &a.decisions, k)
                     .with_context(|| format!("update failed at laser frame {k} (t = {:.3} s)", frame.time))?;
                 removed += slam.manage_landmarks(k);
                 if opts.check_health {
@@ -257,28 +372,52 @@ pub fn replay(
                         )
                     })?;
                 }
-                let step_end = clock.now();
+                let step_end = clock.stop();
                 let c = DecisionCounts::of(&a.decisions);
                 counts.add(&c);
-                steps.push(StepRow {
+                let row = step_row(
+                    frame.time,
+                    &z,
+                    &a,
+                    &c,
+                    slam.ekf.n_landmarks(),
+                    update_n,
+                    &a0.to(&a1),
+                    &step_start.to(&step_end),
+                );
+                for (i, ((zi, d), id)) in z.iter().zip(&a.decisions).zip(&ids).enumerate() {
+                    let nis = a.diag.individual_nis.get(i).copied().filter(|v| v.is_finite());
+                    decision_rows.push(DecisionRow {
+                        frame: k,
+                        time: frame.time,
+                        measurement: i,
+                        range: zi.x,
+                        bearing: zi.y,
+                        decision: decision_name(d).to_string(),
+                        landmark: *id,
+                        nis,
+                    });
+                }
+                observer.updated(&FrameOutcome {
+                    index: k,
                     time: frame.time,
-                    measurements: z.len(),
-                    map_features: slam.ekf.n_landmarks(),
-                    local_features: a.diag.local_features,
-                    groups: a.diag.groups,
-                    matched: c.matched,
-                    new: c.new,
-                    rejected: c.rejected,
-                    assoc_ms: ms(a1.saturating_sub(a0)),
-                    step_ms: ms(step_end.saturating_sub(step_start)),
+                    z: &z,
+                    association: &a,
+                    step: &row,
+                    ekf: &slam.ekf,
+                    landmark_ids: &slam.ids,
                 });
+                steps.push(row);
                 trajectory.push(slam.trajectory_row(frame.time));
-                step_start = step_end;
-                progress(steps.len(), total_frames);
+                step_start = clock.start();
+                observer.progress(steps.len(), total_frames);
+                if observer.done(k) {
+                    break;
+                }
             }
         }
     }
-    let wall_s = clock.now().saturating_sub(start).as_secs_f64();
+    let wall_s = clock.now().saturating_sub(start.wall).as_secs_f64();
 
     let traj_xy: Vec<(f64, f64, f64)> = trajectory.iter().map(|r| (r.time, r.x, r.y)).collect();
     let (gps_error_m, gps_residuals) = match gps::evaluate(&traj_xy, &fixes, &cfg.gps) {
@@ -289,12 +428,22 @@ pub fn replay(
     let assoc_ms: Vec<f64> = steps.iter().map(|s| s.assoc_ms).collect();
     let step_ms: Vec<f64> = steps.iter().map(|s| s.step_ms).collect();
     let over_budget_steps = assoc_ms.iter().filter(|t| **t > opts.budget_ms).count();
+    let cpu_stats = |f: fn(&StepRow) -> Option<f64>| -> Option<TimeStats> {
+        let v: Option<Vec<f64>> = steps.iter().map(f).collect();
+        v.filter(|_| clock.measures_cpu()).map(|v| TimeStats::of(&v))
+    };
+    let count_flag = |f: fn(&StepRow) -> Option<bool>| -> Option<usize> {
+        clock
+            .measures_cpu()
+            .then(|| steps.iter().filter(|s| f(s) == Some(true)).count())
+    };
     let summary = Summary {
-        assoc: opts.assoc.clone(),
+        assoc: associator.name().to_string(),
         data_format: serde_json::to_value(data.format)
             .ok()
             .and_then(|v| v.as_str().map(str::to_string))
             .unwrap_or_default(),
+        data_dir: None,
         scans: steps.len(),
         odometry: n_odometry,
         gps: fixes.len(),
@@ -308,6 +457,12 @@ pub fn replay(
         gps_error_m: gps_error_m.map(GpsSummary::from),
         assoc_ms: TimeStats::of(&assoc_ms),
         step_ms: TimeStats::of(&step_ms),
+        assoc_cpu_ms: cpu_stats(|s| s.assoc_cpu_ms),
+        step_cpu_ms: cpu_stats(|s| s.step_cpu_ms),
+        preempted_steps: count_flag(|s| s.preempted),
+        assoc_preempted_steps: count_flag(|s| s.assoc_preempted),
+        budget_hit_steps: steps.iter().filter(|s| s.budget_hit).count(),
+        work: WorkSummary::of(&steps),
         budget_ms: opts.budget_ms,
         over_budget_steps,
         over_budget_steps_step: step_ms.iter().filter(|t| **t > opts.budget_ms).count(),
@@ -320,12 +475,80 @@ pub fn replay(
         trajectory,
         map,
         gps_residuals,
+        decisions: decision_rows,
         problems,
     })
 }
 
-fn ms(d: std::time::Duration) -> f64 {
-    d.as_secs_f64() * 1e3
+/// Checks that an associator's answer fits the frame: one decision per measurement, every
+/// match to an existing feature, no feature twice (a method written outside the crate may
+/// get this wrong; the filter must not be corrupted by it).
+fn check_answer(a: &Association, m: usize, n: usize) -> Result<()> {
+    if a.decisions.len() != m {
+        anyhow::bail!("{} decisions for {m} measurements", a.decisions.len());
+    }
+    let mut used = vec![false; n];
+    for (i, d) in a.decisions.iter().enumerate() {
+        if let Decision::Matched(j) = *d {
+            if j >= n {
+                anyhow::bail!("measurement {i} matched to feature {j}, but the map has {n} features");
+            }
+            if std::mem::replace(&mut used[j], true) {
+                anyhow::bail!("feature {j} is matched twice");
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The name of a decision in `decisions.csv`.
+pub fn decision_name(d: &Decision) -> &'static str {
+    match d {
+        Decision::Matched(_) => "matched",
+        Decision::New => "new",
+        Decision::Rejected => "rejected",
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn step_row(
+    time: f64,
+    z: &[Vector2<f64>],
+    a: &Association,
+    c: &DecisionCounts,
+    map_features: usize,
+    update_n: usize,
+    assoc: &Span,
+    step: &Span,
+) -> StepRow {
+    let w = &a.diag.work;
+    StepRow {
+        time,
+        measurements: z.len(),
+        map_features,
+        local_features: a.diag.local_features,
+        groups: a.diag.groups,
+        matched: c.matched,
+        new: c.new,
+        rejected: c.rejected,
+        assoc_ms: assoc.wall_ms(),
+        step_ms: step.wall_ms(),
+        assoc_cpu_ms: assoc.cpu_ms(),
+        step_cpu_ms: step.cpu_ms(),
+        assoc_ctx_switches: assoc.switches,
+        ctx_switches: step.switches,
+        assoc_preempted: assoc.cpu.map(|_| assoc.preempted()),
+        preempted: step.cpu.map(|_| step.preempted()),
+        budget_hit: a.diag.budget_hit,
+        gating_tests: w.gating_tests,
+        nodes: a.diag.nodes,
+        tree_nodes: w.tree_nodes,
+        cdt_transforms: w.cdt_transforms,
+        cdt_dim_sum: w.cdt_dim_sum,
+        cdt_dim_max: w.cdt_dim_max,
+        update_k: c.matched,
+        update_n,
+    }
 }
 
 fn map_rows(slam: &Slam<'_>) -> Vec<MapRow> {

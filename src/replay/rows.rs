@@ -8,7 +8,19 @@ use crate::eval::gps::GpsErrors;
 use crate::eval::stats::TimeStats;
 
 /// One laser frame of `steps.csv`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+///
+/// Times: wall time (`*_ms`, what a real-time system sees) and the thread's CPU time
+/// (`*_cpu_ms`, what the code cost; empty where the system gives no thread CPU clock), for
+/// the association call and for the whole step (the predictions since the previous frame,
+/// association, update, new landmarks, landmark management). `ctx_switches`: involuntary
+/// context switches during the step (`assoc_ctx_switches`: during the association);
+/// `preempted`: the step was switched out, or its wall time exceeds its CPU time by more
+/// than [`crate::clock::PREEMPTION_MARGIN`]. The work counters (`gating_tests` …
+/// `update_n`) are deterministic: the same on any machine.
+///
+/// Run folders written before a column existed read it as empty or zero (`serde(default)`);
+/// [`super::io::read_steps`] reports which columns the file has.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct StepRow {
     pub time: f64,
     pub measurements: usize,
@@ -20,6 +32,62 @@ pub struct StepRow {
     pub rejected: usize,
     pub assoc_ms: f64,
     pub step_ms: f64,
+    #[serde(default)]
+    pub assoc_cpu_ms: Option<f64>,
+    #[serde(default)]
+    pub step_cpu_ms: Option<f64>,
+    #[serde(default)]
+    pub assoc_ctx_switches: Option<u64>,
+    #[serde(default)]
+    pub ctx_switches: Option<u64>,
+    #[serde(default)]
+    pub assoc_preempted: Option<bool>,
+    #[serde(default)]
+    pub preempted: Option<bool>,
+    /// The association's anytime budget (`assoc.time_budget_ms`) or node cap stopped the
+    /// search: its answer is the best hypothesis found until then.
+    #[serde(default)]
+    pub budget_hit: bool,
+    #[serde(default)]
+    pub gating_tests: u64,
+    /// Interpretation-tree nodes tested for joint compatibility (joint-NIS extensions).
+    #[serde(default)]
+    pub nodes: u64,
+    /// Interpretation-tree nodes visited, "unpaired" branches included.
+    #[serde(default)]
+    pub tree_nodes: u64,
+    #[serde(default)]
+    pub cdt_transforms: u64,
+    #[serde(default)]
+    pub cdt_dim_sum: u64,
+    #[serde(default)]
+    pub cdt_dim_max: u64,
+    /// Pairings in the EKF update (k).
+    #[serde(default)]
+    pub update_k: usize,
+    /// Map features in the state at the update (n): the update costs O(k·n²).
+    #[serde(default)]
+    pub update_n: usize,
+}
+
+/// One measurement of `decisions.csv`: what became of it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DecisionRow {
+    /// 0-based laser frame (the row of `steps.csv`).
+    pub frame: usize,
+    pub time: f64,
+    /// Index among the frame's measurements inside the range limits.
+    pub measurement: usize,
+    pub range: f64,
+    /// Bearing as in the data (laser frame: 0 right, π/2 ahead, π left).
+    pub bearing: f64,
+    /// `matched`, `new` or `rejected`.
+    pub decision: String,
+    /// The landmark (`id` of `map.csv`, stable through removals): the one matched, or the one
+    /// created. Empty for a rejected measurement.
+    pub landmark: Option<u64>,
+    /// The smallest individual NIS over the features the method tested (empty: none).
+    pub nis: Option<f64>,
 }
 
 /// One pose of `trajectory.csv`: the laser pose and its 3×3 covariance (upper triangle).
@@ -106,12 +174,66 @@ impl From<GpsErrors> for GpsSummary {
     }
 }
 
+/// A work counter over the steps of a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CounterStats {
+    pub total: u64,
+    /// The largest value in one step.
+    pub max: u64,
+}
+
+impl CounterStats {
+    pub fn of(values: impl IntoIterator<Item = u64>) -> CounterStats {
+        values
+            .into_iter()
+            .fold(CounterStats::default(), |c, v| CounterStats {
+                total: c.total + v,
+                max: c.max.max(v),
+            })
+    }
+}
+
+/// The deterministic work counters of a run (see [`StepRow`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct WorkSummary {
+    pub gating_tests: CounterStats,
+    pub nodes: CounterStats,
+    pub tree_nodes: CounterStats,
+    pub cdt_transforms: CounterStats,
+    pub cdt_dim_sum: CounterStats,
+    /// `max`: the largest transform of the run.
+    pub cdt_dim_max: CounterStats,
+    pub update_k: CounterStats,
+    pub update_n: CounterStats,
+}
+
+impl WorkSummary {
+    pub fn of(steps: &[StepRow]) -> WorkSummary {
+        let c = |f: fn(&StepRow) -> u64| CounterStats::of(steps.iter().map(f));
+        WorkSummary {
+            gating_tests: c(|s| s.gating_tests),
+            nodes: c(|s| s.nodes),
+            tree_nodes: c(|s| s.tree_nodes),
+            cdt_transforms: c(|s| s.cdt_transforms),
+            cdt_dim_sum: c(|s| s.cdt_dim_sum),
+            cdt_dim_max: c(|s| s.cdt_dim_max),
+            update_k: c(|s| s.update_k as u64),
+            update_n: c(|s| s.update_n as u64),
+        }
+    }
+}
+
 /// `summary.json` of a run.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     pub assoc: String,
     /// Which distribution of the dataset was replayed (`detections`, `ascii`, `matlab`).
     pub data_format: String,
+    /// The data folder replayed (absolute where it could be resolved): with `config.toml`
+    /// and `assoc` it rebuilds any frame of the run exactly (`vpslam audit --retime`,
+    /// `vpslam frame`).
+    #[serde(default)]
+    pub data_dir: Option<String>,
     /// Laser frames processed.
     pub scans: usize,
     pub odometry: usize,
@@ -131,6 +253,24 @@ pub struct Summary {
     pub gps_error_m: Option<GpsSummary>,
     pub assoc_ms: TimeStats,
     pub step_ms: TimeStats,
+    /// CPU time of the association calls (`null` where the system has no thread CPU clock).
+    #[serde(default)]
+    pub assoc_cpu_ms: Option<TimeStats>,
+    /// CPU time of the whole steps.
+    #[serde(default)]
+    pub step_cpu_ms: Option<TimeStats>,
+    /// Steps that were switched out or waited (`preempted` in `steps.csv`).
+    #[serde(default)]
+    pub preempted_steps: Option<usize>,
+    /// Association calls that were switched out or waited.
+    #[serde(default)]
+    pub assoc_preempted_steps: Option<usize>,
+    /// Steps whose search the time budget or node cap stopped.
+    #[serde(default)]
+    pub budget_hit_steps: usize,
+    /// Deterministic work counters.
+    #[serde(default)]
+    pub work: WorkSummary,
     pub budget_ms: f64,
     /// Steps whose association time exceeded the budget.
     pub over_budget_steps: usize,

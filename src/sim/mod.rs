@@ -73,7 +73,9 @@ use crate::model::SteeringForm;
 
 pub use map::SimMap;
 pub use montecarlo::{monte_carlo, StudyConfig, StudyResult};
-pub use run::{run_once, Clock, EvalConfig, FakeClock, MonotonicClock, RunResult, SlamParams};
+pub use run::{
+    run_once, run_once_until, Clock, EvalConfig, FakeClock, MonotonicClock, RunResult, SlamParams,
+};
 pub use simulator::{RunSeed, SimObservation, SimStep, Simulator};
 
 /// In which order the measurements of one scan are listed.
@@ -287,6 +289,8 @@ pub enum SimError {
     },
     #[error("metrics at control step {step}: {source}")]
     Metrics { step: usize, source: MetricsError },
+    #[error("stopped at control step {step} (time limit)")]
+    Aborted { step: usize },
     #[error("thread pool: {0}")]
     ThreadPool(String),
     #[error("{0}")]

@@ -12,6 +12,7 @@
 //! posterior at the scans is the estimate the filter reports).
 
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Duration;
 
 use nalgebra::Vector2;
 use rayon::prelude::*;
@@ -84,15 +85,29 @@ pub struct PoseError {
 /// Timing of one method (not reproducible).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
 pub struct MethodTiming {
-    /// Mean over runs of the time of all filter work per run (s) (the paper's Table III,
-    /// "CPU time of SLAM"; here wall time of the filter's calls).
-    pub slam_s: f64,
-    /// Mean over runs of the association time per run (s) (Table III, association).
-    pub assoc_s: f64,
-    /// Association time per observation step, over all steps of all runs.
+    /// Mean over runs of the wall time of all filter work per run (s).
+    pub slam_wall_s: f64,
+    /// Mean over runs of the wall time of the association per run (s).
+    pub assoc_wall_s: f64,
+    /// Mean over runs of the CPU time of all filter work per run (s): the paper's Table III
+    /// ("CPU time of SLAM"). `None` where the clock gives no CPU time.
+    pub slam_cpu_s: Option<f64>,
+    /// Mean over runs of the CPU time of the association per run (s) (Table III).
+    pub assoc_cpu_s: Option<f64>,
+    /// Association wall time per observation step, over all steps of all runs.
     pub assoc_ms: TimeStats,
-    /// Whole filter step time per observation step, over all steps of all runs.
+    /// Whole filter step wall time per observation step, over all steps of all runs.
     pub step_ms: TimeStats,
+    /// Association CPU time per observation step.
+    pub assoc_cpu_ms: Option<TimeStats>,
+    /// Whole filter step CPU time per observation step.
+    pub step_cpu_ms: Option<TimeStats>,
+    /// Observation steps that were switched out or waited.
+    pub preempted_steps: Option<u64>,
+    /// Observation steps whose search the time budget or node cap stopped.
+    pub budget_hit_steps: u64,
+    /// The most interpretation-tree nodes tested in one step.
+    pub max_nodes: u64,
 }
 
 /// The calibration of one joint model.
@@ -184,12 +199,18 @@ pub struct RunRow {
     pub nees: NeesSummary,
     /// JC acceptance per model, in the order of [`EvalConfig::jc_models`].
     pub jc: Vec<JcSummary>,
-    /// Filter time of the run (s); not reproducible.
-    pub slam_s: f64,
-    /// Association time of the run (s); not reproducible.
-    pub assoc_s: f64,
-    /// Largest association time of a step (ms); not reproducible.
+    /// Filter wall time of the run (s); not reproducible.
+    pub slam_wall_s: f64,
+    /// Association wall time of the run (s); not reproducible.
+    pub assoc_wall_s: f64,
+    /// Filter CPU time of the run (s); not reproducible.
+    pub slam_cpu_s: Option<f64>,
+    /// Association CPU time of the run (s); not reproducible.
+    pub assoc_cpu_s: Option<f64>,
+    /// Largest association wall time of a step (ms); not reproducible.
     pub assoc_ms_max: f64,
+    /// Largest association CPU time of a step (ms); not reproducible.
+    pub assoc_cpu_ms_max: Option<f64>,
 }
 
 /// The study: per method a summary, per run a row.
@@ -223,7 +244,13 @@ pub fn monte_carlo(
         .map(|(name, c)| assoc::build(name, c))
         .collect::<Result<_, _>>()
         .map_err(|e| SimError::InvalidConfig(e.to_string()))?;
-    let slam = SlamParams::from_sim(&cfg.sim);
+    let slam: Vec<SlamParams> = methods
+        .iter()
+        .map(|(_, c)| SlamParams {
+            time_budget: c.time_budget_ms.map(|ms| Duration::from_secs_f64(ms / 1e3)),
+            ..SlamParams::from_sim(&cfg.sim)
+        })
+        .collect();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(cfg.threads)
         .build()
@@ -243,7 +270,7 @@ pub fn monte_carlo(
                 let res = run_once(
                     map,
                     &cfg.sim,
-                    &slam,
+                    &slam[m],
                     &cfg.eval,
                     associators[m].as_ref(),
                     seed,
@@ -334,13 +361,50 @@ fn run_row(method: &str, run: usize, res: &RunResult, bands: &NeesBands) -> RunR
         pose_error: mean_pose_error(res.steps.iter()),
         nees: NeesSummary::of(res.steps.iter().filter_map(|s| s.nees), bands),
         jc: jc_summaries(&[res], res.jc_models.len()),
-        slam_s: res.slam_time.as_secs_f64(),
-        assoc_s: res.assoc_time.as_secs_f64(),
+        slam_wall_s: res.slam_time.as_secs_f64(),
+        assoc_wall_s: res.assoc_time.as_secs_f64(),
+        slam_cpu_s: res.slam_cpu.map(|d| d.as_secs_f64()),
+        assoc_cpu_s: res.assoc_cpu.map(|d| d.as_secs_f64()),
         assoc_ms_max: res
             .steps
             .iter()
             .map(|s| s.assoc_time.as_secs_f64() * 1e3)
             .fold(0.0, f64::max),
+        assoc_cpu_ms_max: res.assoc_cpu.map(|_| {
+            res.steps
+                .iter()
+                .filter_map(|s| s.assoc_cpu)
+                .map(|d| d.as_secs_f64() * 1e3)
+                .fold(0.0, f64::max)
+        }),
+    }
+}
+
+/// The timing figures of a method's runs.
+pub fn timing(runs: &[RunResult]) -> MethodTiming {
+    let n = runs.len().max(1) as f64;
+    let all_steps = || runs.iter().flat_map(|r| r.steps.iter());
+    let ms = |d: Duration| d.as_secs_f64() * 1e3;
+    let cpu_known = !runs.is_empty() && runs.iter().all(|r| r.slam_cpu.is_some() && r.assoc_cpu.is_some());
+    let mean_cpu = |f: fn(&RunResult) -> Option<Duration>| {
+        cpu_known.then(|| runs.iter().filter_map(f).map(|d| d.as_secs_f64()).sum::<f64>() / n)
+    };
+    let step_cpu_stats = |f: fn(&super::run::StepRecord) -> Option<Duration>| {
+        let v: Option<Vec<f64>> = all_steps().map(|s| f(s).map(ms)).collect();
+        v.filter(|_| cpu_known).map(|v| TimeStats::of(&v))
+    };
+    MethodTiming {
+        slam_wall_s: runs.iter().map(|r| r.slam_time.as_secs_f64()).sum::<f64>() / n,
+        assoc_wall_s: runs.iter().map(|r| r.assoc_time.as_secs_f64()).sum::<f64>() / n,
+        slam_cpu_s: mean_cpu(|r| r.slam_cpu),
+        assoc_cpu_s: mean_cpu(|r| r.assoc_cpu),
+        assoc_ms: TimeStats::of(&all_steps().map(|s| ms(s.assoc_time)).collect::<Vec<_>>()),
+        step_ms: TimeStats::of(&all_steps().map(|s| ms(s.step_time)).collect::<Vec<_>>()),
+        assoc_cpu_ms: step_cpu_stats(|s| s.assoc_cpu),
+        step_cpu_ms: step_cpu_stats(|s| s.step_cpu),
+        preempted_steps: cpu_known.then(|| all_steps().filter(|s| s.preempted == Some(true)).count() as u64),
+        budget_hit_steps: all_steps().filter(|s| s.budget_hit).count() as u64,
+        max_nodes: all_steps().map(|s| s.nodes).max().unwrap_or(0),
     }
 }
 
@@ -419,23 +483,15 @@ fn summarise(
         pose_error: mean_pose_error(all_steps()),
         nees: NeesSummary::of(all_steps().filter_map(|s| s.nees), bands),
         jc,
-        timing: MethodTiming {
-            slam_s: per_run(&|r| r.slam_time.as_secs_f64()),
-            assoc_s: per_run(&|r| r.assoc_time.as_secs_f64()),
-            assoc_ms: TimeStats::of(
-                &all_steps()
-                    .map(|s| s.assoc_time.as_secs_f64() * 1e3)
-                    .collect::<Vec<_>>(),
-            ),
-            step_ms: TimeStats::of(
-                &all_steps()
-                    .map(|s| s.step_time.as_secs_f64() * 1e3)
-                    .collect::<Vec<_>>(),
-            ),
-        },
+        timing: timing(runs),
         per_step,
         example,
     }
+}
+
+/// An optional number as a CSV field (empty when absent).
+fn opt(v: Option<f64>) -> String {
+    v.map(|v| v.to_string()).unwrap_or_default()
 }
 
 impl StudyResult {
@@ -473,7 +529,17 @@ impl StudyResult {
             header.push(format!("jc_{}_tested", m.name()));
             header.push(format!("jc_{}_share", m.name()));
         }
-        header.extend(["slam_s", "assoc_s", "assoc_ms_max"].map(String::from));
+        header.extend(
+            [
+                "slam_wall_s",
+                "assoc_wall_s",
+                "slam_cpu_s",
+                "assoc_cpu_s",
+                "assoc_ms_max",
+                "assoc_cpu_ms_max",
+            ]
+            .map(String::from),
+        );
         let err = |e: csv::Error| SimError::Export(e.to_string());
         w.write_record(&header).map_err(err)?;
         for r in &self.rows {
@@ -506,9 +572,12 @@ impl StudyResult {
                 rec.push(j.share.to_string());
             }
             rec.extend([
-                r.slam_s.to_string(),
-                r.assoc_s.to_string(),
+                r.slam_wall_s.to_string(),
+                r.assoc_wall_s.to_string(),
+                opt(r.slam_cpu_s),
+                opt(r.assoc_cpu_s),
                 r.assoc_ms_max.to_string(),
+                opt(r.assoc_cpu_ms_max),
             ]);
             w.write_record(&rec).map_err(err)?;
         }

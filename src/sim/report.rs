@@ -72,9 +72,9 @@ pub struct JcShare {
     pub share: f64,
 }
 
-/// CPU (here: wall) time per run.
+/// Time per run (s): all filter work, and the association alone.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct CpuSeconds {
+pub struct Seconds {
     pub slam: f64,
     pub assoc: f64,
 }
@@ -94,11 +94,23 @@ pub struct MethodReport {
     pub duplicates: f64,
     pub map_size: f64,
     pub pose_error: PoseError,
-    /// Mean filter time per run (s): the paper's Table III (theirs is Matlab CPU time).
-    pub cpu_s: CpuSeconds,
-    /// Per observation step association time (ms).
+    /// Mean wall time of the filter's work per run (s).
+    pub wall_s: Seconds,
+    /// Mean CPU time of the filter's work per run (s): the paper's Table III (theirs is
+    /// Matlab CPU time). `null` where the system gives no thread CPU clock.
+    pub cpu_s: Option<Seconds>,
+    /// Per observation step association wall time (ms).
     pub assoc_ms: TimeStats,
     pub step_ms: TimeStats,
+    /// Per observation step association CPU time (ms).
+    pub assoc_cpu_ms: Option<TimeStats>,
+    pub step_cpu_ms: Option<TimeStats>,
+    /// Observation steps that were switched out or waited.
+    pub preempted_steps: Option<u64>,
+    /// Observation steps whose search a time budget or node cap stopped.
+    pub budget_hit_steps: u64,
+    /// The most interpretation-tree nodes tested in one step.
+    pub max_nodes: u64,
     pub nees: NeesSummary,
     pub jc_calibration: Vec<JcShare>,
 }
@@ -128,12 +140,22 @@ impl MethodReport {
             duplicates: m.duplicates,
             map_size: m.map_size,
             pose_error: m.pose_error,
-            cpu_s: CpuSeconds {
-                slam: m.timing.slam_s,
-                assoc: m.timing.assoc_s,
+            wall_s: Seconds {
+                slam: m.timing.slam_wall_s,
+                assoc: m.timing.assoc_wall_s,
             },
+            cpu_s: m
+                .timing
+                .slam_cpu_s
+                .zip(m.timing.assoc_cpu_s)
+                .map(|(slam, assoc)| Seconds { slam, assoc }),
             assoc_ms: m.timing.assoc_ms,
             step_ms: m.timing.step_ms,
+            assoc_cpu_ms: m.timing.assoc_cpu_ms,
+            step_cpu_ms: m.timing.step_cpu_ms,
+            preempted_steps: m.timing.preempted_steps,
+            budget_hit_steps: m.timing.budget_hit_steps,
+            max_nodes: m.timing.max_nodes,
             nees: m.nees,
             jc_calibration: m
                 .jc
@@ -146,6 +168,18 @@ impl MethodReport {
                 })
                 .collect(),
         }
+    }
+}
+
+impl MethodReport {
+    /// Time per run as Table III reports it: CPU time where measured, else wall time.
+    pub fn table_iii(&self) -> &Seconds {
+        self.cpu_s.as_ref().unwrap_or(&self.wall_s)
+    }
+
+    /// Per-step association time for Fig. 5: CPU time where measured, else wall time.
+    pub fn assoc_step_ms(&self) -> &TimeStats {
+        self.assoc_cpu_ms.as_ref().unwrap_or(&self.assoc_ms)
     }
 }
 
@@ -179,32 +213,46 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
         r.map, r.landmarks, r.runs, r.seed
     ));
     o.push_str(&format!("Produced by `{command}` (vpslam {}).\n", r.version));
-    o.push_str(
-        "Ours: Rust, this machine, wall time of the filter's own calls. Paper: Matlab CPU time on an Intel i5-3470.\n\n",
-    );
-    o.push_str("## Table III — running time per run (s)\n\n| algorithm | SLAM (ours) | association (ours) | SLAM (paper) | association (paper) |\n|---|---:|---:|---:|---:|\n");
+    let cpu = r.methods.iter().all(|m| m.cpu_s.is_some());
+    o.push_str(if cpu {
+        "Ours: Rust on this machine, CPU time of the filter's own calls (the thread's CPU clock; wall time beside it). Paper: Matlab CPU time on an Intel i5-3470.\n\n"
+    } else {
+        "Ours: Rust on this machine, wall time of the filter's own calls (this system gives no thread CPU clock). Paper: Matlab CPU time on an Intel i5-3470.\n\n"
+    });
+    let kind = if cpu { "CPU" } else { "wall" };
+    o.push_str(&format!("## Table III — running time per run (s)\n\n| algorithm | SLAM (ours, {kind}) | association (ours, {kind}) | SLAM (ours, wall) | association (ours, wall) | SLAM (paper) | association (paper) |\n|---|---:|---:|---:|---:|---:|---:|\n"));
     for m in &r.methods {
         let p = paper(&m.method);
+        let t = m.table_iii();
         o.push_str(&format!(
-            "| {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} |\n",
             m.method,
-            f(m.cpu_s.slam, 3),
-            f(m.cpu_s.assoc, 3),
+            f(t.slam, 3),
+            f(t.assoc, 3),
+            f(m.wall_s.slam, 3),
+            f(m.wall_s.assoc, 3),
             p.map_or("–".into(), |p| f(p.cpu_slam_s, 3)),
             p.map_or("–".into(), |p| f(p.cpu_assoc_s, 3))
         ));
     }
-    o.push_str("\nPer-step association time (ms, ours): \n\n| algorithm | mean | p50 | p95 | p99 | max |\n|---|---:|---:|---:|---:|---:|\n");
+    o.push_str("\nPer-step association time (ms, ours): wall time, and CPU time where measured; steps switched out (preempted), steps whose search a budget stopped, and the most interpretation-tree nodes tested in one step.\n\n| algorithm | wall mean | wall p50 | wall p99 | wall max | CPU mean | CPU p99 | CPU max | preempted steps | budget hit | max nodes |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for m in &r.methods {
         let t = &m.assoc_ms;
+        let c = m.assoc_cpu_ms.as_ref();
+        let cf = |g: fn(&TimeStats) -> f64, d: usize| c.map_or("–".into(), |c| f(g(c), d));
         o.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             m.method,
             f(t.mean, 4),
             f(t.p50, 4),
-            f(t.p95, 4),
             f(t.p99, 4),
-            f(t.max, 3)
+            f(t.max, 3),
+            cf(|c| c.mean, 4),
+            cf(|c| c.p99, 4),
+            cf(|c| c.max, 3),
+            m.preempted_steps.map_or("–".into(), |p| p.to_string()),
+            m.budget_hit_steps,
+            m.max_nodes
         ));
     }
     o.push_str("\n## Table IV — association performance (fractions of all decisions)\n\n| algorithm | TPR | TNR | FPR | FNR | TPR (paper) | TNR (paper) | FPR (paper) | FNR (paper) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
@@ -294,22 +342,20 @@ pub fn claims(r: &StudyReport) -> Vec<String> {
     };
     let verdict = |ok: bool| if ok { "**holds**" } else { "**does not hold**" };
     let mut out = Vec::new();
-    let t = o.cpu_s.assoc < j.cpu_s.assoc && o.cpu_s.assoc < s.cpu_s.assoc;
+    let (ta, tj, ts) = (o.table_iii().assoc, j.table_iii().assoc, s.table_iii().assoc);
+    let kind = if o.cpu_s.is_some() { "CPU" } else { "wall" };
     out.push(format!(
-        "Table III, OCDJCBB spends the least time in association: {} (ocdjcbb {:.3} s, jcbb {:.3} s, scnn {:.3} s per run; ratio jcbb/ocdjcbb {:.1}, paper 8.1).",
-        verdict(t),
-        o.cpu_s.assoc,
-        j.cpu_s.assoc,
-        s.cpu_s.assoc,
-        j.cpu_s.assoc / o.cpu_s.assoc.max(1e-12)
+        "Table III, OCDJCBB spends the least time in association: {} ({kind} time ocdjcbb {ta:.3} s, jcbb {tj:.3} s, scnn {ts:.3} s per run; ratio jcbb/ocdjcbb {:.1}, paper 8.1).",
+        verdict(ta < tj && ta < ts),
+        tj / ta.max(1e-12)
     ));
-    let over = |m: &MethodReport| m.assoc_ms.max > 200.0;
+    let over = |m: &MethodReport| m.assoc_step_ms().max > 200.0;
     out.push(format!(
-        "Fig. 5, JCBB and SCNN exceed the 0.2 s observation period: {} (worst step jcbb {:.3} ms, scnn {:.3} ms; ocdjcbb {:.3} ms).",
+        "Fig. 5, JCBB and SCNN exceed the 0.2 s observation period: {} (worst step, {kind} time: jcbb {:.3} ms, scnn {:.3} ms; ocdjcbb {:.3} ms).",
         verdict(over(j) && over(s)),
-        j.assoc_ms.max,
-        s.assoc_ms.max,
-        o.assoc_ms.max
+        j.assoc_step_ms().max,
+        s.assoc_step_ms().max,
+        o.assoc_step_ms().max
     ));
     out.push(format!(
         "Table IV, OCDJCBB has the highest TPR: {} ({:.4} vs jcbb {:.4}, scnn {:.4}).",

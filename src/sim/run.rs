@@ -14,7 +14,8 @@ use serde::{Deserialize, Serialize};
 use super::map::SimMap;
 use super::simulator::{Finish, RunSeed, Simulator};
 use super::{SimConfig, SimError};
-use crate::assoc::{Associator, Decision};
+use crate::assoc::{Associator, Decision, Never, Stop};
+use crate::clock::{Reading, Span};
 use crate::ekf::{Ekf, EkfError};
 use crate::eval::metrics::{self, Counts, JcCheck, JcModel, MapOrigins};
 use crate::model::{BearingConvention, Bicycle, RangeBearing};
@@ -32,6 +33,9 @@ pub struct SlamParams {
     pub sensor: RangeBearing,
     /// Initial pose covariance. Bailey: zero (the map frame is the start pose).
     pub P0: Matrix3<f64>,
+    /// Anytime budget of each association (`assoc.time_budget_ms` of the method), on the
+    /// run's clock. `None`: no limit.
+    pub time_budget: Option<Duration>,
 }
 
 impl SlamParams {
@@ -52,6 +56,7 @@ impl SlamParams {
                 cfg.max_range,
             ),
             P0: Matrix3::zeros(),
+            time_budget: None,
         }
     }
 }
@@ -86,10 +91,23 @@ impl Default for EvalConfig {
 pub struct StepRecord {
     /// Control step index (from 0) of the scan.
     pub step: usize,
-    /// Time spent in the associator.
+    /// Wall time spent in the associator.
     pub assoc_time: Duration,
-    /// Time of the whole filter step: prediction, association, update and augmentation.
+    /// CPU time of the associator (`None` where the clock gives none).
+    pub assoc_cpu: Option<Duration>,
+    /// Wall time of the whole filter step: the predictions since the previous scan, the
+    /// association, the update and the augmentation.
     pub step_time: Duration,
+    /// CPU time of the whole filter step.
+    pub step_cpu: Option<Duration>,
+    /// The step was switched out or waited ([`Span::preempted`]); `None` without CPU time.
+    pub preempted: Option<bool>,
+    /// The association's time budget or node cap stopped its search.
+    pub budget_hit: bool,
+    /// Interpretation-tree nodes tested for joint compatibility.
+    pub nodes: u64,
+    /// The association's other work counters.
+    pub work: crate::assoc::Work,
     /// Outcomes of this step's decisions.
     pub counts: Counts,
     /// Measurements in the scan.
@@ -130,10 +148,14 @@ pub struct RunResult {
     pub steps: Vec<StepRecord>,
     /// Outcomes over the run.
     pub counts: Counts,
-    /// Time of all filter work (every prediction, association, update, augmentation).
+    /// Wall time of all filter work (every prediction, association, update, augmentation).
     pub slam_time: Duration,
-    /// Time spent in the associator.
+    /// Wall time spent in the associator.
     pub assoc_time: Duration,
+    /// CPU time of all filter work (`None` where the clock gives none).
+    pub slam_cpu: Option<Duration>,
+    /// CPU time spent in the associator.
+    pub assoc_cpu: Option<Duration>,
     /// Map features beyond the first for a landmark.
     pub duplicates: usize,
     /// Landmarks with two or more features.
@@ -144,13 +166,6 @@ pub struct RunResult {
     pub map: Vec<MapFeature>,
     /// The models of [`StepRecord::jc`], in order.
     pub jc_models: Vec<JcModel>,
-}
-
-/// `f()` and the clock time it took.
-fn timed<T>(clock: &dyn Clock, f: impl FnOnce() -> T) -> (T, Duration) {
-    let t0 = clock.now();
-    let out = f();
-    (out, clock.now().saturating_sub(t0))
 }
 
 /// The EKF update with the matched pairs (one batch), then one augmentation per `New`
@@ -179,8 +194,11 @@ fn update_and_augment(
 
 /// Runs EKF-SLAM with `associator` through one simulation (run `seed.run` of `seed.seed`).
 ///
-/// Timing: `clock` is read around the filter's calls only; simulation, scoring and the
-/// joint-compatibility checks are not timed.
+/// Timing: `clock` is read around the filter's work only. The simulation of the control
+/// steps up to the next scan runs first, untimed; then one timed span covers their
+/// predictions and the association, and another the update and augmentation; scoring and
+/// the joint-compatibility checks between them are not timed. So a step's time is the
+/// filter's work since the previous scan, as in the replay.
 ///
 /// Errors: an invalid configuration or map, an associator error or an answer that does not
 /// fit the frame (wrong length, unknown feature, a feature matched twice), an EKF failure,
@@ -194,88 +212,139 @@ pub fn run_once(
     seed: RunSeed,
     clock: &dyn Clock,
 ) -> Result<RunResult, SimError> {
+    run_once_until(map, sim_cfg, slam, eval, associator, seed, clock, &Never)
+}
+
+/// [`run_once`] that gives up when `abort` says so (asked at every scan and inside the
+/// association's search): [`SimError::Aborted`].
+#[allow(clippy::too_many_arguments)]
+pub fn run_once_until(
+    map: &SimMap,
+    sim_cfg: &SimConfig,
+    slam: &SlamParams,
+    eval: &EvalConfig,
+    associator: &dyn Associator,
+    seed: RunSeed,
+    clock: &dyn Clock,
+    abort: &dyn Stop,
+) -> Result<RunResult, SimError> {
     let mut sim = Simulator::new(map, sim_cfg, seed)?;
     let mut ekf = Ekf::new(Vector3::from(sim_cfg.start_pose), slam.P0);
     let sensor = &slam.sensor;
     let mut origins = MapOrigins::new();
     let mut steps = Vec::new();
-    let (mut slam_time, mut assoc_time) = (Duration::ZERO, Duration::ZERO);
+    let (mut slam_time, mut assoc_time) = (Span::default(), Span::default());
+    slam_time.cpu = clock.measures_cpu().then_some(Duration::ZERO);
+    assoc_time.cpu = slam_time.cpu;
     let mut counts = Counts::default();
     let mut control_steps = 0;
     let mut z: Vec<Vector2<f64>> = Vec::new();
     let mut truth: Vec<Option<usize>> = Vec::new();
     let mut pairs: Vec<(usize, Vector2<f64>)> = Vec::new();
+    let mut segment = Vec::new();
 
-    while let Some(s) = sim.next_step() {
-        control_steps += 1;
-        let step = s.step;
-        let ((), mut step_time) = timed(clock, || {
-            ekf.predict(&slam.model, &s.control_noisy, &slam.Q, s.dt)
-        });
-
-        if let Some(obs) = &s.observations {
-            z.clear();
-            z.extend(obs.iter().map(|o| o.z));
-            truth.clear();
-            truth.extend(obs.iter().map(|o| o.landmark));
-
-            let (assoc, dt_assoc) = timed(clock, || associator.associate(&ekf.frame(&z, sensor)));
-            let assoc = assoc.map_err(|source| SimError::Assoc { step, source })?;
-
-            // Evaluation at the predicted state, untimed: the true hypothesis under each
-            // joint model, then the outcome of every decision (which also records the
-            // origins of the features about to be added).
-            let frame = ekf.frame(&z, sensor);
-            let jc = eval
-                .jc_models
-                .iter()
-                .map(|m| metrics::check_true_hypothesis(*m, &frame, &truth, &origins, eval.jc_confidence))
-                .collect::<Result<Vec<_>, _>>()
-                .map_err(|source| SimError::Metrics { step, source })?;
-            let bad = |message: String| SimError::BadAssociation {
-                method: associator.name().to_string(),
-                step,
-                message,
-            };
-            let n_before = origins.len();
-            let step_counts = metrics::score_frame(&assoc.decisions, &truth, &mut origins)
-                .map_err(|e| bad(e.to_string()))?;
-
-            let (added, dt_update) = timed(clock, || {
-                update_and_augment(&mut ekf, sensor, &assoc.decisions, &z, &mut pairs)
-            });
-            let added = added.map_err(|source| SimError::Ekf { step, source })?;
-            if let Some((k, j)) = added.iter().enumerate().find(|&(k, &j)| j != n_before + k) {
-                return Err(bad(format!(
-                    "the EKF gave index {j} to new feature {}",
-                    n_before + k
-                )));
+    loop {
+        // The control steps up to and including the next scan, simulated untimed.
+        segment.clear();
+        while let Some(s) = sim.next_step() {
+            control_steps += 1;
+            let scan = s.observations.is_some();
+            segment.push(s);
+            if scan {
+                break;
             }
-            if eval.check_health {
-                ekf.check_health(1e-9)
-                    .map_err(|source| SimError::Health { step, source })?;
-            }
-            step_time += dt_assoc + dt_update;
-            assoc_time += dt_assoc;
-            counts += step_counts;
-
-            let est_pose = ekf.pose();
-            let P_pose = ekf.P().fixed_view::<3, 3>(0, 0).into_owned();
-            steps.push(StepRecord {
-                step,
-                assoc_time: dt_assoc,
-                step_time,
-                counts: step_counts,
-                measurements: z.len(),
-                map_size: ekf.n_landmarks(),
-                true_pose: s.true_pose,
-                est_pose,
-                P_pose,
-                nees: metrics::nees(&s.true_pose, &est_pose, &P_pose),
-                jc,
-            });
         }
-        slam_time += step_time;
+        let Some(last) = segment.last() else { break };
+        let t0 = clock.start();
+        for s in &segment {
+            ekf.predict(&slam.model, &s.control_noisy, &slam.Q, s.dt);
+        }
+        let Some(obs) = &last.observations else {
+            // Predictions after the last scan.
+            slam_time = slam_time.plus(&t0.to(&clock.stop()));
+            break;
+        };
+        let step = last.step;
+        if abort.stop() {
+            return Err(SimError::Aborted { step });
+        }
+        z.clear();
+        z.extend(obs.iter().map(|o| o.z));
+        truth.clear();
+        truth.extend(obs.iter().map(|o| o.landmark));
+
+        let a0 = clock.start();
+        let assoc = match slam.time_budget {
+            Some(b) => {
+                let stop = || abort.stop() || clock.now().saturating_sub(a0.wall) > b;
+                associator.associate_until(&ekf.frame(&z, sensor), &stop)
+            }
+            None => associator.associate_until(&ekf.frame(&z, sensor), abort),
+        };
+        let a1 = clock.stop();
+        let assoc = assoc.map_err(|source| SimError::Assoc { step, source })?;
+        let dt_assoc = a0.to(&a1);
+        let predict_assoc = t0.to(&a1);
+
+        // Evaluation at the predicted state, untimed: the true hypothesis under each
+        // joint model, then the outcome of every decision (which also records the
+        // origins of the features about to be added).
+        let frame = ekf.frame(&z, sensor);
+        let jc = eval
+            .jc_models
+            .iter()
+            .map(|m| metrics::check_true_hypothesis(*m, &frame, &truth, &origins, eval.jc_confidence))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|source| SimError::Metrics { step, source })?;
+        let bad = |message: String| SimError::BadAssociation {
+            method: associator.name().to_string(),
+            step,
+            message,
+        };
+        let n_before = origins.len();
+        let step_counts =
+            metrics::score_frame(&assoc.decisions, &truth, &mut origins).map_err(|e| bad(e.to_string()))?;
+
+        let u0: Reading = clock.start();
+        let added = update_and_augment(&mut ekf, sensor, &assoc.decisions, &z, &mut pairs);
+        let dt_update = u0.to(&clock.stop());
+        let added = added.map_err(|source| SimError::Ekf { step, source })?;
+        if let Some((k, j)) = added.iter().enumerate().find(|&(k, &j)| j != n_before + k) {
+            return Err(bad(format!(
+                "the EKF gave index {j} to new feature {}",
+                n_before + k
+            )));
+        }
+        if eval.check_health {
+            ekf.check_health(1e-9)
+                .map_err(|source| SimError::Health { step, source })?;
+        }
+        let step_time = predict_assoc.plus(&dt_update);
+        slam_time = slam_time.plus(&step_time);
+        assoc_time = assoc_time.plus(&dt_assoc);
+        counts += step_counts;
+
+        let est_pose = ekf.pose();
+        let P_pose = ekf.P().fixed_view::<3, 3>(0, 0).into_owned();
+        steps.push(StepRecord {
+            step,
+            assoc_time: dt_assoc.wall,
+            assoc_cpu: dt_assoc.cpu,
+            step_time: step_time.wall,
+            step_cpu: step_time.cpu,
+            preempted: step_time.cpu.map(|_| step_time.preempted()),
+            budget_hit: assoc.diag.budget_hit,
+            nodes: assoc.diag.nodes,
+            work: assoc.diag.work,
+            counts: step_counts,
+            measurements: z.len(),
+            map_size: ekf.n_landmarks(),
+            true_pose: last.true_pose,
+            est_pose,
+            P_pose,
+            nees: metrics::nees(&last.true_pose, &est_pose, &P_pose),
+            jc,
+        });
     }
     if sim.finish() == Finish::StepLimit {
         return Err(SimError::StepLimit(sim_cfg.max_control_steps));
@@ -292,8 +361,10 @@ pub fn run_once(
         control_steps,
         steps,
         counts,
-        slam_time,
-        assoc_time,
+        slam_time: slam_time.wall,
+        assoc_time: assoc_time.wall,
+        slam_cpu: slam_time.cpu,
+        assoc_cpu: assoc_time.cpu,
         duplicates: origins.duplicates(),
         duplicated_landmarks: origins.duplicated_landmarks(),
         clutter_features: origins.clutter_features(),
