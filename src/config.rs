@@ -8,6 +8,7 @@ use nalgebra::Matrix2;
 use serde::{Deserialize, Serialize};
 
 use crate::assoc::AssocConfig;
+pub use crate::landmarks::LandmarkConfig;
 use crate::model::{BearingConvention, RangeBearing, VictoriaPark};
 
 /// Errors loading or validating a configuration.
@@ -91,27 +92,6 @@ impl Default for SensorConfig {
         SensorConfig {
             max_range: 40.0,
             min_range: 1.0,
-        }
-    }
-}
-
-/// Optional landmark management, usable with every method: a new landmark is tentative
-/// and is removed unless it is matched again `confirm_hits` times within `window_frames`
-/// laser frames of its creation. Off by default (the paper's protocol).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct LandmarkConfig {
-    pub tentative: bool,
-    pub confirm_hits: u32,
-    pub window_frames: u32,
-}
-
-impl Default for LandmarkConfig {
-    fn default() -> Self {
-        LandmarkConfig {
-            tentative: false,
-            confirm_hits: 2,
-            window_frames: 20,
         }
     }
 }
@@ -262,11 +242,8 @@ impl Config {
         if let Err((field, message)) = self.assoc.check() {
             return bad(&format!("assoc.{field}"), message);
         }
-        if self.landmarks.tentative && self.landmarks.confirm_hits == 0 {
-            return bad(
-                "landmarks.confirm_hits",
-                "must be at least 1 when tentative = true".to_string(),
-            );
+        if let Err((field, message)) = self.landmarks.check() {
+            return bad(&format!("landmarks.{field}"), message);
         }
         Ok(())
     }

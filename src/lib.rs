@@ -31,6 +31,7 @@ pub mod detect;
 pub mod ekf;
 pub mod eval;
 pub mod geometry;
+pub mod landmarks;
 pub mod model;
 pub mod output;
 pub mod plot;

@@ -260,51 +260,52 @@ fn two_replays_are_byte_identical() {
 fn decisions_csv_has_one_row_per_measurement_and_names_landmarks() {
     let data = cut(80.0);
     let out = tempfile::tempdir().expect("tempdir");
-    let run = out.path().join("run");
-    vpslam()
-        .args(["replay", "--quiet", "--data"])
-        .arg(data.path())
-        .arg("--out")
-        .arg(&run)
-        .assert()
-        .success();
-    let (h, rows) = csv_rows(&run.join("decisions.csv"));
-    assert_eq!(
-        h,
-        [
-            "frame",
-            "time",
-            "measurement",
-            "range",
-            "bearing",
-            "decision",
-            "landmark",
-            "nis"
-        ]
-    );
-    let s = read_json(&run.join("summary.json"));
-    assert_eq!(rows.len() as u64, s["measurements_used"].as_u64().expect("used"));
-    let (_, map) = csv_rows(&run.join("map.csv"));
-    let ids: std::collections::BTreeSet<&str> = map.iter().map(|r| r[0].as_str()).collect();
-    let mut new = 0;
-    for r in &rows {
-        match r[5].as_str() {
-            "matched" => assert!(
-                ids.contains(r[6].as_str()),
-                "matched to a landmark of map.csv: {r:?}"
-            ),
-            "new" => {
-                new += 1;
-                assert!(
-                    ids.contains(r[6].as_str()),
-                    "created landmark is in map.csv: {r:?}"
-                );
+    for policy in ["none", "quality"] {
+        let run = out.path().join(policy);
+        vpslam()
+            .args(["replay", "--quiet", "--landmarks", policy, "--data"])
+            .arg(data.path())
+            .arg("--out")
+            .arg(&run)
+            .assert()
+            .success();
+        let (h, rows) = csv_rows(&run.join("decisions.csv"));
+        assert_eq!(
+            h,
+            [
+                "frame",
+                "time",
+                "measurement",
+                "range",
+                "bearing",
+                "decision",
+                "landmark",
+                "nis"
+            ]
+        );
+        let s = read_json(&run.join("summary.json"));
+        assert_eq!(rows.len() as u64, s["measurements_used"].as_u64().expect("used"));
+        let (_, map) = csv_rows(&run.join("map.csv"));
+        let mapped: std::collections::BTreeSet<&str> = map.iter().map(|r| r[0].as_str()).collect();
+        // Every landmark is created once, by a `new` row, before any match to it.
+        let mut created = std::collections::BTreeSet::new();
+        for r in &rows {
+            match r[5].as_str() {
+                "matched" => assert!(created.contains(r[6].as_str()), "matched before created: {r:?}"),
+                "new" => assert!(created.insert(r[6].as_str()), "created twice: {r:?}"),
+                "rejected" => assert!(r[6].is_empty(), "{r:?}"),
+                d => panic!("decision {d}"),
             }
-            "rejected" => assert!(r[6].is_empty(), "{r:?}"),
-            d => panic!("decision {d}"),
+        }
+        assert_eq!(created.len() as u64, s["new"].as_u64().expect("new"));
+        // The final map holds created landmarks less those removed.
+        assert!(mapped.iter().all(|id| created.contains(id)));
+        let removed = s["landmarks_removed"].as_u64().expect("removed");
+        assert_eq!(mapped.len() as u64 + removed, created.len() as u64, "{policy}");
+        if policy == "none" {
+            assert_eq!(removed, 0);
         }
     }
-    assert_eq!(new, s["new"].as_u64().expect("new"));
 }
 
 #[test]

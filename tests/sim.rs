@@ -14,6 +14,7 @@ use nalgebra::{Vector2, Vector3};
 use vpslam::assoc::{build, AssocConfig};
 use vpslam::clock::{FakeCpuClock, Tick};
 use vpslam::eval::metrics::{Counts, JcModel};
+use vpslam::landmarks::LandmarkConfig;
 use vpslam::sim::map::{generate_dense_map, EmbeddedMapSpec};
 use vpslam::sim::montecarlo::{monte_carlo, Progress, StudyConfig, StudyResult};
 use vpslam::sim::run::{run_once, EvalConfig, FakeClock, RunResult, SlamParams};
@@ -553,6 +554,69 @@ fn jcbb_on_bailey_maps_is_accurate() {
 }
 
 #[test]
+fn landmark_management_keeps_clutter_out_of_the_map() {
+    let m = generate_dense_map(&small_spec()).expect("valid spec");
+    let cfg = SimConfig {
+        clutter_mean: 1.0,
+        detection_probability: 0.9,
+        loops: 1,
+        ..SimConfig::default()
+    };
+    let assoc = build("jcbb", &AssocConfig::default()).expect("jcbb");
+    let run = |landmarks: LandmarkConfig| {
+        run_once(
+            &m,
+            &cfg,
+            &SlamParams {
+                landmarks,
+                ..SlamParams::from_sim(&cfg)
+            },
+            &EvalConfig::default(),
+            assoc.as_ref(),
+            RunSeed { seed: 3, run: 0 },
+            &FakeClock::new(Duration::from_micros(1)),
+        )
+        .expect("run")
+    };
+    let paper = run(LandmarkConfig::paper());
+    let managed = run(LandmarkConfig::default());
+    for r in [&paper, &managed] {
+        check_invariants(r);
+        assert!(r.landmarks_seen <= m.landmarks.len() && r.landmarks_seen > 20);
+        assert_eq!(
+            r.features_created,
+            r.map.len() + r.removed.total() as usize,
+            "every feature is in the map or was removed"
+        );
+        assert!(r.clutter_created >= r.clutter_features);
+    }
+    assert_eq!(paper.removed.total(), 0);
+    assert!(
+        paper.map.len() as f64 > 2.0 * paper.landmarks_seen as f64,
+        "clutter floods the map"
+    );
+    // Management removes the clutter (and the duplicates) and keeps the landmarks.
+    assert!(managed.removed.clutter > 100, "{:?}", managed.removed);
+    assert!(
+        managed.clutter_features < 10,
+        "{} clutter features",
+        managed.clutter_features
+    );
+    assert!(
+        (managed.map.len() as f64) < 1.25 * managed.landmarks_seen as f64,
+        "map {} for {} landmarks seen: {:?}, {} duplicates, {} clutter",
+        managed.map.len(),
+        managed.landmarks_seen,
+        managed.removed,
+        managed.duplicates,
+        managed.clutter_features
+    );
+    assert!(managed.counts.rates().aa > paper.counts.rates().aa);
+    // The map's features are in step with the filter's.
+    assert_eq!(managed.map.len(), managed.steps.last().map_or(0, |s| s.map_size));
+}
+
+#[test]
 fn clutter_becomes_features_of_no_landmark() {
     let m = generate_dense_map(&small_spec()).expect("valid spec");
     let cfg = SimConfig {
@@ -748,7 +812,10 @@ fn monte_carlo_is_independent_of_the_thread_count() {
     let direct = run_once(
         &m,
         &cfg,
-        &SlamParams::from_sim(&cfg),
+        &SlamParams {
+            landmarks: StudyConfig::default().landmarks,
+            ..SlamParams::from_sim(&cfg)
+        },
         &EvalConfig::default(),
         assoc.as_ref(),
         RunSeed { seed: 42, run: 2 },

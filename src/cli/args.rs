@@ -54,9 +54,13 @@ pub struct FilterArgs {
     /// Check the covariance's health at every frame; stop at the first failure.
     #[arg(long)]
     pub check_health: bool,
-    /// Use tentative landmarks that must be re-observed to stay (overrides the config).
+    /// Use tentative landmarks that must be re-observed to stay (`--landmarks m-of-n`).
     #[arg(long)]
     pub tentative: bool,
+    /// Landmark management policy (overrides the config's `[landmarks] policy`): none (the
+    /// paper's protocol), m-of-n, quality or misses.
+    #[arg(long, value_enum)]
+    pub landmarks: Option<crate::landmarks::Policy>,
     /// Process only the first N laser frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
@@ -209,7 +213,7 @@ pub struct SimulateArgs {
     /// Worker threads (0: one per core). Results do not depend on it.
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Configuration (TOML) with optional tables [sim], [assoc] and [eval].
+    /// Configuration (TOML) with optional tables [sim], [assoc], [eval] and [landmarks].
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Mean number of clutter detections per scan (Poisson; overrides the config).
@@ -218,6 +222,13 @@ pub struct SimulateArgs {
     /// Probability of detecting a visible landmark (overrides the config).
     #[arg(long)]
     pub detection_probability: Option<f64>,
+    /// Tentative landmarks that must be re-observed to stay (`--landmarks m-of-n`).
+    #[arg(long)]
+    pub tentative: bool,
+    /// Landmark management policy (overrides the config's `[landmarks] policy`): none (the
+    /// paper's protocol), m-of-n, quality or misses.
+    #[arg(long, value_enum)]
+    pub landmarks: Option<crate::landmarks::Policy>,
     /// Skip the joint-compatibility calibration checks (faster).
     #[arg(long)]
     pub no_jc: bool,

@@ -58,7 +58,10 @@ fn load_config(f: &FilterArgs) -> Result<Config> {
         None => Config::default(),
     };
     if f.tentative {
-        cfg.landmarks.tentative = true;
+        cfg.landmarks = cfg.landmarks.with_policy(crate::landmarks::Policy::MOfN);
+    }
+    if let Some(p) = f.landmarks {
+        cfg.landmarks = cfg.landmarks.with_policy(p);
     }
     if !(f.budget_ms.is_finite() && f.budget_ms > 0.0) {
         bail!(

@@ -12,6 +12,7 @@ use super::Outcome;
 use crate::assoc::AssocConfig;
 use crate::clock::MonotonicClock;
 use crate::config::line_col;
+use crate::landmarks::LandmarkConfig;
 use crate::output::Outputs;
 use crate::sim::montecarlo::{monte_carlo, Progress, StudyConfig};
 use crate::sim::report::{tables_markdown, StudyReport};
@@ -21,13 +22,14 @@ use crate::sim::{SimConfig, SimMap};
 /// The `--config` file of `simulate`.
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-struct SimulateFile {
-    sim: SimConfig,
-    assoc: AssocConfig,
-    eval: EvalConfig,
+pub(super) struct SimulateFile {
+    pub sim: SimConfig,
+    pub assoc: AssocConfig,
+    pub eval: EvalConfig,
+    pub landmarks: LandmarkConfig,
 }
 
-fn load_file(path: &Path) -> Result<SimulateFile> {
+pub(super) fn load_file(path: &Path) -> Result<SimulateFile> {
     let file = path.display().to_string();
     let text = std::fs::read_to_string(path).with_context(|| format!("{file}: cannot read"))?;
     toml::from_str(&text).map_err(|e| {
@@ -102,6 +104,18 @@ pub fn cmd_simulate(a: SimulateArgs) -> Result<Outcome> {
     if a.check_health {
         file.eval.check_health = true;
     }
+    if a.tentative {
+        file.landmarks = file.landmarks.with_policy(crate::landmarks::Policy::MOfN);
+    }
+    if let Some(p) = a.landmarks {
+        file.landmarks = file.landmarks.with_policy(p);
+    }
+    if let Err((field, message)) = file.landmarks.check() {
+        bail!("landmarks.{field}: {message}");
+    }
+    if let Err((field, message)) = file.assoc.check() {
+        bail!("assoc.{field}: {message}");
+    }
     file.sim.validate()?;
     if a.runs == 0 {
         bail!("--runs must be at least 1");
@@ -116,6 +130,7 @@ pub fn cmd_simulate(a: SimulateArgs) -> Result<Outcome> {
         runs: a.runs,
         seed: a.seed,
         threads: a.threads,
+        landmarks: file.landmarks.clone(),
         ..StudyConfig::default()
     };
     let methods: Vec<(&str, AssocConfig)> =

@@ -366,21 +366,46 @@ impl Ekf {
     /// # Panics
     /// If `j >= n_landmarks()`.
     pub fn remove_landmark(&mut self, j: usize) {
-        assert!(j < self.n_landmarks(), "landmark {j} out of range");
-        let c0 = 3 + 2 * j;
+        self.remove_landmarks(&[j]);
+    }
+
+    /// Removes the landmarks `js` (strictly ascending) in one O(n²) pass over `P`; the
+    /// others keep their order and shift down.
+    ///
+    /// # Panics
+    /// If `js` is not strictly ascending or holds an index `>= n_landmarks()`.
+    pub fn remove_landmarks(&mut self, js: &[usize]) {
+        if js.is_empty() {
+            return;
+        }
+        let n = self.n_landmarks();
+        assert!(
+            js.windows(2).all(|w| w[0] < w[1]) && js.last().is_some_and(|&j| j < n),
+            "landmarks to remove {js:?} must be ascending and below {n}"
+        );
         let d = self.dim;
-        let src = |i: usize| if i < c0 { i } else { i + 2 };
-        // Sources are never behind their destinations, so an in-place forward copy is safe.
-        for c in 0..d - 2 {
-            let sc = src(c);
-            for r in 0..d - 2 {
-                self.P[(r, c)] = self.P[(src(r), sc)];
+        // Kept state indices, in order.
+        let mut keep: Vec<usize> = Vec::with_capacity(d - 2 * js.len());
+        keep.extend(0..3);
+        let mut r = js.iter().peekable();
+        for l in 0..n {
+            if r.peek() == Some(&&l) {
+                r.next();
+            } else {
+                keep.extend([3 + 2 * l, 4 + 2 * l]);
             }
         }
-        for r in c0..d - 2 {
-            self.x[r] = self.x[r + 2];
+        // Sources are never behind their destinations (keep[i] ≥ i), so an in-place
+        // forward copy, column by column, is safe.
+        for (c, &sc) in keep.iter().enumerate() {
+            for (r, &sr) in keep.iter().enumerate() {
+                self.P[(r, c)] = self.P[(sr, sc)];
+            }
         }
-        self.dim -= 2;
+        for (r, &sr) in keep.iter().enumerate() {
+            self.x[r] = self.x[sr];
+        }
+        self.dim = keep.len();
     }
 
     /// Checks the filter: every number finite, `P` symmetric (`|P_ij − P_ji| ≤ tol · s_ij`
@@ -665,6 +690,23 @@ mod tests {
         e.remove_landmark(2);
         assert_eq!(e.n_landmarks(), 2);
         assert_eq!(e.landmark(1), Vector2::new(xb[7], xb[8]));
+    }
+
+    #[test]
+    fn removing_several_landmarks_at_once_equals_one_by_one() {
+        let mut a = filter_with(9);
+        let mut b = a.clone();
+        a.remove_landmarks(&[0, 3, 4, 8]);
+        for j in [8, 4, 3, 0] {
+            b.remove_landmark(j);
+        }
+        assert_eq!(a.x(), b.x());
+        assert_eq!(a.P(), b.P());
+        assert_eq!(a.n_landmarks(), 5);
+        // The state can grow again afterwards.
+        let j = a.augment(&sensor(), &Vector2::new(7.0, 0.2));
+        assert_eq!(j, 5);
+        a.check_health(1e-9).expect("healthy");
     }
 
     #[test]

@@ -180,6 +180,36 @@ impl MapOrigins {
         }
         j
     }
+    /// Removes features `js` (strictly ascending), as landmark management removes them
+    /// from the filter; later features shift down. Returns what the removed features were.
+    pub fn remove(&mut self, js: &[usize]) -> Removed {
+        let mut out = Removed::default();
+        for &j in js.iter().rev() {
+            if j >= self.features.len() {
+                continue;
+            }
+            match self.features.remove(j) {
+                None => out.clutter += 1,
+                Some(t) => {
+                    let list = self.by_landmark.entry(t).or_default();
+                    if list.len() > 1 {
+                        out.duplicate += 1;
+                    } else {
+                        out.landmark += 1;
+                    }
+                    list.pop();
+                }
+            }
+        }
+        self.by_landmark.clear();
+        for (j, o) in self.features.iter().enumerate() {
+            if let Some(t) = *o {
+                self.by_landmark.entry(t).or_default().push(j);
+            }
+        }
+        out
+    }
+
     /// Duplicate features: over all landmarks, features beyond the first.
     pub fn duplicates(&self) -> usize {
         self.by_landmark.values().map(|v| v.len() - 1).sum()
@@ -191,6 +221,31 @@ impl MapOrigins {
     /// Features created from clutter.
     pub fn clutter_features(&self) -> usize {
         self.features.iter().filter(|o| o.is_none()).count()
+    }
+}
+
+/// What landmark management removed, by the origin of the features.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Removed {
+    /// Features created from clutter.
+    pub clutter: u64,
+    /// Features of a landmark that had another feature (duplicates).
+    pub duplicate: u64,
+    /// A landmark's only feature (the landmark left the map).
+    pub landmark: u64,
+}
+
+impl Removed {
+    pub fn total(&self) -> u64 {
+        self.clutter + self.duplicate + self.landmark
+    }
+}
+
+impl std::ops::AddAssign for Removed {
+    fn add_assign(&mut self, o: Removed) {
+        self.clutter += o.clutter;
+        self.duplicate += o.duplicate;
+        self.landmark += o.landmark;
     }
 }
 

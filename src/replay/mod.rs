@@ -28,6 +28,7 @@ use crate::data::{Dataset, Event, GpsFix, LaserFrame};
 use crate::ekf::Ekf;
 use crate::eval::gps::{self, GpsResidual};
 use crate::eval::stats::TimeStats;
+use crate::landmarks::{self, Manager};
 use crate::model::{MotionModel, RangeBearing};
 
 /// Options of one replay that are not part of the filter's configuration.
@@ -121,15 +122,6 @@ impl<F: FnMut(usize, usize)> Observer for Progress<F> {
     }
 }
 
-/// A landmark's bookkeeping beside the filter state.
-#[derive(Clone, Debug)]
-struct LandmarkInfo {
-    id: u64,
-    created_frame: usize,
-    hits: u32,
-    tentative: bool,
-}
-
 /// The replay's filter and the bookkeeping around it.
 struct Slam<'a> {
     cfg: &'a Config,
@@ -138,8 +130,9 @@ struct Slam<'a> {
     ekf: Ekf,
     time: Option<f64>,
     control: Vector2<f64>,
-    landmarks: Vec<LandmarkInfo>,
-    /// `landmarks[j].id`, kept in step for [`FrameOutcome::landmark_ids`].
+    /// Landmark management: a track per feature, in state order.
+    manager: Manager,
+    /// The `id` of each feature, in state order.
     ids: Vec<u64>,
     next_id: u64,
 }
@@ -153,7 +146,7 @@ impl<'a> Slam<'a> {
             ekf: Ekf::new(Vector3::zeros(), Matrix3::zeros()),
             time: None,
             control: Vector2::zeros(),
-            landmarks: Vec::new(),
+            manager: Manager::new(&cfg.landmarks),
             ids: Vec::new(),
             next_id: 0,
         }
@@ -184,12 +177,7 @@ impl<'a> Slam<'a> {
 
     /// Applies the decisions: one batch update with the pairings, then the new landmarks.
     /// Returns, per measurement, the id of the landmark it was matched to or created.
-    fn apply(
-        &mut self,
-        z: &[Vector2<f64>],
-        decisions: &[Decision],
-        frame_index: usize,
-    ) -> Result<Vec<Option<u64>>> {
+    fn apply(&mut self, z: &[Vector2<f64>], decisions: &[Decision]) -> Result<Vec<Option<u64>>> {
         let pairs: Vec<(usize, Vector2<f64>)> = decisions
             .iter()
             .zip(z)
@@ -201,7 +189,7 @@ impl<'a> Slam<'a> {
         let mut ids: Vec<Option<u64>> = decisions
             .iter()
             .map(|d| match d {
-                Decision::Matched(j) => self.landmarks.get(*j).map(|l| l.id),
+                Decision::Matched(j) => self.ids.get(*j).copied(),
                 _ => None,
             })
             .collect();
@@ -209,19 +197,10 @@ impl<'a> Slam<'a> {
             self.ekf
                 .update(&self.sensor, &pairs)
                 .map_err(|e| anyhow!("{e}"))?;
-            for (j, _) in &pairs {
-                self.landmarks[*j].hits += 1;
-            }
         }
         for ((d, zi), id) in decisions.iter().zip(z).zip(ids.iter_mut()) {
             if *d == Decision::New {
                 self.ekf.augment(&self.sensor, zi);
-                self.landmarks.push(LandmarkInfo {
-                    id: self.next_id,
-                    created_frame: frame_index,
-                    hits: 0,
-                    tentative: self.cfg.landmarks.tentative,
-                });
                 self.ids.push(self.next_id);
                 *id = Some(self.next_id);
                 self.next_id += 1;
@@ -230,29 +209,30 @@ impl<'a> Slam<'a> {
         Ok(ids)
     }
 
-    /// Tentative-landmark management: confirms landmarks re-observed often enough and
-    /// removes those whose window has passed without it. Returns how many were removed.
-    fn manage_landmarks(&mut self, frame_index: usize) -> usize {
-        let lm = &self.cfg.landmarks;
-        if !lm.tentative {
-            return 0;
+    /// Landmark management after frame `index` with `decisions`: removes the features the
+    /// policy gives up (module [`crate::landmarks`]). Returns how many were removed.
+    fn manage_landmarks(&mut self, index: usize, decisions: &[Decision], z: &[Vector2<f64>]) -> usize {
+        let missed = if self.manager.policy() == landmarks::Policy::None {
+            Vec::new()
+        } else {
+            let old = self.manager.tracks().len();
+            let frame = self.ekf.frame(z, &self.sensor);
+            landmarks::missed(
+                &frame,
+                decisions,
+                old,
+                self.cfg.sensor.min_range,
+                &self.cfg.landmarks,
+            )
+        };
+        let remove = self
+            .manager
+            .frame(index, decisions, |j| missed.get(j).copied().unwrap_or(false));
+        self.ekf.remove_landmarks(&remove);
+        for &j in remove.iter().rev() {
+            self.ids.remove(j);
         }
-        let mut removed = 0;
-        for j in (0..self.landmarks.len()).rev() {
-            let info = &mut self.landmarks[j];
-            if !info.tentative {
-                continue;
-            }
-            if info.hits >= lm.confirm_hits {
-                info.tentative = false;
-            } else if frame_index >= info.created_frame + lm.window_frames as usize {
-                self.ekf.remove_landmark(j);
-                self.landmarks.remove(j);
-                self.ids.remove(j);
-                removed += 1;
-            }
-        }
-        removed
+        remove.len()
     }
 
     fn trajectory_row(&self, time: f64) -> TrajectoryRow {
@@ -361,9 +341,9 @@ pub fn replay_with(
                     .with_context(|| format!("associator `{}` at laser frame {k}", associator.name()))?;
                 let update_n = slam.ekf.n_landmarks();
                 let ids = slam
-                    .apply(&z, &a.decisions, k)
+                    .apply(&z, &a.decisions)
                     .with_context(|| format!("update failed at laser frame {k} (t = {:.3} s)", frame.time))?;
-                removed += slam.manage_landmarks(k);
+                removed += slam.manage_landmarks(k, &a.decisions, &z);
                 if opts.check_health {
                     slam.ekf.check_health(1e-9).map_err(|e| {
                         anyhow!(
@@ -553,21 +533,23 @@ fn step_row(
 
 fn map_rows(slam: &Slam<'_>) -> Vec<MapRow> {
     let P = slam.ekf.P();
-    slam.landmarks
+    slam.manager
+        .tracks()
         .iter()
+        .zip(&slam.ids)
         .enumerate()
-        .map(|(j, info)| {
+        .map(|(j, (t, &id))| {
             let m = slam.ekf.landmark(j);
             let k = 3 + 2 * j;
             MapRow {
-                id: info.id,
+                id,
                 x: m.x,
                 y: m.y,
                 sxx: P[(k, k)],
                 sxy: P[(k, k + 1)],
                 syy: P[(k + 1, k + 1)],
-                observed: info.hits + 1,
-                tentative: info.tentative,
+                observed: t.hits + 1,
+                tentative: t.tentative,
             }
         })
         .collect()

@@ -23,7 +23,7 @@ use super::run::{run_once, Clock, EvalConfig, MapFeature, RunResult, SlamParams}
 use super::simulator::RunSeed;
 use super::{SimConfig, SimError};
 use crate::assoc::{self, AssocConfig, Associator};
-use crate::eval::metrics::{Counts, JcModel, JcSummary, NeesBands, NeesSummary, Rates};
+use crate::eval::metrics::{Counts, JcModel, JcSummary, NeesBands, NeesSummary, Rates, Removed};
 use crate::eval::stats::TimeStats;
 use crate::geometry::wrap_angle;
 
@@ -43,6 +43,9 @@ pub struct StudyConfig {
     pub threads: usize,
     /// The run whose path and map are kept for Fig. 7. Default 0.
     pub example_run: usize,
+    /// Landmark management of the filter (default: [`crate::landmarks::LandmarkConfig`]'s,
+    /// the quality policy; `LandmarkConfig::paper()` is the paper's protocol).
+    pub landmarks: crate::landmarks::LandmarkConfig,
 }
 
 impl Default for StudyConfig {
@@ -54,6 +57,7 @@ impl Default for StudyConfig {
             seed: 1,
             threads: 0,
             example_run: 0,
+            landmarks: crate::landmarks::LandmarkConfig::default(),
         }
     }
 }
@@ -80,6 +84,17 @@ pub struct PoseError {
     pub y: f64,
     /// rad
     pub heading: f64,
+}
+
+/// Features removed by landmark management, mean per run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct RemovedMeans {
+    /// Created from clutter.
+    pub clutter: f64,
+    /// Duplicates of a landmark that kept another feature.
+    pub duplicate: f64,
+    /// A landmark's only feature.
+    pub landmark: f64,
 }
 
 /// Timing of one method (not reproducible).
@@ -169,6 +184,14 @@ pub struct MethodSummary {
     pub clutter_features: f64,
     /// Mean final map size per run.
     pub map_size: f64,
+    /// Mean number of distinct landmarks measured per run.
+    pub landmarks_seen: f64,
+    /// Mean features created per run (final map plus removed).
+    pub features_created: f64,
+    /// Mean features created from clutter per run.
+    pub clutter_created: f64,
+    /// Features removed by landmark management, mean per run, by origin.
+    pub removed: RemovedMeans,
     /// Mean absolute pose error over all observation steps of all runs (Table VI).
     pub pose_error: PoseError,
     /// NEES over all observation steps of all runs.
@@ -195,6 +218,8 @@ pub struct RunRow {
     pub duplicates: usize,
     pub clutter_features: usize,
     pub map_size: usize,
+    pub landmarks_seen: usize,
+    pub removed: Removed,
     pub pose_error: PoseError,
     pub nees: NeesSummary,
     /// JC acceptance per model, in the order of [`EvalConfig::jc_models`].
@@ -248,6 +273,7 @@ pub fn monte_carlo(
         .iter()
         .map(|(_, c)| SlamParams {
             time_budget: c.time_budget_ms.map(|ms| Duration::from_secs_f64(ms / 1e3)),
+            landmarks: cfg.landmarks.clone(),
             ..SlamParams::from_sim(&cfg.sim)
         })
         .collect();
@@ -358,6 +384,8 @@ fn run_row(method: &str, run: usize, res: &RunResult, bands: &NeesBands) -> RunR
         duplicates: res.duplicates,
         clutter_features: res.clutter_features,
         map_size: res.map.len(),
+        landmarks_seen: res.landmarks_seen,
+        removed: res.removed,
         pose_error: mean_pose_error(res.steps.iter()),
         nees: NeesSummary::of(res.steps.iter().filter_map(|s| s.nees), bands),
         jc: jc_summaries(&[res], res.jc_models.len()),
@@ -480,6 +508,14 @@ fn summarise(
         duplicates: per_run(&|r| r.duplicates as f64),
         clutter_features: per_run(&|r| r.clutter_features as f64),
         map_size: per_run(&|r| r.map.len() as f64),
+        landmarks_seen: per_run(&|r| r.landmarks_seen as f64),
+        features_created: per_run(&|r| r.features_created as f64),
+        clutter_created: per_run(&|r| r.clutter_created as f64),
+        removed: RemovedMeans {
+            clutter: per_run(&|r| r.removed.clutter as f64),
+            duplicate: per_run(&|r| r.removed.duplicate as f64),
+            landmark: per_run(&|r| r.removed.landmark as f64),
+        },
         pose_error: mean_pose_error(all_steps()),
         nees: NeesSummary::of(all_steps().filter_map(|s| s.nees), bands),
         jc,
@@ -515,6 +551,10 @@ impl StudyResult {
             "duplicates",
             "clutter_features",
             "map_size",
+            "landmarks_seen",
+            "removed_clutter",
+            "removed_duplicate",
+            "removed_landmark",
             "pose_err_x",
             "pose_err_y",
             "pose_err_heading",
@@ -560,6 +600,10 @@ impl StudyResult {
                 r.duplicates.to_string(),
                 r.clutter_features.to_string(),
                 r.map_size.to_string(),
+                r.landmarks_seen.to_string(),
+                r.removed.clutter.to_string(),
+                r.removed.duplicate.to_string(),
+                r.removed.landmark.to_string(),
                 r.pose_error.x.to_string(),
                 r.pose_error.y.to_string(),
                 r.pose_error.heading.to_string(),

@@ -4,7 +4,7 @@
 
 use serde::Serialize;
 
-use super::montecarlo::{MethodSummary, PoseError, StudyResult};
+use super::montecarlo::{MethodSummary, PoseError, RemovedMeans, StudyResult};
 use crate::eval::metrics::{Counts, JcModel, NeesSummary};
 use crate::eval::stats::TimeStats;
 
@@ -92,7 +92,17 @@ pub struct MethodReport {
     pub counts: Counts,
     /// Mean duplicate features per run.
     pub duplicates: f64,
+    /// Mean final map size per run.
     pub map_size: f64,
+    /// Mean distinct landmarks measured per run.
+    pub landmarks_seen: f64,
+    /// Mean features from clutter in the final map per run.
+    pub clutter_features: f64,
+    /// Mean features created per run, and of those from clutter.
+    pub features_created: f64,
+    pub clutter_created: f64,
+    /// Mean features removed by landmark management per run, by origin.
+    pub removed: RemovedMeans,
     pub pose_error: PoseError,
     /// Mean wall time of the filter's work per run (s).
     pub wall_s: Seconds,
@@ -139,6 +149,11 @@ impl MethodReport {
             counts: m.counts,
             duplicates: m.duplicates,
             map_size: m.map_size,
+            landmarks_seen: m.landmarks_seen,
+            clutter_features: m.clutter_features,
+            features_created: m.features_created,
+            clutter_created: m.clutter_created,
+            removed: m.removed,
             pose_error: m.pose_error,
             wall_s: Seconds {
                 slam: m.timing.slam_wall_s,
@@ -281,6 +296,26 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
             paper(&m.method).map_or("–".into(), |p| f(p.aa, 4)),
             f(m.duplicates, 1),
             m.counts.total()
+        ));
+    }
+    o.push_str(&format!(
+        "\n## The map (beyond the paper), landmark management: {}\n\nMeans per run. A feature created from clutter, or a second feature of a landmark (a duplicate), is a mapping error; management removes features it gives up.\n\n| algorithm | final map | landmarks seen | map / seen | duplicates | clutter features | created | created from clutter | removed: clutter | removed: duplicates | removed: a landmark's only feature |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        s.config.landmarks.effective().name()
+    ));
+    for m in &r.methods {
+        o.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            m.method,
+            f(m.map_size, 1),
+            f(m.landmarks_seen, 1),
+            f(m.map_size / m.landmarks_seen.max(1.0), 3),
+            f(m.duplicates, 1),
+            f(m.clutter_features, 1),
+            f(m.features_created, 1),
+            f(m.clutter_created, 1),
+            f(m.removed.clutter, 1),
+            f(m.removed.duplicate, 1),
+            f(m.removed.landmark, 1)
         ));
     }
     o.push_str("\n## Table VI — mean absolute vehicle pose error\n\n| algorithm | X (m) | Y (m) | heading (rad) | X (paper) | Y (paper) | heading (paper) |\n|---|---:|---:|---:|---:|---:|---:|\n");

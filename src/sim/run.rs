@@ -17,7 +17,8 @@ use super::{SimConfig, SimError};
 use crate::assoc::{Associator, Decision, Never, Stop};
 use crate::clock::{Reading, Span};
 use crate::ekf::{Ekf, EkfError};
-use crate::eval::metrics::{self, Counts, JcCheck, JcModel, MapOrigins};
+use crate::eval::metrics::{self, Counts, JcCheck, JcModel, MapOrigins, Removed};
+use crate::landmarks::{self, LandmarkConfig, Manager};
 use crate::model::{BearingConvention, Bicycle, RangeBearing};
 
 pub use crate::clock::{Clock, FakeClock, MonotonicClock};
@@ -36,11 +37,14 @@ pub struct SlamParams {
     /// Anytime budget of each association (`assoc.time_budget_ms` of the method), on the
     /// run's clock. `None`: no limit.
     pub time_budget: Option<Duration>,
+    /// Landmark management ([`SlamParams::from_sim`]: none, the paper's protocol).
+    pub landmarks: LandmarkConfig,
 }
 
 impl SlamParams {
     /// The filter Bailey's simulator runs: the true models and the true noise (no
-    /// inflation), and an exactly known start pose.
+    /// inflation), an exactly known start pose, and no landmark management (every feature
+    /// stays, the paper's protocol).
     pub fn from_sim(cfg: &SimConfig) -> SlamParams {
         let sg = cfg.sigma_steering();
         SlamParams {
@@ -57,6 +61,7 @@ impl SlamParams {
             ),
             P0: Matrix3::zeros(),
             time_budget: None,
+            landmarks: LandmarkConfig::paper(),
         }
     }
 }
@@ -112,7 +117,7 @@ pub struct StepRecord {
     pub counts: Counts,
     /// Measurements in the scan.
     pub measurements: usize,
-    /// Map features after this step's augmentation.
+    /// Map features after this step's augmentation and landmark management.
     pub map_size: usize,
     /// True pose at the scan.
     pub true_pose: Vector3<f64>,
@@ -160,8 +165,16 @@ pub struct RunResult {
     pub duplicates: usize,
     /// Landmarks with two or more features.
     pub duplicated_landmarks: usize,
-    /// Features created from clutter.
+    /// Features created from clutter (in the final map).
     pub clutter_features: usize,
+    /// Distinct landmarks measured at least once.
+    pub landmarks_seen: usize,
+    /// Features created over the run (the final map plus those removed).
+    pub features_created: usize,
+    /// Features created from clutter over the run.
+    pub clutter_created: usize,
+    /// What landmark management removed.
+    pub removed: Removed,
     /// The final map with the origin of each feature.
     pub map: Vec<MapFeature>,
     /// The models of [`StepRecord::jc`], in order.
@@ -242,6 +255,11 @@ pub fn run_once_until(
     let mut truth: Vec<Option<usize>> = Vec::new();
     let mut pairs: Vec<(usize, Vector2<f64>)> = Vec::new();
     let mut segment = Vec::new();
+    let mut manager = Manager::new(&slam.landmarks);
+    let mut removed = Removed::default();
+    let mut seen = vec![false; map.landmarks.len()];
+    let (mut features_created, mut clutter_created) = (0usize, 0usize);
+    let mut scan = 0usize;
 
     loop {
         // The control steps up to and including the next scan, simulated untimed.
@@ -272,6 +290,11 @@ pub fn run_once_until(
         z.extend(obs.iter().map(|o| o.z));
         truth.clear();
         truth.extend(obs.iter().map(|o| o.landmark));
+        for t in truth.iter().flatten() {
+            if let Some(s) = seen.get_mut(*t) {
+                *s = true;
+            }
+        }
 
         let a0 = clock.start();
         let assoc = match slam.time_budget {
@@ -305,8 +328,33 @@ pub fn run_once_until(
         let step_counts =
             metrics::score_frame(&assoc.decisions, &truth, &mut origins).map_err(|e| bad(e.to_string()))?;
 
+        for (d, t) in assoc.decisions.iter().zip(&truth) {
+            if *d == Decision::New {
+                features_created += 1;
+                clutter_created += usize::from(t.is_none());
+            }
+        }
+
         let u0: Reading = clock.start();
         let added = update_and_augment(&mut ekf, sensor, &assoc.decisions, &z, &mut pairs);
+        let gone = added.as_ref().ok().map(|_| {
+            let missed = if manager.policy() == landmarks::Policy::None {
+                Vec::new()
+            } else {
+                landmarks::missed(
+                    &ekf.frame(&z, sensor),
+                    &assoc.decisions,
+                    n_before,
+                    0.0,
+                    &slam.landmarks,
+                )
+            };
+            let gone = manager.frame(scan, &assoc.decisions, |j| {
+                missed.get(j).copied().unwrap_or(false)
+            });
+            ekf.remove_landmarks(&gone);
+            gone
+        });
         let dt_update = u0.to(&clock.stop());
         let added = added.map_err(|source| SimError::Ekf { step, source })?;
         if let Some((k, j)) = added.iter().enumerate().find(|&(k, &j)| j != n_before + k) {
@@ -315,6 +363,8 @@ pub fn run_once_until(
                 n_before + k
             )));
         }
+        removed += origins.remove(&gone.unwrap_or_default());
+        scan += 1;
         if eval.check_health {
             ekf.check_health(1e-9)
                 .map_err(|source| SimError::Health { step, source })?;
@@ -368,6 +418,10 @@ pub fn run_once_until(
         duplicates: origins.duplicates(),
         duplicated_landmarks: origins.duplicated_landmarks(),
         clutter_features: origins.clutter_features(),
+        landmarks_seen: seen.iter().filter(|s| **s).count(),
+        features_created,
+        clutter_created,
+        removed,
         map,
         jc_models: eval.jc_models.clone(),
     })
