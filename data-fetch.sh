@@ -22,13 +22,21 @@ Options:
                         detections  inputs.dat measurements.dat gps.dat   (~4.5 MB)
                         ascii       Sensors_manager.txt DRS.txt GPS.txt LASER.txt (~18 MB)
                         matlab      aa3_dr.mat aa3_gpsx.mat aa3_lsr2.mat  (~6 MB)
+                        satellite   satellite/VictoriaParkSatellite.png and its
+                                    lowRes copy (~0.7 MB; see --satellite)
                         all         all of the above
   --dest DIR          where to put them (default: data/victoria-park next to this script)
   --from DIR          copy from DIR instead of downloading (same verification)
   --base-url URL      download every file as URL/FILENAME instead of from the mirrors
+                      (the satellite images too: URL/VictoriaParkSatellite.png)
   --available         with --from: take the requested files DIR has and skip (with a
                       note) those it lacks, e.g. LASER.txt and aa3_lsr2.mat, which the
                       shared copy does not carry; without it a missing file is an error
+  --satellite         also fetch the satellite image of the park (the satellite set)
+                      into DEST/satellite/; from the mirror's data/VictoriaPark/ (or
+                      URL/NAME with --base-url), from DIR/satellite/ with --from. It is
+                      for drawing maps over and for the canopy check; its imagery's origin
+                      is not stated by the mirror, so the project never commits it
   --maps              also fetch Bailey's simulator maps (example_webmap.mat,
                       example_densemap.mat; with --from/--maps-from also the CSV copies
                       when present)
@@ -37,7 +45,7 @@ Options:
   --maps-base-url URL download the maps as URL/FILENAME
   -h, --help          show this help
 
-Mirrors: kykleung/RFS-SLAM (text files), tzuyichiu/EKF-SLAM-2D (MAT-files),
+Mirrors: kykleung/RFS-SLAM (text files, satellite images), tzuyichiu/EKF-SLAM-2D (MAT-files),
 OpenSLAM-org/openslam_bailey-slam (maps), as https://raw.githubusercontent.com/OWNER/REPO/BRANCH/PATH.
 
 Examples:
@@ -45,6 +53,7 @@ Examples:
   ./data-fetch.sh --set all --maps                       # everything
   ./data-fetch.sh --from ../shared/data/victoria-park --maps
   ./data-fetch.sh --set all --available --from ../shared/data/victoria-park --maps   # CI
+  ./data-fetch.sh --satellite                            # detections set and the satellite image
 With --from, the laser-samples/ scans (raw scans used by the detector tests) are copied
 too when DIR has them.
 Exit status: 0 on success, 1 if a file is missing, fails to download or to verify,
@@ -64,6 +73,8 @@ LASER.txt|ascii|kykleung/RFS-SLAM/master/data/VictoriaPark/LASER.txt|-|385e943b5
 aa3_dr.mat|matlab|tzuyichiu/EKF-SLAM-2D/main/aa3_dr.mat|1239216|f6184e058c330c8537e8d114eded3b995b5c8e46|6ce2c4f757023b7d275cc14f24ff2ffcca21ea68cfa360bc854e620a706eb358
 aa3_gpsx.mat|matlab|tzuyichiu/EKF-SLAM-2D/main/aa3_gpsx.mat|89624|de3936a757ba7da811ed84aeab0d20f4b21bd001|521fc4c6e0ea3851ffb463c3d9c0578044e9178c4fb87f37c703bb587f38c755
 aa3_lsr2.mat|matlab|tzuyichiu/EKF-SLAM-2D/main/aa3_lsr2.mat|-|81d26c5a9d3c038f663300e40fce0984a64eb246|-
+satellite/VictoriaParkSatellite.png|satellite|kykleung/RFS-SLAM/master/data/VictoriaPark/VictoriaParkSatellite.png|534442|65cd26b7fe2c454e8f7ed50a482b2648ef105bce|39bbc4123c6d7cfcc8ce7577bb7af0e75bda421dd1016c4669952e4651e4a653
+satellite/VictoriaParkSatellite_lowRes.png|satellite|kykleung/RFS-SLAM/master/data/VictoriaPark/VictoriaParkSatellite_lowRes.png|148646|b290c9b984f1dff80b309c3b5a26cf254bac372c|b781b0c6129dd59bd3cc7313756a11dd0e84358b44afb5ee845d05397789ffb7
 laser-samples/scans_00.txt|samples|-|6456|-|6c55b546a2815ab7b80099e4966bf904b08cb9d19add3fb2968dbbb9df019c11
 laser-samples/scans_02.txt|samples|-|12824|-|44d225a12e8dcfcf2f9aceb2cff65acc0549943edcae2fa9a486aa37820cb387
 laser-samples/scans_04.txt|samples|-|14962|-|aa04a985ba1794426565ff375db7a0efe0ca283e8e93fccce64272a1244d0458
@@ -90,6 +101,7 @@ SETS="detections"
 FROM=""
 BASE_URL=""
 MAPS=0
+SATELLITE=0
 AVAILABLE=0
 MAPS_FROM=""
 MAPS_BASE_URL=""
@@ -113,6 +125,7 @@ while [ "$#" -gt 0 ]; do
         --from) need_value "$@"; FROM="$2"; shift 2 ;;
         --base-url) need_value "$@"; BASE_URL="${2%/}"; shift 2 ;;
         --available) AVAILABLE=1; shift ;;
+        --satellite) SATELLITE=1; shift ;;
         --maps) MAPS=1; shift ;;
         --maps-dest) need_value "$@"; MAPS_DEST="$2"; shift 2 ;;
         --maps-from) need_value "$@"; MAPS_FROM="$2"; shift 2 ;;
@@ -124,6 +137,7 @@ done
 WANT_DETECTIONS=0
 WANT_ASCII=0
 WANT_MATLAB=0
+WANT_SATELLITE="$SATELLITE"
 IFS=',' read -r -a SET_LIST <<<"$SETS"
 if [ "${#SET_LIST[@]}" -eq 0 ]; then
     die_usage "--set needs at least one of detections, ascii, matlab, all"
@@ -133,8 +147,9 @@ for s in "${SET_LIST[@]}"; do
         detections) WANT_DETECTIONS=1 ;;
         ascii) WANT_ASCII=1 ;;
         matlab) WANT_MATLAB=1 ;;
-        all) WANT_DETECTIONS=1; WANT_ASCII=1; WANT_MATLAB=1 ;;
-        *) die_usage "unknown set '$s' (expected detections, ascii, matlab or all)" ;;
+        satellite) WANT_SATELLITE=1 ;;
+        all) WANT_DETECTIONS=1; WANT_ASCII=1; WANT_MATLAB=1; WANT_SATELLITE=1 ;;
+        *) die_usage "unknown set '$s' (expected detections, ascii, matlab, satellite or all)" ;;
     esac
 done
 if [ "$AVAILABLE" -eq 1 ] && [ -z "$FROM" ]; then
@@ -308,7 +323,7 @@ fetch() {
         chmod u+w -- "$CURRENT_TMP"
     else
         if [ -n "$base" ]; then
-            origin="$base/$name"
+            origin="$base/${name##*/}"
         else
             origin="https://raw.githubusercontent.com/$mirror"
         fi
@@ -328,6 +343,9 @@ fetch() {
 }
 
 mkdir -p -- "$DEST"
+if [ "$SATELLITE" -eq 1 ]; then
+    SETS="$SETS,satellite"
+fi
 printf 'Victoria Park -> %s (sets: %s)\n' "$DEST" "$SETS"
 while IFS='|' read -r name set mirror size blob sha; do
     [ -n "$name" ] || continue
@@ -335,6 +353,7 @@ while IFS='|' read -r name set mirror size blob sha; do
         detections) [ "$WANT_DETECTIONS" -eq 1 ] || continue ;;
         ascii) [ "$WANT_ASCII" -eq 1 ] || continue ;;
         matlab) [ "$WANT_MATLAB" -eq 1 ] || continue ;;
+        satellite) [ "$WANT_SATELLITE" -eq 1 ] || continue ;;
         samples)
             if [ -z "$FROM" ] || [ ! -f "$FROM/$name" ]; then
                 continue

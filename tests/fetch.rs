@@ -358,3 +358,149 @@ fn usage_errors_exit_2() {
     let out = run(&["--help"]);
     assert!(out.status.success() && text(&out).contains("--base-url URL"));
 }
+
+const SATELLITE: [&str; 2] = ["VictoriaParkSatellite.png", "VictoriaParkSatellite_lowRes.png"];
+
+/// The data folder's satellite images (`--set all` puts them there).
+fn satellite_dir() -> PathBuf {
+    victoria_park_dir().join("satellite")
+}
+
+#[test]
+fn satellite_images_download_verify_and_rerun() {
+    // A mirror laid out like the upstream's data/VictoriaPark/: the images beside the data.
+    let mirror = mirror_dir();
+    for f in SATELLITE {
+        std::fs::copy(satellite_dir().join(f), mirror.path().join(f)).unwrap();
+    }
+    let server = Server::start(mirror.path());
+    let dest = tempfile::tempdir().unwrap();
+    let dest_s = dest.path().to_str().unwrap();
+    // --satellite adds the images to the default set.
+    let out = run(&["--satellite", "--base-url", &server.url(), "--dest", dest_s]);
+    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(
+        listing(dest.path()),
+        ["gps.dat", "inputs.dat", "measurements.dat", "satellite"]
+    );
+    assert_eq!(listing(&dest.path().join("satellite")), SATELLITE);
+    for f in SATELLITE {
+        assert!(same_bytes(
+            &dest.path().join("satellite").join(f),
+            &satellite_dir().join(f)
+        ));
+        assert!(
+            text(&out).contains(&format!("get    satellite/{f} <- {}/{f}", server.url())),
+            "{}",
+            text(&out)
+        );
+        assert!(text(&out).contains(&format!("ok     satellite/{f}")));
+    }
+    // `--set satellite` alone fetches only the images; present and verified, they are skipped.
+    let again = run(&[
+        "--set",
+        "satellite",
+        "--base-url",
+        &server.url(),
+        "--dest",
+        dest_s,
+    ]);
+    assert!(again.status.success(), "{}", text(&again));
+    for f in SATELLITE {
+        assert!(text(&again).contains(&format!("skip   satellite/{f} (present, verified)")));
+    }
+    assert!(!text(&again).contains("inputs.dat"), "{}", text(&again));
+}
+
+#[test]
+fn corrupted_satellite_image_is_rejected_and_deleted() {
+    let mirror = tempfile::tempdir().unwrap();
+    for f in SATELLITE {
+        std::fs::copy(satellite_dir().join(f), mirror.path().join(f)).unwrap();
+    }
+    // Same size, one byte changed: only the hashes can tell.
+    let path = mirror.path().join(SATELLITE[0]);
+    let mut bytes = std::fs::read(&path).unwrap();
+    bytes[5000] ^= 0x01;
+    std::fs::write(&path, &bytes).unwrap();
+    let server = Server::start(mirror.path());
+    let dest = tempfile::tempdir().unwrap();
+    let out = run(&[
+        "--set",
+        "satellite",
+        "--base-url",
+        &server.url(),
+        "--dest",
+        dest.path().to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains(&format!(
+            "satellite/VictoriaParkSatellite.png from {}/VictoriaParkSatellite.png does not verify",
+            server.url()
+        )),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains(
+            "sha256 expected 39bbc4123c6d7cfcc8ce7577bb7af0e75bda421dd1016c4669952e4651e4a653, got "
+        ),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("git blob id expected 65cd26b7fe2c454e8f7ed50a482b2648ef105bce, got "),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("size expected"), "{stderr}");
+    // Nothing partial, and not the damaged image.
+    assert!(listing(&dest.path().join("satellite")).is_empty());
+}
+
+#[test]
+fn from_copies_the_satellite_folder() {
+    let shared = victoria_park_dir();
+    let dest = tempfile::tempdir().unwrap();
+    let dest_s = dest.path().join("vp");
+    let dest_s = dest_s.to_str().unwrap();
+    let out = run(&[
+        "--from",
+        shared.to_str().unwrap(),
+        "--dest",
+        dest_s,
+        "--set",
+        "satellite",
+    ]);
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains(&format!(
+        "copy   satellite/VictoriaParkSatellite.png <- {}/satellite/VictoriaParkSatellite.png",
+        shared.display()
+    )));
+    for f in SATELLITE {
+        assert!(same_bytes(
+            &Path::new(dest_s).join("satellite").join(f),
+            &satellite_dir().join(f)
+        ));
+    }
+
+    // A copy without satellite/: an error naming the file, or with --available a note.
+    let bare = mirror_dir();
+    let bare_s = bare.path().to_str().unwrap();
+    let dest2 = tempfile::tempdir().unwrap();
+    let dest2_s = dest2.path().to_str().unwrap();
+    let out = run(&["--from", bare_s, "--dest", dest2_s, "--satellite"]);
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains(&format!(
+            "satellite/VictoriaParkSatellite.png is missing from {bare_s}"
+        )),
+        "{}",
+        text(&out)
+    );
+    let out = run(&["--from", bare_s, "--dest", dest2_s, "--satellite", "--available"]);
+    assert!(out.status.success(), "{}", text(&out));
+    assert!(text(&out).contains(&format!(
+        "note   satellite/VictoriaParkSatellite.png not in {bare_s}, skipped"
+    )));
+    assert!(listing(&dest2.path().join("satellite")).is_empty());
+}
