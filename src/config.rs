@@ -2,7 +2,7 @@
 //! serde-(de)serializable struct, loadable from TOML. `Default` gives the paper's values
 //! (Section 5) where the paper gives them; the rest is documented field by field.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use nalgebra::Matrix2;
 use serde::{Deserialize, Serialize};
@@ -142,6 +142,86 @@ impl Default for GpsConfig {
     }
 }
 
+/// The satellite image under the maps and its georeference: where the image lies in the
+/// frame of a replay's estimate (the run starts at the origin with heading 0).
+///
+/// The defaults are the georeference of the mirror's own animation script
+/// (`data/victoria-park/satellite/PROVENANCE.md`): flip the rows so that row 0 is the
+/// bottom, rotate by `rotation_deg` about the image centre (the canvas keeps its size),
+/// then the canvas spans `extent`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SatelliteConfig {
+    /// The image (PNG). Unset: the data folder's copy,
+    /// `DATA/satellite/VictoriaParkSatellite.png` (`./data-fetch.sh --satellite`), drawn
+    /// when present; a file named here (or with `--satellite`) must be readable.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub file: Option<PathBuf>,
+    /// Size in pixels (width, height) of the image the georeference is for. Another
+    /// image is accepted when it has the same aspect (a scaled copy such as the 290×223
+    /// `VictoriaParkSatellite_lowRes.png`), rejected otherwise.
+    pub pixels: [u32; 2],
+    /// Rotation about the image centre (degrees), as the angle of the mirror's
+    /// `scipy.ndimage.rotate(flipud(image), angle, reshape=False)`: in the estimate frame
+    /// (x right, y up) the picture turns by −`rotation_deg`, so the default −7 turns it
+    /// 7° counter-clockwise. Rotation happens in pixel units, before the canvas is
+    /// stretched onto `extent`.
+    pub rotation_deg: f64,
+    /// The canvas in the estimate frame: `[x_min, x_max, y_min, y_max]` (m), as
+    /// matplotlib's `imshow(extent=…)`.
+    pub extent: [f64; 4],
+    /// How much the image is faded towards white under the maps: 0 as it is, 1 invisible.
+    pub fade: f64,
+}
+
+impl Default for SatelliteConfig {
+    fn default() -> Self {
+        SatelliteConfig {
+            file: None,
+            pixels: [580, 446],
+            rotation_deg: -7.0,
+            extent: [-195.0, 280.0, -80.0, 295.0],
+            fade: 0.4,
+        }
+    }
+}
+
+/// Plot settings.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlotConfig {
+    pub satellite: SatelliteConfig,
+}
+
+/// The canopy check of a map on the satellite image (`vpslam::plot::satellite`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CanopyConfig {
+    /// A landmark is on canopy when the centre of a canopy pixel lies within this
+    /// distance (m). The image has about 0.82 m × 0.84 m per pixel; a trunk detected at the
+    /// edge of its crown is a couple of metres from the crown's centre.
+    pub tolerance_m: f64,
+    /// Random points drawn for the comparison share (uniform over the bounding box of the
+    /// run's landmarks).
+    pub random_points: usize,
+    /// Seed of the random points (ChaCha8).
+    pub seed: u64,
+    /// The colour rule: a pixel is canopy when its brightest channel is at most this
+    /// (0–255) and green is its brightest channel (see `plot::satellite::is_canopy`).
+    pub max_value: u8,
+}
+
+impl Default for CanopyConfig {
+    fn default() -> Self {
+        CanopyConfig {
+            tolerance_m: 1.6,
+            random_points: 10_000,
+            seed: 1,
+            max_value: 110,
+        }
+    }
+}
+
 /// Everything the Victoria Park replay needs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
@@ -152,6 +232,8 @@ pub struct Config {
     pub assoc: AssocConfig,
     pub landmarks: LandmarkConfig,
     pub gps: GpsConfig,
+    pub plot: PlotConfig,
+    pub canopy: CanopyConfig,
 }
 
 impl Config {
@@ -261,6 +343,56 @@ impl Config {
         }
         if let Err((field, message)) = self.assoc.check() {
             return bad(&format!("assoc.{field}"), message);
+        }
+        let sat = &self.plot.satellite;
+        if let Some(f) = &sat.file {
+            if f.as_os_str().is_empty() {
+                return bad(
+                    "plot.satellite.file",
+                    "must not be empty (leave it out for the data folder's copy)".into(),
+                );
+            }
+        }
+        if sat.pixels.iter().any(|&p| p == 0 || p > 100_000) {
+            return bad(
+                "plot.satellite.pixels",
+                format!("must be two sizes in 1…100000 px, found {:?}", sat.pixels),
+            );
+        }
+        if !(sat.rotation_deg.is_finite() && sat.rotation_deg.abs() <= 360.0) {
+            return bad(
+                "plot.satellite.rotation_deg",
+                format!(
+                    "must be a finite angle in [-360, 360] degrees, found {}",
+                    sat.rotation_deg
+                ),
+            );
+        }
+        let [x0, x1, y0, y1] = sat.extent;
+        if !(sat.extent.iter().all(|v| v.is_finite()) && x1 > x0 && y1 > y0) {
+            return bad(
+                "plot.satellite.extent",
+                format!("must be finite [x_min, x_max, y_min, y_max] with x_min < x_max and y_min < y_max, found {:?}", sat.extent),
+            );
+        }
+        if !(0.0..1.0).contains(&sat.fade) {
+            return bad(
+                "plot.satellite.fade",
+                format!("must be in [0, 1), found {}", sat.fade),
+            );
+        }
+        let c = &self.canopy;
+        if !(c.tolerance_m.is_finite() && (0.0..=50.0).contains(&c.tolerance_m)) {
+            return bad(
+                "canopy.tolerance_m",
+                format!("must be in [0, 50] m, found {}", c.tolerance_m),
+            );
+        }
+        if c.random_points == 0 || c.random_points > 10_000_000 {
+            return bad(
+                "canopy.random_points",
+                format!("must be in 1…10000000, found {}", c.random_points),
+            );
         }
         if self.landmarks.tentative && self.landmarks.confirm_hits == 0 {
             return bad(

@@ -466,3 +466,248 @@ fn plot_draws_saved_runs_without_replaying() {
         .code(2);
     assert!(!elsewhere.exists());
 }
+
+/// The data folder's satellite image (`./data-fetch.sh --satellite`, or `--set all`).
+fn satellite_png() -> PathBuf {
+    let p = data_dir().join("satellite/VictoriaParkSatellite.png");
+    assert!(
+        p.is_file(),
+        "{} is missing: run `./data-fetch.sh --satellite --from ../shared/data/victoria-park` first",
+        p.display()
+    );
+    p
+}
+
+#[test]
+fn maps_over_the_satellite_image_and_the_canopy_share() {
+    let data = cut(120.0); // a data folder without satellite/
+    let out = tempfile::tempdir().expect("tempdir");
+    let (with, without) = (out.path().join("with"), out.path().join("without"));
+    let o = vpslam()
+        .args(["replay", "--quiet", "--data"])
+        .arg(data.path())
+        .arg("--satellite")
+        .arg(satellite_png())
+        .arg("--out")
+        .arg(&with)
+        .output()
+        .expect("runs");
+    assert!(
+        o.status.success() && o.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let s = read_json(&with.join("summary.json"));
+    let share = s["canopy_share"].as_f64().expect("canopy_share");
+    let random = s["canopy_share_random"].as_f64().expect("canopy_share_random");
+    assert!(
+        (0.0..=1.0).contains(&share) && (0.0..=1.0).contains(&random),
+        "{share} {random}"
+    );
+
+    // Without the image (the cut has no satellite/): no canopy fields, one note on stderr.
+    let o = vpslam()
+        .args(["replay", "--quiet", "--data"])
+        .arg(data.path())
+        .arg("--out")
+        .arg(&without)
+        .output()
+        .expect("runs");
+    assert!(o.status.success());
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.starts_with("note: satellite image ") && stderr.contains("no such file"),
+        "{stderr}"
+    );
+    let s = read_json(&without.join("summary.json"));
+    assert!(
+        s.get("canopy_share").is_none() && s.get("canopy_share_random").is_none(),
+        "{s}"
+    );
+
+    // Plots of both (a summary without the fields reads as before), over the image…
+    let plots = out.path().join("plots");
+    vpslam()
+        .arg("plot")
+        .arg(&with)
+        .arg(&without)
+        .arg("--satellite")
+        .arg(satellite_png())
+        .arg("--out")
+        .arg(&plots)
+        .assert()
+        .success()
+        .stderr("");
+    let svg = fs::read_to_string(plots.join("map_ocdjcbb.svg")).expect("svg");
+    assert_eq!(svg.matches("<image").count(), 1);
+    // …and plain, with a note, when the default image is not there.
+    let plain = out.path().join("plain");
+    vpslam()
+        .arg("plot")
+        .arg(&with)
+        .arg("--data")
+        .arg(data.path())
+        .arg("--out")
+        .arg(&plain)
+        .assert()
+        .success()
+        .stderr(predicate::str::starts_with("note: satellite image "));
+    let svg = fs::read_to_string(plain.join("map_ocdjcbb.svg")).expect("svg");
+    assert_eq!(svg.matches("<image").count(), 0);
+    vpslam()
+        .arg("plot")
+        .arg(&with)
+        .args(["--no-satellite", "--out"])
+        .arg(out.path().join("none"))
+        .assert()
+        .success()
+        .stderr("");
+
+    // `canopy` scores saved runs the same way; its fit never does worse than the start.
+    let o = vpslam()
+        .arg("canopy")
+        .arg(&with)
+        .arg(&without)
+        .arg("--satellite")
+        .arg(satellite_png())
+        .args(["--fit", "--json"])
+        .output()
+        .expect("runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: Value = serde_json::from_slice(&o.stdout).expect("json");
+    assert_eq!(j[0]["canopy_share"].as_f64(), Some(share));
+    assert_eq!(j[0]["canopy_share_random"].as_f64(), Some(random));
+    assert_eq!(j[1]["canopy_share"].as_f64(), Some(share), "same map, same share");
+    let fit = &j[0]["fit"];
+    let (given, best) = (
+        fit["given"]["mean_distance_m"].as_f64().expect("given"),
+        fit["best"]["mean_distance_m"].as_f64().expect("best"),
+    );
+    assert!(best <= given, "{fit}");
+    assert_eq!(fit["rotation_profile"].as_array().map(Vec::len), Some(11));
+
+    // compare: the canopy columns.
+    let cmp = out.path().join("cmp");
+    vpslam()
+        .args(["compare", "--assoc", "ocdjcbb,jcbb", "--quiet", "--data"])
+        .arg(data.path())
+        .arg("--satellite")
+        .arg(satellite_png())
+        .arg("--out")
+        .arg(&cmp)
+        .assert()
+        .success();
+    let md = fs::read_to_string(cmp.join("comparison.md")).expect("md");
+    assert!(
+        md.lines()
+            .next()
+            .is_some_and(|h| h.ends_with("| on canopy | random on canopy |")),
+        "{md}"
+    );
+    let row = md.lines().find(|l| l.starts_with("| ocdjcbb |")).expect("row");
+    assert!(row.ends_with(&format!("| {share:.3} | {random:.3} |")), "{row}");
+    let j = read_json(&cmp.join("comparison.json"));
+    assert_eq!(j[0]["canopy_share"].as_f64(), Some(share));
+}
+
+#[test]
+fn bad_satellite_input_is_exit_2_and_writes_nothing() {
+    let data = cut(30.0);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = dir.path().join("run");
+    vpslam()
+        .args(["replay", "--quiet", "--no-satellite", "--data"])
+        .arg(data.path())
+        .arg("--out")
+        .arg(&run)
+        .assert()
+        .success();
+    let garbage = dir.path().join("garbage.png");
+    fs::write(&garbage, b"not a PNG").expect("write");
+    let square = dir.path().join("square.png");
+    {
+        let f = fs::File::create(&square).expect("create");
+        let mut e = png::Encoder::new(f, 10, 10);
+        e.set_color(png::ColorType::Rgb);
+        e.write_header()
+            .expect("header")
+            .write_image_data(&[0; 300])
+            .expect("data");
+    }
+    let missing = dir.path().join("missing.png");
+    let cases: [(&Path, &str); 3] = [
+        (&missing, "no such file"),
+        (&garbage, "not a readable PNG image"),
+        (
+            &square,
+            "the image is 10×10 px, but the georeference [plot.satellite] is for 580×446 px",
+        ),
+    ];
+    for (png, what) in cases {
+        for cmd in ["plot", "replay"] {
+            let out = dir.path().join(format!("out-{cmd}"));
+            let mut c = vpslam();
+            if cmd == "plot" {
+                c.arg("plot").arg(&run);
+            } else {
+                c.args(["replay", "--quiet", "--data"]).arg(data.path());
+            }
+            c.arg("--satellite")
+                .arg(png)
+                .arg("--out")
+                .arg(&out)
+                .assert()
+                .code(2)
+                .stderr(predicate::str::starts_with(format!(
+                    "error: --satellite {}: {what}",
+                    png.display()
+                )));
+            assert!(!out.exists(), "{cmd} {}: wrote {}", png.display(), out.display());
+        }
+    }
+    // The same from the configuration, and its checks.
+    for (toml, what) in [
+        (
+            format!("[plot.satellite]\nfile = \"{}\"\n", missing.display()),
+            "plot.satellite.file",
+        ),
+        (
+            "[plot.satellite]\nfade = 1.5\n".to_string(),
+            "plot.satellite.fade: must be in [0, 1)",
+        ),
+        (
+            "[plot.satellite]\nextent = [1.0, 0.0, 0.0, 1.0]\n".to_string(),
+            "plot.satellite.extent",
+        ),
+        (
+            "[plot.satellite]\nrotation = -7.0\n".to_string(),
+            "unknown field `rotation`",
+        ),
+        ("[canopy]\ntolerance_m = -1.0\n".to_string(), "canopy.tolerance_m"),
+    ] {
+        let cfg = dir.path().join("c.toml");
+        fs::write(&cfg, toml).expect("write");
+        let out = dir.path().join("out-cfg");
+        vpslam()
+            .arg("plot")
+            .arg(&run)
+            .arg("--config")
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&out)
+            .assert()
+            .code(2)
+            .stderr(predicate::str::contains(what));
+        assert!(!out.exists());
+    }
+    // `canopy` needs the image, default or not.
+    vpslam()
+        .arg("canopy")
+        .arg(&run)
+        .arg("--data")
+        .arg(data.path())
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("data-fetch.sh --satellite"));
+}

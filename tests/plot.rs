@@ -6,9 +6,14 @@ use std::collections::BTreeSet;
 use ab_glyph::{Font, FontRef};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use std::path::Path;
+use std::sync::Arc;
 use vpslam::eval::gps::GpsResidual;
 use vpslam::eval::stats::TimeStats;
-use vpslam::plot::{self, line_plot, HLine, LinePlot, Series};
+
+use vpslam::config::SatelliteConfig;
+use vpslam::plot::satellite::Satellite;
+use vpslam::plot::{self, line_plot, HLine, LinePlot, PlotOptions, Series};
 use vpslam::replay::io::SavedRun;
 use vpslam::replay::{MapRow, StepRow, Summary, TrajectoryRow};
 
@@ -139,6 +144,8 @@ fn run(
             over_budget_steps_step: 0,
             wall_s: sm.iter().sum::<f64>() / 1e3,
             version: "test".into(),
+            canopy_share: None,
+            canopy_share_random: None,
         },
         steps: steps_v,
         trajectory,
@@ -557,4 +564,150 @@ fn bar_plots_label_values_and_totals() {
         assert!(texts.iter().any(|x| x == t), "{t} missing: {texts:?}");
     }
     assert!(!texts.iter().any(|x| x.starts_with('-')), "{texts:?}");
+}
+
+/// A 200×160 test image of magenta and yellow stripes (colours no plot uses), over
+/// x ∈ [−150, 50] m, y ∈ [−100, 60] m, turned as the real one is.
+fn striped_satellite(fade: f64) -> Arc<Satellite> {
+    let (w, h) = (200u32, 160u32);
+    let mut rgba = Vec::with_capacity((w * h * 4) as usize);
+    for _ in 0..h {
+        for i in 0..w {
+            rgba.extend_from_slice(if (i / 10) % 2 == 0 {
+                &[255, 0, 255, 255]
+            } else {
+                &[255, 255, 0, 255]
+            });
+        }
+    }
+    let mut bytes = Vec::new();
+    {
+        let mut e = png::Encoder::new(&mut bytes, w, h);
+        e.set_color(png::ColorType::Rgba);
+        e.set_depth(png::BitDepth::Eight);
+        e.write_header().unwrap().write_image_data(&rgba).unwrap();
+    }
+    let cfg = SatelliteConfig {
+        pixels: [w, h],
+        extent: [-150.0, 50.0, -100.0, 60.0],
+        fade,
+        ..SatelliteConfig::default()
+    };
+    Arc::new(Satellite::from_png(Path::new("stripes.png"), bytes, &cfg).expect("test image"))
+}
+
+impl Png {
+    /// Pixels within `tol` of `c` on every channel.
+    fn near(&self, c: [u8; 3], tol: u8) -> usize {
+        self.near_in(c, tol, 0.0, 1.0, 0.0, 1.0)
+    }
+    /// [`Png::near`] in a rectangle (fractions of the image).
+    fn near_in(&self, c: [u8; 3], tol: u8, x0: f64, x1: f64, y0: f64, y1: f64) -> usize {
+        let (xa, xb) = ((x0 * self.w as f64) as usize, (x1 * self.w as f64) as usize);
+        let (ya, yb) = ((y0 * self.h as f64) as usize, (y1 * self.h as f64) as usize);
+        let mut n = 0;
+        for y in ya..yb {
+            for x in xa..xb {
+                let p = &self.rgb[(y * self.w as usize + x) * 3..][..3];
+                n += (0..3).all(|k| p[k].abs_diff(c[k]) <= tol) as usize;
+            }
+        }
+        n
+    }
+    fn mean_level(&self) -> f64 {
+        self.rgb.iter().map(|&v| f64::from(v)).sum::<f64>() / self.rgb.len() as f64
+    }
+}
+
+#[test]
+fn maps_are_drawn_over_the_satellite_image() {
+    let runs = three_runs(300, 4, 60);
+    let plain = plot::all(&runs, 214.0).expect("plots");
+    let opts = PlotOptions {
+        satellite: Some(striped_satellite(0.4)),
+        ..PlotOptions::default()
+    };
+    let over = plot::all_with(&runs, &opts).expect("plots");
+    keep(&over, "satellite_");
+    let names = |f: &[(String, Vec<u8>)]| f.iter().map(|x| x.0.clone()).collect::<BTreeSet<_>>();
+    assert_eq!(names(&over), names(&plain));
+    // Magenta faded 40 % towards white.
+    let magenta = [255, 102, 255];
+    for (name, bytes) in &over {
+        let before = get(&plain, name);
+        let is_map = name.starts_with("map_") && !name.starts_with("map_size");
+        if !is_map {
+            assert!(bytes.as_slice() == before, "{name}: only the maps change");
+            continue;
+        }
+        assert!(bytes.as_slice() != before, "{name}");
+        if name.ends_with(".png") {
+            let (img, img0) = (decode(bytes), decode(before));
+            // The image shows where it lies (the maps of one method span all landmarks,
+            // most of the image; map_all only the short path, a corner of it), not elsewhere.
+            let n = img.near(magenta, 6);
+            let least = if name == "map_all.png" { 50 } else { 10 };
+            assert!(n > (img.w * img.h / least) as usize, "{name}: {n} image pixels");
+            assert_eq!(img0.near(magenta, 6), 0, "{name}");
+            // The extent ends at x = 50 m, left of the data's right end (about 115 m).
+            assert_eq!(
+                img.near_in(magenta, 6, 0.85, 1.0, 0.0, 1.0),
+                0,
+                "{name}: image right of its extent"
+            );
+            // The methods' colours stay in the drawing: each map's path colour (on map_all
+            // SCNN's, drawn last over the others).
+            let c = match name.as_str() {
+                "map_ocdjcbb.png" => [0x00, 0x72, 0xB2],
+                "map_jcbb.png" => [0xD5, 0x5E, 0x00],
+                _ => [0x00, 0x9E, 0x73],
+            };
+            let (a, b) = (img.near(c, 8), img0.near(c, 8));
+            assert!(a > 50 && a * 2 > b, "{name}: path colour {a} vs plain {b}");
+        } else {
+            let svg = std::str::from_utf8(bytes).expect("UTF-8");
+            // One embedded image: the PNG file itself, under every line of the plot.
+            assert_eq!(svg.matches("<image").count(), 1, "{name}");
+            let k = svg.find("<image").expect("image");
+            assert!(
+                svg.find("<polyline").is_none_or(|p| k < p),
+                "{name}: image over the data"
+            );
+            let href = &svg[svg.find("base64,").expect("data URI") + 7..];
+            let b64 = &href[..href.find('"').expect("end")];
+            use base64::Engine;
+            let png = base64::engine::general_purpose::STANDARD
+                .decode(b64)
+                .expect("base64");
+            assert!(png.starts_with(b"\x89PNG"), "{name}");
+            assert!(
+                svg_texts(svg)
+                    .iter()
+                    .any(|t| t.contains("over the satellite image")),
+                "{name}"
+            );
+            assert_eq!(
+                std::str::from_utf8(before)
+                    .expect("UTF-8")
+                    .matches("<image")
+                    .count(),
+                0
+            );
+        }
+    }
+    // Deterministic, and the fade lightens the picture.
+    assert!(plot::all_with(&runs, &opts).expect("plots") == over);
+    let level = |fade: f64| {
+        let o = PlotOptions {
+            satellite: Some(striped_satellite(fade)),
+            ..PlotOptions::default()
+        };
+        decode(get(
+            &plot::all_with(&runs[..1], &o).expect("plots"),
+            "map_ocdjcbb.png",
+        ))
+        .mean_level()
+    };
+    let (a, b, c) = (level(0.0), level(0.4), level(0.8));
+    assert!(a < b && b < c, "{a} {b} {c}");
 }

@@ -26,6 +26,9 @@ pub enum Command {
     Audit(AuditArgs),
     /// Draw the plots of saved runs without replaying.
     Plot(PlotArgs),
+    /// Score saved runs' maps against the tree canopy of the satellite image; optionally
+    /// search the georeference that fits their landmarks best.
+    Canopy(CanopyArgs),
     /// Associate one frame given as JSON (predictions or state form) and print the answer.
     Associate(AssociateArgs),
     /// Run the ACFR tree detector over raw scans (LASER.txt format or a .mat with LASER/TLsr).
@@ -34,6 +37,20 @@ pub enum Command {
     Inspect(InspectArgs),
     /// The paper's simulation study: Monte Carlo runs with association ground truth.
     Simulate(SimulateArgs),
+}
+
+/// Where the satellite image comes from (the commands that draw maps or score them).
+#[derive(Debug, Args, Clone, Default)]
+pub struct SatelliteArgs {
+    /// Satellite image (PNG) to draw the maps over and to score the map's canopy share
+    /// (default: `plot.satellite.file` of the configuration, else
+    /// DATA/satellite/VictoriaParkSatellite.png when present). A file named here must be
+    /// readable.
+    #[arg(long, value_name = "PATH")]
+    pub satellite: Option<PathBuf>,
+    /// Draw the maps plain and leave the canopy share out.
+    #[arg(long, conflicts_with = "satellite")]
+    pub no_satellite: bool,
 }
 
 /// Options shared by the commands that replay.
@@ -79,6 +96,8 @@ pub struct ReplayArgs {
     /// Write every frame's association problem (state form, one JSON per line) here.
     #[arg(long)]
     pub dump_problems: Option<PathBuf>,
+    #[command(flatten)]
+    pub satellite: SatelliteArgs,
 }
 
 #[derive(Debug, Args)]
@@ -91,6 +110,8 @@ pub struct CompareArgs {
     /// Output folder: one run folder per method, comparison.md, comparison.json, plots/.
     #[arg(long, default_value = "runs/compare")]
     pub out: PathBuf,
+    #[command(flatten)]
+    pub satellite: SatelliteArgs,
 }
 
 #[derive(Debug, Args)]
@@ -126,6 +147,38 @@ pub struct PlotArgs {
     /// Time budget drawn on the timing plot (ms).
     #[arg(long, default_value_t = 214.0)]
     pub budget_ms: f64,
+    /// Configuration file (TOML): its `[plot.satellite]` georeference is used.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Data folder whose satellite/ copy of the image is the default.
+    #[arg(long, default_value = "data/victoria-park")]
+    pub data: PathBuf,
+    #[command(flatten)]
+    pub satellite: SatelliteArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct CanopyArgs {
+    /// Run folders (written by `replay` or `compare`).
+    #[arg(required = true)]
+    pub runs: Vec<PathBuf>,
+    /// Satellite image (default: `plot.satellite.file`, else
+    /// DATA/satellite/VictoriaParkSatellite.png).
+    #[arg(long, value_name = "PATH")]
+    pub satellite: Option<PathBuf>,
+    /// Data folder whose satellite/ copy of the image is the default.
+    #[arg(long, default_value = "data/victoria-park")]
+    pub data: PathBuf,
+    /// Configuration file (TOML): `[plot.satellite]` (georeference) and `[canopy]`.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Also search rotation (±3°), offset (±10 m) and scale (±4 %) of the georeference
+    /// for the best fit of each run's landmarks to the canopy (coarse grid, then fine).
+    #[arg(long)]
+    pub fit: bool,
+    /// Print the results as JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Debug, Args)]

@@ -2,6 +2,7 @@
 
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -9,10 +10,12 @@ use indicatif::{ProgressBar, ProgressStyle};
 use super::args::*;
 use super::Outcome;
 use crate::clock::MonotonicClock;
-use crate::config::Config;
+use crate::config::{CanopyConfig, Config, SatelliteConfig};
 use crate::data::{self, DataFormat, Dataset};
 use crate::eval::audit;
 use crate::output::Outputs;
+use crate::plot::satellite::{self, CanopyMask, Satellite};
+use crate::plot::PlotOptions;
 use crate::replay::{self, io as runio, ReplayOptions, ReplayResult};
 
 /// `print!` that returns write errors instead of panicking; a closed stdout
@@ -44,6 +47,7 @@ pub fn dispatch(cli: Cli) -> Result<Outcome> {
         Command::Compare(a) => cmd_compare(a),
         Command::Audit(a) => cmd_audit(a),
         Command::Plot(a) => cmd_plot(a),
+        Command::Canopy(a) => cmd_canopy(a),
         Command::Associate(a) => cmd_associate(a),
         Command::Detect(a) => cmd_detect(a),
         Command::Inspect(a) => cmd_inspect(a),
@@ -95,6 +99,76 @@ fn load_data(f: &FilterArgs) -> Result<Dataset> {
         Some(other) => bail!("unknown --format {other}"),
     };
     Ok(data::load(&f.data, format)?)
+}
+
+/// The data folder's copy of the satellite image.
+fn default_satellite(data: &Path) -> PathBuf {
+    data.join("satellite").join("VictoriaParkSatellite.png")
+}
+
+/// The image a command uses and the argument that named it (`None`: the default).
+fn satellite_path(
+    flag: &Option<PathBuf>,
+    cfg: &SatelliteConfig,
+    data: &Path,
+) -> (PathBuf, Option<&'static str>) {
+    match (flag, &cfg.file) {
+        (Some(p), _) => (p.clone(), Some("--satellite")),
+        (None, Some(p)) => (p.clone(), Some("plot.satellite.file")),
+        (None, None) => (default_satellite(data), None),
+    }
+}
+
+/// The satellite image of a command, and the note to print when it finishes without one.
+struct SatelliteChoice {
+    image: Option<Arc<Satellite>>,
+    note: Option<String>,
+}
+
+impl SatelliteChoice {
+    /// Prints the note (one line on stderr), after the command's own output: a failing
+    /// command prints only its error.
+    fn print_note(&self) {
+        if let Some(n) = &self.note {
+            eprintln!("{n}");
+        }
+    }
+}
+
+/// The satellite image for the maps and the canopy share: none with `--no-satellite`;
+/// one named by `--satellite` or `plot.satellite.file` must load (else an error naming
+/// it); the data folder's copy is used when it loads, and when it is missing or
+/// unreadable the maps are drawn plain and a note says why. An image that does not fit
+/// the georeference is an error either way.
+fn load_satellite(args: &SatelliteArgs, cfg: &SatelliteConfig, data: &Path) -> Result<SatelliteChoice> {
+    if args.no_satellite {
+        return Ok(SatelliteChoice {
+            image: None,
+            note: None,
+        });
+    }
+    let (path, named) = satellite_path(&args.satellite, cfg, data);
+    match Satellite::load(&path, cfg) {
+        Ok(s) => Ok(SatelliteChoice {
+            image: Some(Arc::new(s)),
+            note: None,
+        }),
+        Err(e) if named.is_none() && e.is_unavailable() => Ok(SatelliteChoice {
+            image: None,
+            note: Some(format!(
+                "note: satellite image {e}: maps drawn plain, no canopy share (`./data-fetch.sh --satellite` fetches it; --no-satellite silences this)"
+            )),
+        }),
+        Err(e) => match named {
+            Some(flag) => bail!("{flag} {e}"),
+            None => bail!("{e}"),
+        },
+    }
+}
+
+/// The canopy mask of the image, when there is one.
+fn canopy_mask(sat: &Option<Arc<Satellite>>, cfg: &CanopyConfig) -> Option<CanopyMask> {
+    sat.as_deref().map(|s| CanopyMask::new(s, cfg.max_value))
 }
 
 fn progress_bar(quiet: bool, label: &str) -> Option<ProgressBar> {
@@ -192,6 +266,9 @@ fn print_summary(r: &ReplayResult, out: &Path) -> Result<()> {
         s.over_budget_steps_step,
         s.wall_s
     );
+    if let (Some(on), Some(random)) = (s.canopy_share, s.canopy_share_random) {
+        outln!("  map on the satellite image: {on:.3} of the landmarks on tree canopy (random points {random:.3})");
+    }
     outln!("  written to {}", out.display());
     Ok(())
 }
@@ -200,11 +277,15 @@ fn cmd_replay(a: ReplayArgs) -> Result<Outcome> {
     let cfg = load_config(&a.filter)?;
     crate::assoc::build(&a.assoc, &cfg.assoc)?;
     let data = load_data(&a.filter)?;
+    let sat = load_satellite(&a.satellite, &cfg.plot.satellite, &a.filter.data)?;
     let out = a
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(&a.assoc));
-    let r = run_replay(&data, &cfg, &a.filter, &a.assoc, a.dump_problems.is_some())?;
+    let mut r = run_replay(&data, &cfg, &a.filter, &a.assoc, a.dump_problems.is_some())?;
+    if let Some(mask) = canopy_mask(&sat.image, &cfg.canopy) {
+        satellite::score_summary(&mut r.summary, &r.map, &mask, &cfg.canopy);
+    }
     runio::outputs(&r, &cfg)?.commit(&out)?;
     if let Some(p) = &a.dump_problems {
         let mut o = Outputs::new();
@@ -224,6 +305,7 @@ fn cmd_replay(a: ReplayArgs) -> Result<Outcome> {
     if !a.filter.quiet {
         print_summary(&r, &out)?;
     }
+    sat.print_note();
     Ok(Outcome::Success)
 }
 
@@ -233,12 +315,17 @@ fn cmd_compare(a: CompareArgs) -> Result<Outcome> {
         crate::assoc::build(m, &cfg.assoc)?;
     }
     let data = load_data(&a.filter)?;
+    let sat = load_satellite(&a.satellite, &cfg.plot.satellite, &a.filter.data)?;
+    let mask = canopy_mask(&sat.image, &cfg.canopy);
     // Every run folder and the comparison are committed together at the end, so a
     // failure of any method (or of the plots) leaves the whole folder as it was.
     let mut runs = Vec::new();
     let mut all = Outputs::new();
     for m in &a.assoc {
-        let r = run_replay(&data, &cfg, &a.filter, m, false)?;
+        let mut r = run_replay(&data, &cfg, &a.filter, m, false)?;
+        if let Some(mask) = &mask {
+            satellite::score_summary(&mut r.summary, &r.map, mask, &cfg.canopy);
+        }
         if !a.filter.quiet {
             print_summary(&r, &a.out.join(m))?;
         }
@@ -258,7 +345,12 @@ fn cmd_compare(a: CompareArgs) -> Result<Outcome> {
         "comparison.md",
         crate::eval::compare::markdown(&rows).into_bytes(),
     );
-    for (name, bytes) in crate::plot::all(&runs, a.filter.budget_ms)? {
+    let opts = PlotOptions {
+        budget_ms: a.filter.budget_ms,
+        satellite: sat.image.clone(),
+        ..PlotOptions::default()
+    };
+    for (name, bytes) in crate::plot::all_with(&runs, &opts)? {
         all.add(PathBuf::from("plots").join(name), bytes);
     }
     all.commit(&a.out)?;
@@ -266,6 +358,7 @@ fn cmd_compare(a: CompareArgs) -> Result<Outcome> {
         outln!("{}", crate::eval::compare::markdown(&rows));
         outln!("comparison and plots written to {}", a.out.display());
     }
+    sat.print_note();
     Ok(Outcome::Success)
 }
 
@@ -303,17 +396,206 @@ fn cmd_audit(a: AuditArgs) -> Result<Outcome> {
 }
 
 fn cmd_plot(a: PlotArgs) -> Result<Outcome> {
+    let cfg = match &a.config {
+        Some(p) => Config::from_toml_file(p)?,
+        None => Config::default(),
+    };
+    let sat = load_satellite(&a.satellite, &cfg.plot.satellite, &a.data)?;
     let runs = a
         .runs
         .iter()
         .map(|d| runio::read_run(d))
         .collect::<Result<Vec<_>>>()?;
+    let opts = PlotOptions {
+        budget_ms: a.budget_ms,
+        satellite: sat.image.clone(),
+        ..PlotOptions::default()
+    };
     let mut o = Outputs::new();
-    for (name, bytes) in crate::plot::all(&runs, a.budget_ms)? {
+    for (name, bytes) in crate::plot::all_with(&runs, &opts)? {
         o.add(name, bytes);
     }
     o.commit(&a.out)?;
     outln!("plots written to {}", a.out.display());
+    sat.print_note();
+    Ok(Outcome::Success)
+}
+
+/// One run's canopy check (`vpslam canopy`).
+#[derive(serde::Serialize)]
+struct CanopyReport {
+    run: String,
+    landmarks: usize,
+    /// Landmarks that lie on the image.
+    on_image: usize,
+    canopy_share: Option<f64>,
+    canopy_share_random: Option<f64>,
+    tolerance_m: f64,
+    fit: Option<FitReport>,
+}
+
+#[derive(serde::Serialize)]
+struct FitReport {
+    given: satellite::GeorefFit,
+    best: satellite::GeorefFit,
+    /// `[x_min, x_max, y_min, y_max]` of the best fit.
+    best_extent: [f64; 4],
+    /// Canopy share of the landmarks under the best fit.
+    canopy_share: Option<f64>,
+    /// How far the best fit moves the image under the landmarks (m): RMS and max.
+    image_shift_rms_m: f64,
+    image_shift_max_m: f64,
+    /// The best fit of offset and scale at whole-degree rotations around the given one.
+    rotation_profile: Vec<satellite::GeorefFit>,
+}
+
+/// Rotations of the profile, relative to the configured one (degrees).
+const PROFILE_DEG: [f64; 11] = [-5.0, -4.0, -3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0];
+
+fn cmd_canopy(a: CanopyArgs) -> Result<Outcome> {
+    let cfg = match &a.config {
+        Some(p) => Config::from_toml_file(p)?,
+        None => Config::default(),
+    };
+    let base = &cfg.plot.satellite;
+    let (path, named) = satellite_path(&a.satellite, base, &a.data);
+    let sat = match (Satellite::load(&path, base), named) {
+        (Ok(s), _) => s,
+        (Err(e), Some(flag)) => bail!("{flag} {e}"),
+        (Err(e), None) if e.is_unavailable() => {
+            bail!("satellite image {e}: `./data-fetch.sh --satellite` fetches it, or pass --satellite PATH")
+        }
+        (Err(e), None) => bail!("{e}"),
+    };
+    let mask = CanopyMask::new(&sat, cfg.canopy.max_value);
+    let field = a.fit.then(|| satellite::FitField::new(&mask));
+    let mut reports = Vec::new();
+    for dir in &a.runs {
+        let map_path = dir.join(runio::MAP);
+        if !map_path.is_file() {
+            bail!(
+                "{}: no such file: is {} a run folder (written by `vpslam replay`)?",
+                map_path.display(),
+                dir.display()
+            );
+        }
+        let map: Vec<crate::replay::MapRow> = runio::read_csv(&map_path)?;
+        let points: Vec<(f64, f64)> = map.iter().map(|m| (m.x, m.y)).collect();
+        let on_image = points
+            .iter()
+            .filter(|p| sat.georef.visible(p.0, p.1).is_some())
+            .count();
+        let (share, random) = satellite::canopy_shares(&mask, &points, &cfg.canopy);
+        let fit = field.as_ref().map(|field| {
+            let start = satellite::unfitted(base);
+            let given = satellite::GeorefFit {
+                mean_distance_m: field.score(&start, &points, base),
+                ..start
+            };
+            let best = field.fit_two_stage(&points, base, &start, false);
+            // How sharp the optimum is in rotation: offset and scale refitted at each
+            // rotation of the profile.
+            let profile = PROFILE_DEG
+                .iter()
+                .map(|d| {
+                    let at = satellite::GeorefFit {
+                        rotation_deg: base.rotation_deg + d,
+                        ..start
+                    };
+                    field.fit_two_stage(&points, base, &at, true)
+                })
+                .collect();
+            let fitted = best.config(base);
+            let (w, h) = sat.size();
+            let fitted_georef = satellite::Georef::new(&fitted, w, h);
+            let fitted_mask = mask.with_georef(fitted_georef);
+            // How far the fit moves the image under each landmark.
+            let shifts: Vec<f64> = points
+                .iter()
+                .map(|&(x, y)| {
+                    let (u, v) = sat.georef.to_pixel(x, y);
+                    let (fx, fy) = fitted_georef.to_world(u, v);
+                    (fx - x).hypot(fy - y)
+                })
+                .collect();
+            let n = shifts.len().max(1) as f64;
+            FitReport {
+                given,
+                best,
+                best_extent: fitted.extent,
+                canopy_share: satellite::canopy_share(&fitted_mask, &points, cfg.canopy.tolerance_m),
+                image_shift_rms_m: (shifts.iter().map(|s| s * s).sum::<f64>() / n).sqrt(),
+                image_shift_max_m: shifts.iter().copied().fold(0.0, f64::max),
+                rotation_profile: profile,
+            }
+        });
+        reports.push(CanopyReport {
+            run: dir.display().to_string(),
+            landmarks: points.len(),
+            on_image,
+            canopy_share: share,
+            canopy_share_random: random,
+            tolerance_m: cfg.canopy.tolerance_m,
+            fit,
+        });
+    }
+    if a.json {
+        outln!("{}", serde_json::to_string_pretty(&reports)?);
+        return Ok(Outcome::Success);
+    }
+    let f3 = |v: Option<f64>| v.map_or_else(|| "–".to_string(), |x| format!("{x:.3}"));
+    outln!(
+        "canopy: {} (tolerance {} m; random points: {} uniform over each map's bounding box, seed {})",
+        sat.path.display(),
+        cfg.canopy.tolerance_m,
+        cfg.canopy.random_points,
+        cfg.canopy.seed
+    );
+    for r in &reports {
+        outln!(
+            "{}: {} landmarks, {} on the image: {} on canopy, random points {}",
+            r.run,
+            r.landmarks,
+            r.on_image,
+            f3(r.canopy_share),
+            f3(r.canopy_share_random)
+        );
+        if let Some(f) = &r.fit {
+            outln!(
+                "  georeference fit: rotation_deg {:.2} -> {:.2}, offset ({:+.1}, {:+.1}) m, scale {:.3} (moves the image under the landmarks by {:.1} m RMS, {:.1} m max); mean distance to canopy (capped at {} m) {:.3} -> {:.3} m; on canopy {} -> {}",
+                f.given.rotation_deg,
+                f.best.rotation_deg,
+                f.best.dx,
+                f.best.dy,
+                f.best.scale,
+                f.image_shift_rms_m,
+                f.image_shift_max_m,
+                satellite::FIT_CAP_M,
+                f.given.mean_distance_m,
+                f.best.mean_distance_m,
+                f3(r.canopy_share),
+                f3(f.canopy_share)
+            );
+            let prof: Vec<String> = f
+                .rotation_profile
+                .iter()
+                .map(|p| format!("{:.0}°: {:.3}", p.rotation_deg, p.mean_distance_m))
+                .collect();
+            outln!(
+                "  mean distance with offset and scale refitted, by rotation_deg: {}",
+                prof.join(", ")
+            );
+            let e = f.best_extent;
+            outln!(
+                "  as [plot.satellite]: rotation_deg = {:.2}, extent = [{:.2}, {:.2}, {:.2}, {:.2}]",
+                f.best.rotation_deg,
+                e[0],
+                e[1],
+                e[2],
+                e[3]
+            );
+        }
+    }
     Ok(Outcome::Success)
 }
 

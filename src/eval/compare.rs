@@ -24,6 +24,10 @@ pub struct CompareRow {
     pub budget_ms: f64,
     pub over_budget_steps: usize,
     pub wall_s: f64,
+    /// Share of landmarks on tree canopy, and of random points (runs made with the
+    /// satellite image only).
+    pub canopy_share: Option<f64>,
+    pub canopy_share_random: Option<f64>,
 }
 
 pub fn rows(runs: &[SavedRun]) -> Vec<CompareRow> {
@@ -48,6 +52,8 @@ pub fn rows(runs: &[SavedRun]) -> Vec<CompareRow> {
                 budget_ms: s.budget_ms,
                 over_budget_steps: s.over_budget_steps,
                 wall_s: s.wall_s,
+                canopy_share: s.canopy_share,
+                canopy_share_random: s.canopy_share_random,
             }
         })
         .collect()
@@ -60,11 +66,11 @@ fn opt(v: Option<f64>, digits: usize) -> String {
 /// The comparison as a Markdown table.
 pub fn markdown(rows: &[CompareRow]) -> String {
     let mut s = String::new();
-    s.push_str("| method | landmarks | matched | new | rejected | GPS RMSE (m) | GPS max (m) | assoc mean (ms) | assoc p99 (ms) | assoc max (ms) | assoc total (s) | step mean (ms) | step max (ms) | over budget | wall (s) |\n");
-    s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    s.push_str("| method | landmarks | matched | new | rejected | GPS RMSE (m) | GPS max (m) | assoc mean (ms) | assoc p99 (ms) | assoc max (ms) | assoc total (s) | step mean (ms) | step max (ms) | over budget | wall (s) | on canopy | random on canopy |\n");
+    s.push_str("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for r in rows {
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {:.4} | {:.4} | {:.3} | {:.3} | {:.4} | {:.3} | {} | {:.2} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {:.4} | {:.4} | {:.3} | {:.3} | {:.4} | {:.3} | {} | {:.2} | {} | {} |\n",
             r.method,
             r.landmarks,
             r.matched,
@@ -79,7 +85,9 @@ pub fn markdown(rows: &[CompareRow]) -> String {
             r.step_ms.mean,
             r.step_ms.max,
             r.over_budget_steps,
-            r.wall_s
+            r.wall_s,
+            opt(r.canopy_share, 3),
+            opt(r.canopy_share_random, 3)
         ));
     }
     s

@@ -1,14 +1,19 @@
 //! Line and scatter charts on linear or logarithmic axes: the building blocks of every
 //! plot (the run plots of this module, and the simulator's).
 
+use std::sync::Arc;
+
 use anyhow::Result;
 use plotters::coord::Shift;
+use plotters::element::{Drawable, PointCollection};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
+use plotters_backend::{BackendCoord, DrawingErrorKind};
 
 use super::decimate::{self, ToPx};
-use super::figure::{render, Draw, Figure, Px};
+use super::figure::{render, Draw, Figure, Images, Px};
 use super::font::FAMILY;
+use super::satellite::Satellite;
 use super::style;
 
 /// How a series is drawn. Sizes are in figure pixels.
@@ -162,6 +167,9 @@ pub struct XyPlot {
     pub legend: Legend,
     /// Figure size in pixels (default 1200×950).
     pub size: (u32, u32),
+    /// A georeferenced image drawn under the grid and the series, clipped to the
+    /// plotting area (default none). The axes are fitted to the series, not to it.
+    pub backdrop: Option<Arc<Satellite>>,
 }
 
 impl XyPlot {
@@ -174,6 +182,7 @@ impl XyPlot {
             series: Vec::new(),
             legend: Legend::Auto,
             size: (1200, 950),
+            backdrop: None,
         }
     }
 }
@@ -258,6 +267,7 @@ pub(crate) struct Axes<'a> {
     pub y_range: Option<(f64, f64)>,
     pub equal_aspect: bool,
     pub legend: Legend,
+    pub backdrop: Option<&'a Satellite>,
 }
 
 impl<'a> Axes<'a> {
@@ -274,8 +284,93 @@ impl<'a> Axes<'a> {
             y_range: p.y_range,
             equal_aspect: false,
             legend: p.legend,
+            backdrop: None,
         }
     }
+}
+
+/// An RGB bitmap at a pixel position of an area.
+struct Bitmap<'b> {
+    pos: BackendCoord,
+    size: (u32, u32),
+    rgb: &'b [u8],
+}
+
+impl<'c> PointCollection<'c, BackendCoord> for &'c Bitmap<'_> {
+    type Point = &'c BackendCoord;
+    type IntoIter = std::iter::Once<&'c BackendCoord>;
+    fn point_iter(self) -> Self::IntoIter {
+        std::iter::once(&self.pos)
+    }
+}
+
+impl<DB: DrawingBackend> Drawable<DB> for Bitmap<'_> {
+    fn draw<I: Iterator<Item = BackendCoord>>(
+        &self,
+        mut pos: I,
+        backend: &mut DB,
+        _: (u32, u32),
+    ) -> Result<(), DrawingErrorKind<DB::ErrorType>> {
+        match pos.next() {
+            Some(p) => backend.blit_bitmap(p, self.size, self.rgb),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Draws `sat` under the plotting area of `chart` (data ranges `x`, `y`): blitted into a
+/// bitmap, or as an `<image>` collected for the SVG.
+fn draw_backdrop<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    chart: &ChartContext<
+        '_,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
+    (x, y): ((f64, f64), (f64, f64)),
+    sat: &Satellite,
+    px: Px,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let plot = chart.plotting_area();
+    let (l, t) = plot.get_base_pixel();
+    let (pw, ph) = plot.dim_in_pixel();
+    let (X0, Y0) = chart.backend_coord(&(x.0, y.1));
+    let (X1, Y1) = chart.backend_coord(&(x.1, y.0));
+    let kx = f64::from(X1 - X0) / (x.1 - x.0);
+    let ky = f64::from(Y1 - Y0) / (y.1 - y.0);
+    if !(kx > 0.0 && ky > 0.0 && pw > 0 && ph > 0) {
+        return Ok(());
+    }
+    match px.images {
+        Images::Blit => {
+            let rgb = sat.fill_rgb((pw, ph), |i, j| {
+                (
+                    x.0 + (f64::from(l) + i - f64::from(X0)) / kx,
+                    y.1 - (f64::from(t) + j - f64::from(Y0)) / ky,
+                )
+            });
+            let base = area.get_base_pixel();
+            area.draw(&Bitmap {
+                pos: (l - base.0, t - base.1),
+                size: (pw, ph),
+                rgb: &rgb,
+            })?;
+        }
+        Images::Svg(out) => {
+            let to_svg = (kx, f64::from(X0) - kx * x.0, ky, f64::from(Y0) + ky * y.1);
+            let clip = (
+                f64::from(l),
+                f64::from(t),
+                f64::from(l) + f64::from(pw),
+                f64::from(t) + f64::from(ph),
+            );
+            out.borrow_mut().push(sat.svg_element(to_svg, clip));
+        }
+    }
+    Ok(())
 }
 
 /// Span `(lo, hi)` of the finite values, if any.
@@ -475,6 +570,9 @@ where
         .x_label_area_size(px.i(X_LABEL_AREA))
         .y_label_area_size(px.i(Y_LABEL_AREA))
         .build_cartesian_2d(x.0..x.1, y.0..y.1)?;
+    if let Some(sat) = ax.backdrop {
+        draw_backdrop(area, &chart, (x, y), sat, px)?;
+    }
 
     let y_desc = if clamped {
         format!(
@@ -691,6 +789,7 @@ impl Draw for XyPlot {
             y_range: None,
             equal_aspect: true,
             legend: self.legend,
+            backdrop: self.backdrop.as_deref(),
         };
         draw_axes(&area, px, &ax)
     }

@@ -6,6 +6,8 @@
 //! anti-aliasing; its text and wide lines go through [`Raster`](super::raster::Raster)),
 //! the SVG declares the figure's size and keeps the drawing's as its viewBox.
 
+use std::cell::RefCell;
+
 use anyhow::{anyhow, Result};
 use plotters::backend::RGBPixel;
 use plotters::coord::Shift;
@@ -29,12 +31,24 @@ pub struct Figure {
 /// Sizes are given in figure pixels (the SVG's user units) and scaled to the backend's
 /// pixels.
 #[derive(Clone, Copy, Debug)]
-pub struct Px {
+pub struct Px<'a> {
     /// Backend pixels per figure pixel.
     pub scale: f64,
+    /// Where raster images go (plotters' SVG backend would write one element per pixel).
+    pub images: Images<'a>,
 }
 
-impl Px {
+/// How a drawing places raster images.
+#[derive(Clone, Copy, Debug)]
+pub enum Images<'a> {
+    /// Blitted into the bitmap.
+    Blit,
+    /// Collected as SVG fragments (in backend coordinates), which [`render`] puts right
+    /// after the SVG's background, under everything else.
+    Svg(&'a RefCell<Vec<String>>),
+}
+
+impl Px<'_> {
     /// A length in backend pixels.
     pub fn f(self, v: f64) -> f64 {
         v * self.scale
@@ -67,8 +81,14 @@ pub fn render<D: Draw>(d: &D) -> Result<Figure> {
         return Err(anyhow!("figure size {w}×{h} px is outside 1…10000 px"));
     }
     let (W, H) = (w * SUPERSAMPLE, h * SUPERSAMPLE);
-    let px = Px {
+    let images = RefCell::new(Vec::new());
+    let svg_px = Px {
         scale: SUPERSAMPLE as f64,
+        images: Images::Svg(&images),
+    };
+    let px = Px {
+        images: Images::Blit,
+        ..svg_px
     };
     // Both backends draw the same geometry at SUPERSAMPLE× the figure size; the SVG's
     // root element then declares the figure size (its viewBox keeps the drawing's), so
@@ -77,9 +97,10 @@ pub fn render<D: Draw>(d: &D) -> Result<Figure> {
     {
         let root = SVGBackend::with_string(&mut svg, (W, H)).into_drawing_area();
         root.fill(&WHITE)?;
-        d.draw(&root, px)?;
+        d.draw(&root, svg_px)?;
         root.present()?;
     }
+    insert_after_background(&mut svg, &images.into_inner().concat());
     let drawn = format!("<svg width=\"{W}\" height=\"{H}\" ");
     if svg.starts_with(&drawn) {
         svg.replace_range(..drawn.len(), &format!("<svg width=\"{w}\" height=\"{h}\" "));
@@ -97,6 +118,25 @@ pub fn render<D: Draw>(d: &D) -> Result<Figure> {
         png: encode_png(&small, w, h)?,
         svg,
     })
+}
+
+/// Inserts `fragment` after the SVG's first element inside the root (the background
+/// rectangle of `root.fill`), so it lies under everything drawn after.
+fn insert_after_background(svg: &mut String, fragment: &str) {
+    if fragment.is_empty() {
+        return;
+    }
+    let Some(root_end) = svg
+        .find("<svg")
+        .and_then(|k| svg[k..].find('>').map(|e| k + e + 1))
+    else {
+        return;
+    };
+    let at = svg[root_end..]
+        .find("<rect")
+        .and_then(|k| svg[root_end + k..].find("/>").map(|e| root_end + k + e + 2))
+        .unwrap_or(root_end);
+    svg.insert_str(at, &format!("\n{fragment}"));
 }
 
 /// Box filter of an RGB image by an integer factor `k` (dimensions divisible by `k`).
@@ -145,6 +185,15 @@ fn encode_png(rgb: &[u8], w: u32, h: u32) -> Result<Vec<u8>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fragments_go_under_the_drawing() {
+        let mut svg =
+            "<svg width=\"2\" height=\"2\">\n<rect x=\"0\" fill=\"#FFFFFF\"/>\n<line/>\n</svg>".to_string();
+        insert_after_background(&mut svg, "<image/>");
+        let (img, rect, line) = (svg.find("<image/>"), svg.find("<rect"), svg.find("<line/>"));
+        assert!(rect < img && img < line, "{svg}");
+    }
 
     #[test]
     fn downsample_averages_blocks() {

@@ -5,8 +5,8 @@
 //!
 //! | file | content | paper |
 //! |---|---|---|
-//! | `map_<method>` | estimated laser path, landmarks with 95 % covariance ellipses, aligned GPS fixes | Fig. 10, one method |
-//! | `map_all` | all methods' paths over the GPS fixes | Fig. 10 |
+//! | `map_<method>` | estimated laser path, landmarks with 95 % covariance ellipses, aligned GPS fixes (over the satellite image when [`PlotOptions::satellite`] is set: [`satellite`]) | Fig. 10, one method |
+//! | `map_all` | all methods' paths over the GPS fixes (and the satellite image) | Fig. 10 |
 //! | `assoc_time` | association time per laser frame, log axis, with the time budget | Fig. 12 (Fig. 5 in simulation) |
 //! | `run_time` | time summed over the frames, split into association and the rest of SLAM | Fig. 11 (Table III) |
 //! | `gps_error` | position error against GPS over time | Fig. 8 analogue |
@@ -27,6 +27,7 @@ pub mod figure;
 pub mod font;
 pub mod raster;
 pub mod runs;
+pub mod satellite;
 pub mod sim;
 pub mod style;
 
@@ -66,7 +67,10 @@ pub fn all_with(runs: &[SavedRun], opts: &PlotOptions) -> Result<Vec<(String, Ve
     for (r, s) in runs.iter().zip(&styles) {
         figs.push((format!("map_{}", s.stem), xy_plot(&runs::map_plot(r, s, opts))?));
     }
-    figs.push(("map_all".into(), xy_plot(&runs::map_all_plot(runs, &styles))?));
+    figs.push((
+        "map_all".into(),
+        xy_plot(&runs::map_all_plot(runs, &styles, opts))?,
+    ));
     figs.push((
         "assoc_time".into(),
         line_plot(&runs::assoc_time_plot(runs, &styles, opts))?,

@@ -2,11 +2,13 @@
 //! map-size curves, each built from the chart blocks.
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use plotters::style::RGBColor;
 
 use super::bar::{BarPlot, BarStack};
 use super::chart::{fmt_tick, HLine, Legend, LinePlot, Mark, Series, Stacked, XyPlot};
+use super::satellite::Satellite;
 use super::style::{self, display_name, method_color, palette, tint, EXTRA_COLORS};
 use crate::replay::io::SavedRun;
 use crate::replay::{MapRow, StepRow};
@@ -24,6 +26,9 @@ pub struct PlotOptions {
     /// Floor of the log time axis (ms): shorter association times, zero included, are
     /// drawn at it (default 1e-3 ms = 1 µs, below the clock's useful resolution).
     pub assoc_floor_ms: f64,
+    /// The georeferenced satellite image drawn under `map_<method>` and `map_all`
+    /// (default none: plain maps).
+    pub satellite: Option<Arc<Satellite>>,
 }
 
 impl Default for PlotOptions {
@@ -32,6 +37,7 @@ impl Default for PlotOptions {
             budget_ms: 214.0,
             max_ellipses: 3000,
             assoc_floor_ms: 1e-3,
+            satellite: None,
         }
     }
 }
@@ -194,14 +200,28 @@ fn gps_points(run: &SavedRun) -> Vec<(f64, f64)> {
 
 const GPS_COLOR: RGBColor = RGBColor(40, 40, 40);
 
+/// The title's note when the map is drawn over the satellite image.
+fn over_image(opts: &PlotOptions) -> &'static str {
+    if opts.satellite.is_some() {
+        " over the satellite image"
+    } else {
+        ""
+    }
+}
+
 /// Fig. 10 for one run: estimated laser path, landmarks (with 95 % covariance ellipses
 /// when there are at most `opts.max_ellipses`) and the aligned GPS fixes.
 pub fn map_plot(run: &SavedRun, st: &RunStyle, opts: &PlotOptions) -> XyPlot {
     let mut p = XyPlot::new(
-        format!("{}: estimated path, landmarks and GPS", st.label),
+        format!(
+            "{}: estimated path, landmarks and GPS{}",
+            st.label,
+            over_image(opts)
+        ),
         "x (m)",
         "y (m)",
     );
+    p.backdrop = opts.satellite.clone();
     if run.map.len() <= opts.max_ellipses {
         let mut pts = Vec::new();
         for m in &run.map {
@@ -252,8 +272,13 @@ pub fn map_plot(run: &SavedRun, st: &RunStyle, opts: &PlotOptions) -> XyPlot {
 /// Fig. 10, all methods: every run's path over the GPS fixes (aligned into the frame of
 /// the first run that has them; all runs start from the same pose, so their frames
 /// agree up to their drift).
-pub fn map_all_plot(runs: &[SavedRun], styles: &[RunStyle]) -> XyPlot {
-    let mut p = XyPlot::new("Estimated paths of all methods and GPS", "x (m)", "y (m)");
+pub fn map_all_plot(runs: &[SavedRun], styles: &[RunStyle], opts: &PlotOptions) -> XyPlot {
+    let mut p = XyPlot::new(
+        format!("Estimated paths of all methods and GPS{}", over_image(opts)),
+        "x (m)",
+        "y (m)",
+    );
+    p.backdrop = opts.satellite.clone();
     if let Some((r, s)) = runs.iter().zip(styles).find(|(r, _)| !r.gps.is_empty()) {
         let name = if runs.len() > 1 {
             format!("GPS fixes (aligned to {})", s.label)

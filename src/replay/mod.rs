@@ -313,6 +313,9 @@ pub fn replay(
         over_budget_steps_step: step_ms.iter().filter(|t| **t > opts.budget_ms).count(),
         wall_s,
         version: env!("CARGO_PKG_VERSION").to_string(),
+        // Filled in from the final map by the caller that has the satellite image.
+        canopy_share: None,
+        canopy_share_random: None,
     };
     Ok(ReplayResult {
         summary,

@@ -138,4 +138,11 @@ pub struct Summary {
     pub over_budget_steps_step: usize,
     pub wall_s: f64,
     pub version: String,
+    /// Share of the final map's landmarks on tree canopy in the satellite image
+    /// (`vpslam::plot::satellite`); absent when the run was made without the image.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub canopy_share: Option<f64>,
+    /// The same share for random points over the bounding box of the landmarks.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub canopy_share_random: Option<f64>,
 }
