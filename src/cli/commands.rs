@@ -442,6 +442,11 @@ struct FitReport {
     best_extent: [f64; 4],
     /// Canopy share of the landmarks under the best fit.
     canopy_share: Option<f64>,
+    /// The control: as many random points as landmarks over their bounding box, fitted
+    /// the same way (mean distance before, the best fit, canopy share before and after).
+    control_given_m: f64,
+    control_best: satellite::GeorefFit,
+    control_canopy_share: (Option<f64>, Option<f64>),
     /// How far the best fit moves the image under the landmarks (m): RMS and max.
     image_shift_rms_m: f64,
     image_shift_max_m: f64,
@@ -519,9 +524,20 @@ fn cmd_canopy(a: CanopyArgs) -> Result<Outcome> {
                 })
                 .collect();
             let n = shifts.len().max(1) as f64;
+            // The control: the same search on as many random points over the same box.
+            let control_points = satellite::random_points(&points, points.len(), cfg.canopy.seed);
+            let control_given = field.score(&start, &control_points, base);
+            let control = field.fit_two_stage(&control_points, base, &start, false);
+            let control_mask = mask.with_georef(satellite::Georef::new(&control.config(base), w, h));
             FitReport {
                 given,
                 best,
+                control_given_m: control_given,
+                control_best: control,
+                control_canopy_share: (
+                    satellite::canopy_share(&mask, &control_points, cfg.canopy.tolerance_m),
+                    satellite::canopy_share(&control_mask, &control_points, cfg.canopy.tolerance_m),
+                ),
                 best_extent: fitted.extent,
                 canopy_share: satellite::canopy_share(&fitted_mask, &points, cfg.canopy.tolerance_m),
                 image_shift_rms_m: (shifts.iter().map(|s| s * s).sum::<f64>() / n).sqrt(),
@@ -575,6 +591,14 @@ fn cmd_canopy(a: CanopyArgs) -> Result<Outcome> {
                 f.best.mean_distance_m,
                 f3(r.canopy_share),
                 f3(f.canopy_share)
+            );
+            outln!(
+                "  control, {} random points over the same box: mean distance {:.3} -> {:.3} m, on canopy {} -> {}",
+                r.landmarks,
+                f.control_given_m,
+                f.control_best.mean_distance_m,
+                f3(f.control_canopy_share.0),
+                f3(f.control_canopy_share.1)
             );
             let prof: Vec<String> = f
                 .rotation_profile
