@@ -6,9 +6,25 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use common::{class, read_scans, victoria_park_dir, MatWriter, Storage};
-use vpslam::data::detections::read_measurements;
-use vpslam::data::LaserFrame;
-use vpslam::detect::{detect, detect_file, format_measurements, BEAMS};
+use vpslam::data::detections::{format_measurements, read_measurements};
+use vpslam::data::{self, DataError, LaserFrame};
+use vpslam::detect::{detect, BEAMS};
+
+/// Every scan of a raw laser file (text or MAT) through the detector, composed as
+/// `vpslam detect` does: the scans read by `data`, the trees found by `detect`.
+fn detect_file(path: &Path) -> Result<Vec<LaserFrame>, DataError> {
+    let mut frames = Vec::new();
+    data::for_each_scan(path, |scan, time, ranges| {
+        let detections = detect(ranges).map_err(|source| DataError::Scan {
+            file: path.to_path_buf(),
+            scan,
+            source,
+        })?;
+        frames.push(LaserFrame { time, detections });
+        Ok(())
+    })?;
+    Ok(frames)
+}
 
 fn sample_files() -> Vec<std::path::PathBuf> {
     let mut files: Vec<_> = std::fs::read_dir(victoria_park_dir().join("laser-samples"))

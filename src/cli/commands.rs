@@ -397,9 +397,20 @@ fn json_message(e: &serde_json::Error) -> String {
     }
 }
 
+/// Raw scans read by `data`, trees found by the pure detector, rows in the format of
+/// `measurements.dat`.
 fn cmd_detect(a: DetectArgs) -> Result<Outcome> {
-    let frames = crate::detect::detect_file(&a.file)?;
-    let text = crate::detect::format_measurements(&frames);
+    let mut frames = Vec::new();
+    data::for_each_scan(&a.file, |scan, time, ranges| {
+        let detections = crate::detect::detect(ranges).map_err(|source| data::DataError::Scan {
+            file: a.file.clone(),
+            scan,
+            source,
+        })?;
+        frames.push(data::LaserFrame { time, detections });
+        Ok(())
+    })?;
+    let text = data::detections::format_measurements(&frames);
     match &a.out {
         Some(p) => {
             let mut o = Outputs::new();

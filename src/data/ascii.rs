@@ -2,7 +2,7 @@
 //! Tab-separated (any run of spaces/tabs is accepted), CRLF or LF line ends, times in s.
 //!
 //! `LASER.txt` (15.5 MB) is streamed one line at a time and only the tree detections of
-//! each scan are kept ([`crate::detect::detect`]).
+//! each scan are kept (the pure detector [`crate::detect::detect`] runs on every scan).
 
 use std::io::BufRead;
 use std::path::Path;
@@ -10,8 +10,8 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::text::{self, read_rows, Columns, LineReader, Row, TimeOrder};
-use super::{DataError, Event, GpsFix, LaserFrame, Odometry};
-use crate::detect::{self, BEAMS};
+use super::{detect_frame, DataError, Event, GpsFix, LaserFrame, Odometry};
+use crate::detect::BEAMS;
 
 /// Columns of `Sensors_manager.txt`.
 pub const SENSORS_MANAGER_COLUMNS: &[&str; 3] = &["time", "sensor", "index"];
@@ -206,12 +206,7 @@ pub fn for_each_scan<R: BufRead>(
 pub fn parse_laser<R: BufRead>(reader: R, file: &Path) -> Result<Vec<LaserFrame>, DataError> {
     let mut frames = Vec::new();
     for_each_scan(reader, file, |line, time, ranges| {
-        let detections = detect::detect(ranges).map_err(|source| DataError::Scan {
-            file: file.to_path_buf(),
-            scan: line,
-            source,
-        })?;
-        frames.push(LaserFrame { time, detections });
+        frames.push(detect_frame(file, line, time, ranges)?);
         Ok(())
     })?;
     Ok(frames)

@@ -3,8 +3,10 @@
 //!
 //! Each `parse_*` function reads from any [`BufRead`] (a `&[u8]` works) and takes the
 //! file name used in error messages; each `read_*` function opens a path.
+//! [`write_measurements`] and [`format_measurements`] print frames in the format of
+//! `measurements.dat` (what `vpslam detect` writes).
 
-use std::io::BufRead;
+use std::io::{BufRead, Write};
 use std::path::Path;
 
 use super::text::{self, read_rows, read_rows_checked};
@@ -90,6 +92,44 @@ pub fn read_gps(path: &Path) -> Result<Vec<GpsFix>, DataError> {
     parse_gps(text::open(path)?, path)
 }
 
+/// Writes the frames' detections as rows of `measurements.dat`:
+/// `%10.3f %10.5f %10.5f %10.5f` (time s, range m, bearing rad, diameter m), one row per
+/// detection, `\n` line ends; frames without detections write nothing.
+pub fn write_measurements<W: Write>(mut out: W, frames: &[LaserFrame]) -> std::io::Result<()> {
+    for frame in frames {
+        for d in &frame.detections {
+            writeln!(
+                out,
+                "{:10.3} {:10.5} {:10.5} {:10.5}",
+                frame.time, d.range, d.bearing, d.diameter
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// The frames' detections as the text of a `measurements.dat` file (see
+/// [`write_measurements`]).
+///
+/// ```
+/// use vpslam::data::{detections::format_measurements, LaserFrame};
+/// use vpslam::detect::{detect, BEAMS};
+///
+/// // No returns except a 3-beam trunk 10 m away, straight ahead.
+/// let mut ranges = vec![81.91; BEAMS];
+/// ranges[179..182].fill(10.0);
+/// let frame = LaserFrame { time: 1.5, detections: detect(&ranges)? };
+/// assert_eq!(format_measurements(&[frame]), "     1.500   10.13090    1.57080    0.26180\n");
+/// # Ok::<(), vpslam::detect::DetectError>(())
+/// ```
+pub fn format_measurements(frames: &[LaserFrame]) -> String {
+    let mut out = Vec::new();
+    // Writing to a Vec cannot fail.
+    let _ = write_measurements(&mut out, frames);
+    // Only ASCII is written.
+    String::from_utf8_lossy(&out).into_owned()
+}
+
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
@@ -113,5 +153,35 @@ mod tests {
             }
         );
         assert_eq!(frames[1].detections.len(), 1);
+    }
+
+    #[test]
+    fn format_matches_measurements_dat() {
+        let frames = vec![
+            LaserFrame {
+                time: 0.852,
+                detections: vec![Detection {
+                    range: 20.462021,
+                    bearing: 0.885749,
+                    diameter: 0.354042,
+                }],
+            },
+            LaserFrame {
+                time: 1.0,
+                detections: vec![],
+            },
+            LaserFrame {
+                time: 1549.241,
+                detections: vec![Detection {
+                    range: 28.587309,
+                    bearing: 2.66599,
+                    diameter: 0.49463,
+                }],
+            },
+        ];
+        assert_eq!(
+            format_measurements(&frames),
+            "     0.852   20.46202    0.88575    0.35404\n  1549.241   28.58731    2.66599    0.49463\n"
+        );
     }
 }

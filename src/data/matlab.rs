@@ -25,8 +25,8 @@ use nom::number::Endianness;
 use nom::IResult;
 use serde::Serialize;
 
-use super::{DataError, GpsFix, LaserFrame, Odometry};
-use crate::detect::{self, BEAMS};
+use super::{detect_frame, DataError, GpsFix, LaserFrame, Odometry};
+use crate::detect::BEAMS;
 
 /// Size of the MAT 5 header.
 const HEADER_BYTES: usize = 128;
@@ -518,7 +518,7 @@ fn convert(ty: u32, data: &[u8], endian: Endianness) -> Vec<f64> {
     }
 }
 
-fn read_bytes(path: &Path) -> Result<Vec<u8>, DataError> {
+pub(super) fn read_bytes(path: &Path) -> Result<Vec<u8>, DataError> {
     std::fs::read(path).map_err(|source| DataError::Io {
         file: path.to_path_buf(),
         source,
@@ -688,7 +688,7 @@ pub const RANGE_MASK: u32 = 0x1FFF;
 
 /// Calls `each(row, time, ranges)` for every scan of an `aa3_lsr2.mat`-style file held in
 /// memory: `LASER` N×361 (cm; `v & 0x1FFF`; 8191 = no return, i.e. 81.91 m, beyond
-/// [`detect::MAX_RANGE`]) and `TLsr` N values (ms). A 361×N `LASER` is accepted too.
+/// [`crate::detect::MAX_RANGE`]) and `TLsr` N values (ms). A 361×N `LASER` is accepted too.
 pub fn for_each_scan(
     bytes: &[u8],
     file: &Path,
@@ -742,12 +742,7 @@ pub fn for_each_scan(
 pub fn parse_laser(bytes: &[u8], file: &Path) -> Result<Vec<LaserFrame>, DataError> {
     let mut frames = Vec::new();
     for_each_scan(bytes, file, |scan, time, ranges| {
-        let detections = detect::detect(ranges).map_err(|source| DataError::Scan {
-            file: file.to_path_buf(),
-            scan,
-            source,
-        })?;
-        frames.push(LaserFrame { time, detections });
+        frames.push(detect_frame(file, scan, time, ranges)?);
         Ok(())
     })?;
     Ok(frames)

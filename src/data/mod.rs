@@ -26,6 +26,10 @@
 //! Every `parse_*` entry point reads bytes (`&[u8]` or any `BufRead`) plus a file name
 //! for messages; every `read_*` opens a path.
 //!
+//! Raw laser scans (the ASCII and MATLAB sets, or any file in their formats) are read here
+//! ([`for_each_scan`]) and passed through the pure tree detector [`crate::detect::detect`];
+//! the detector itself reads no files.
+//!
 //! The simulator's landmark maps are read by [`read_map_mat`] and [`read_map_csv`].
 
 pub mod ascii;
@@ -39,6 +43,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
+pub use crate::detect::Detection;
 pub use maps::{read_map_csv, read_map_mat};
 pub use matlab::{list_variables, read_numeric, NumericArray, VariableInfo};
 
@@ -51,17 +56,6 @@ pub struct Odometry {
     pub speed: f64,
     /// Steering angle (rad).
     pub steering: f64,
-}
-
-/// One tree detection in the laser frame.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct Detection {
-    /// Range to the trunk centre (m).
-    pub range: f64,
-    /// Bearing (rad, laser frame: 0 right, π/2 ahead, π left).
-    pub bearing: f64,
-    /// Trunk diameter (m).
-    pub diameter: f64,
 }
 
 /// One laser frame and the trees detected in it (possibly none).
@@ -339,6 +333,34 @@ pub fn load(dir: &Path, format: Option<DataFormat>) -> Result<Dataset, DataError
         dir: dir.to_path_buf(),
         events,
     })
+}
+
+/// Calls `each(scan, time, ranges)` for every raw scan of a laser file, in file order: a
+/// MAT-file holding `LASER` (N×361 uint16 cm, low 13 bits) and `TLsr` (ms) like
+/// `aa3_lsr2.mat`, recognised by its name or MAT 5 header ([`matlab::is_mat_file`]);
+/// otherwise a text file in `LASER.txt` format, whatever its name. `scan` is the 1-based
+/// line (text) or row (MAT-file), `time` in seconds, `ranges` the
+/// [`BEAMS`](crate::detect::BEAMS) ranges in metres. Returns the number of scans.
+pub fn for_each_scan(
+    path: &Path,
+    each: impl FnMut(usize, f64, &[f64]) -> Result<(), DataError>,
+) -> Result<usize, DataError> {
+    if matlab::is_mat_file(path)? {
+        matlab::for_each_scan(&matlab::read_bytes(path)?, path, each)
+    } else {
+        ascii::for_each_scan(text::open(path)?, path, each)
+    }
+}
+
+/// The laser frame of one raw scan: the tree detector's detections; a scan it rejects is
+/// a [`DataError::Scan`] naming `file` and `scan` (1-based line or row).
+fn detect_frame(file: &Path, scan: usize, time: f64, ranges: &[f64]) -> Result<LaserFrame, DataError> {
+    let detections = crate::detect::detect(ranges).map_err(|source| DataError::Scan {
+        file: file.to_path_buf(),
+        scan,
+        source,
+    })?;
+    Ok(LaserFrame { time, detections })
 }
 
 fn no_complete_set(dir: &Path) -> DataError {

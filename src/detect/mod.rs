@@ -13,15 +13,15 @@
 //! the output of laser-sample scans 399.271 s and 994.444 s; this formulation
 //! reproduces `measurements.dat` on all 33 sample scans (tests/detect.rs).
 //!
-//! Besides the pure [`detect`], this module offers [`detect_file`] (a `LASER.txt`-format
-//! text file or an `aa3_lsr2.mat`-style MAT-file) and [`format_measurements`] /
-//! [`write_measurements`], which print frames as rows of `measurements.dat`.
+//! [`detect`] is a pure function of one scan: ranges in, trees out; no file access. The
+//! readers of raw scans live in [`crate::data`] (`LASER.txt`, `aa3_lsr2.mat`, any file in
+//! those formats: [`crate::data::for_each_scan`]), which runs this detector on every scan
+//! of the raw sets; `vpslam detect` composes the two and prints the rows with
+//! [`crate::data::detections::format_measurements`].
 
 use std::f64::consts::PI;
-use std::io::Write;
-use std::path::Path;
 
-use crate::data::{ascii, matlab, DataError, Detection, LaserFrame};
+use serde::Serialize;
 
 /// Beams per scan (0.5° resolution over 180°).
 pub const BEAMS: usize = 361;
@@ -48,6 +48,17 @@ pub const MAX_CHORD: f64 = 1.0;
 /// the other; the one behind is dropped.
 pub const MIN_ANGULAR_SEPARATION: f64 = 2.0 * PI / 360.0;
 
+/// One tree detection in the laser frame.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Detection {
+    /// Range to the trunk centre (m).
+    pub range: f64,
+    /// Bearing (rad, laser frame: 0 right, π/2 ahead, π left).
+    pub bearing: f64,
+    /// Trunk diameter (m).
+    pub diameter: f64,
+}
+
 /// A scan the detector cannot process.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum DetectError {
@@ -68,8 +79,7 @@ fn beam_angle(k: usize) -> f64 {
 /// bearing order. `ranges` holds [`BEAMS`] ranges in metres.
 ///
 /// ```
-/// use vpslam::detect::{detect, format_measurements, BEAMS};
-/// use vpslam::data::LaserFrame;
+/// use vpslam::detect::{detect, BEAMS};
 ///
 /// // No returns except a 3-beam trunk 10 m away, straight ahead.
 /// let mut ranges = vec![81.91; BEAMS];
@@ -77,8 +87,7 @@ fn beam_angle(k: usize) -> f64 {
 /// let trees = detect(&ranges)?;
 /// assert_eq!(trees.len(), 1);
 /// assert!((trees[0].bearing - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
-/// let rows = format_measurements(&[LaserFrame { time: 1.5, detections: trees }]);
-/// assert_eq!(rows, "     1.500   10.13090    1.57080    0.26180\n");
+/// assert!((trees[0].range - 10.13090).abs() < 1e-5 && (trees[0].diameter - 0.26180).abs() < 1e-5);
 /// # Ok::<(), vpslam::detect::DetectError>(())
 /// ```
 pub fn detect(ranges: &[f64]) -> Result<Vec<Detection>, DetectError> {
@@ -181,44 +190,6 @@ pub fn detect(ranges: &[f64]) -> Result<Vec<Detection>, DetectError> {
     Ok(out)
 }
 
-/// Runs the detector on every scan of a file: a MAT-file holding `LASER` (N×361 uint16,
-/// cm, low 13 bits) and `TLsr` (ms) like `aa3_lsr2.mat`, recognised by its MAT 5 header;
-/// otherwise a text file in `LASER.txt` format (any name). Returns one frame per scan,
-/// including scans without trees.
-pub fn detect_file(path: &Path) -> Result<Vec<LaserFrame>, DataError> {
-    if matlab::is_mat_file(path)? {
-        matlab::read_laser(path)
-    } else {
-        ascii::read_laser(path)
-    }
-}
-
-/// Writes the frames' detections as rows of `measurements.dat`:
-/// `%10.3f %10.5f %10.5f %10.5f` (time s, range m, bearing rad, diameter m), one row per
-/// detection, `\n` line ends; frames without detections write nothing.
-pub fn write_measurements<W: Write>(mut out: W, frames: &[LaserFrame]) -> std::io::Result<()> {
-    for frame in frames {
-        for d in &frame.detections {
-            writeln!(
-                out,
-                "{:10.3} {:10.5} {:10.5} {:10.5}",
-                frame.time, d.range, d.bearing, d.diameter
-            )?;
-        }
-    }
-    Ok(())
-}
-
-/// The frames' detections as the text of a `measurements.dat` file (see
-/// [`write_measurements`]).
-pub fn format_measurements(frames: &[LaserFrame]) -> String {
-    let mut out = Vec::new();
-    // Writing to a Vec cannot fail.
-    let _ = write_measurements(&mut out, frames);
-    // Only ASCII is written.
-    String::from_utf8_lossy(&out).into_owned()
-}
-
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
@@ -291,35 +262,5 @@ mod tests {
         let got = detect(&scan).unwrap();
         assert_eq!(got.len(), 1);
         assert!((got[0].bearing - 171.0 * PI / 360.0).abs() < 1e-12);
-    }
-
-    #[test]
-    fn format_matches_measurements_dat() {
-        let frames = vec![
-            LaserFrame {
-                time: 0.852,
-                detections: vec![Detection {
-                    range: 20.462021,
-                    bearing: 0.885749,
-                    diameter: 0.354042,
-                }],
-            },
-            LaserFrame {
-                time: 1.0,
-                detections: vec![],
-            },
-            LaserFrame {
-                time: 1549.241,
-                detections: vec![Detection {
-                    range: 28.587309,
-                    bearing: 2.66599,
-                    diameter: 0.49463,
-                }],
-            },
-        ];
-        assert_eq!(
-            format_measurements(&frames),
-            "     0.852   20.46202    0.88575    0.35404\n  1549.241   28.58731    2.66599    0.49463\n"
-        );
     }
 }
