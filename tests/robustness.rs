@@ -659,8 +659,8 @@ fn run_case(c: &Case) {
         assert!(!fresh.exists(), "{case}: a new output folder was created");
     }
 
-    // `inspect` reports (exit 0) what `load` rejects, with the same message, and does not
-    // call the set complete.
+    // `inspect` reports what `load` rejects, with the same message, does not call the set
+    // complete, and exits 2 (a file present cannot be read) with one line on stderr.
     if c.kind.is_data_folder() {
         let o = vpslam()
             .arg("inspect")
@@ -674,7 +674,13 @@ fn run_case(c: &Case) {
             String::from_utf8_lossy(&o.stderr)
         );
         assert!(!text.contains("panicked at"), "{case}: inspect panicked:\n{text}");
-        assert_eq!(o.status.code(), Some(0), "{case}: inspect:\n{text}");
+        assert_eq!(o.status.code(), Some(2), "{case}: inspect:\n{text}");
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+        assert!(
+            lines.len() == 1 && lines[0].starts_with("error: "),
+            "{case}: inspect's stderr should be one error line:\n{stderr}"
+        );
         for fragment in c.expect {
             assert!(
                 text.contains(fragment),

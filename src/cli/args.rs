@@ -30,7 +30,8 @@ pub enum Command {
     Associate(AssociateArgs),
     /// Run the ACFR tree detector over raw scans (LASER.txt format or a .mat with LASER/TLsr).
     Detect(DetectArgs),
-    /// Report the dataset distributions found in a data folder.
+    /// Report the dataset distributions found in a data folder (exit 2 when a file present
+    /// cannot be read or no set is complete).
     Inspect(InspectArgs),
     /// The paper's simulation study: Monte Carlo runs with association ground truth.
     Simulate(SimulateArgs),

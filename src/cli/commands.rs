@@ -452,5 +452,10 @@ fn cmd_inspect(a: InspectArgs) -> Result<Outcome> {
     } else {
         out!("{inv}");
     }
-    Ok(Outcome::Success)
+    // The inventory is printed either way; a file present that cannot be read, or no
+    // complete set, is an input error (exit 2), so `inspect && replay` stops here.
+    match inv.problem() {
+        Some(problem) => bail!("{problem}"),
+        None => Ok(Outcome::Success),
+    }
 }

@@ -699,6 +699,36 @@ pub fn inspect(dir: &Path) -> Result<Inventory, DataError> {
     })
 }
 
+impl Inventory {
+    /// What makes this folder unusable, as one line, or `None` when every file present
+    /// reads and a set is complete: the first file present that could not be read or is
+    /// inconsistent (its error, naming the file; and how many more), and whether `load`
+    /// still has a complete set; without such files, why no set is complete.
+    pub fn problem(&self) -> Option<String> {
+        let errors: Vec<&str> = self
+            .sets
+            .iter()
+            .flat_map(|s| &s.files)
+            .filter_map(|f| f.error.as_deref())
+            .collect();
+        let Some(first) = errors.first() else {
+            return match self.selected {
+                Some(_) => None,
+                None => Some(no_complete_set(&self.dir).to_string()),
+            };
+        };
+        let more = match errors.len() {
+            1 => String::new(),
+            n => format!(" (and {} more files with errors)", n - 1),
+        };
+        let verdict = match self.selected {
+            Some(format) => format!("; load would use the complete {format} set"),
+            None => "; no complete set: load will fail".to_string(),
+        };
+        Some(format!("{first}{more}{verdict}"))
+    }
+}
+
 impl fmt::Display for Inventory {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(f, "data folder {}", self.dir.display())?;
