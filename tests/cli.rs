@@ -176,7 +176,15 @@ fn two_replays_are_byte_identical() {
             .assert()
             .success();
     }
-    for f in ["trajectory.csv", "map.csv", "gps.csv", "config.toml"] {
+    for f in [
+        "trajectory.csv",
+        "map.csv",
+        "gps.csv",
+        "config.toml",
+        "trajectory.tum",
+        "gps.tum",
+        "trajectory_at_gps.tum",
+    ] {
         assert_eq!(
             fs::read(out.path().join("a").join(f)).expect("a"),
             fs::read(out.path().join("b").join(f)).expect("b"),

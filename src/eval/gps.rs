@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::GpsConfig;
 use crate::data::GpsFix;
+use crate::geometry::wrap_angle;
 
 /// Errors of the GPS evaluation.
 #[derive(Debug, thiserror::Error, PartialEq)]
@@ -92,22 +93,49 @@ pub fn inliers(fixes: &[GpsFix], cfg: &GpsConfig) -> Vec<usize> {
     kept
 }
 
+/// Where `t` falls in a time-ordered trajectory: the samples before and after it and the
+/// weight of the later one; `None` outside its span.
+fn bracket<P>(traj: &[P], time: impl Fn(&P) -> f64, t: f64) -> Option<(usize, usize, f64)> {
+    let (first, last) = (time(traj.first()?), time(traj.last()?));
+    if t < first || t > last {
+        return None;
+    }
+    let k = traj.partition_point(|p| time(p) < t);
+    if k == 0 {
+        return Some((0, 0, 1.0));
+    }
+    let (a, b) = (k - 1, k.min(traj.len() - 1));
+    let span = time(&traj[b]) - time(&traj[a]);
+    Some((
+        a,
+        b,
+        if span > 0.0 {
+            (t - time(&traj[a])) / span
+        } else {
+            1.0
+        },
+    ))
+}
+
 /// Linear interpolation of a time-ordered trajectory `(time, x, y)` at `t`; `None` outside
 /// its span.
 pub fn interpolate(traj: &[(f64, f64, f64)], t: f64) -> Option<[f64; 2]> {
-    let first = traj.first()?;
-    let last = traj.last()?;
-    if t < first.0 || t > last.0 {
-        return None;
-    }
-    let k = traj.partition_point(|p| p.0 < t);
-    if k == 0 {
-        return Some([first.1, first.2]);
-    }
-    let (a, b) = (traj[k - 1], traj[k.min(traj.len() - 1)]);
-    let span = b.0 - a.0;
-    let w = if span > 0.0 { (t - a.0) / span } else { 1.0 };
+    let (i, j, w) = bracket(traj, |p| p.0, t)?;
+    let (a, b) = (traj[i], traj[j]);
     Some([a.1 + w * (b.1 - a.1), a.2 + w * (b.2 - a.2)])
+}
+
+/// [`interpolate`] of a trajectory `(time, x, y, heading)` that also interpolates the
+/// heading, along the shorter arc (the result is not wrapped). The position is exactly
+/// [`interpolate`]'s.
+pub fn interpolate_pose(traj: &[(f64, f64, f64, f64)], t: f64) -> Option<[f64; 3]> {
+    let (i, j, w) = bracket(traj, |p| p.0, t)?;
+    let (a, b) = (traj[i], traj[j]);
+    Some([
+        a.1 + w * (b.1 - a.1),
+        a.2 + w * (b.2 - a.2),
+        a.3 + w * wrap_angle(b.3 - a.3),
+    ])
 }
 
 /// Errors of the estimate against GPS after the rigid fit.
@@ -135,21 +163,32 @@ pub struct GpsResidual {
     pub error: f64,
 }
 
+/// The result of [`evaluate`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct GpsEvaluation {
+    pub errors: GpsErrors,
+    /// One per fix used, in the fixes' order.
+    pub residuals: Vec<GpsResidual>,
+    /// The fixes used, as given (GPS frame), one per residual: the inliers inside the
+    /// trajectory's time span.
+    pub fixes: Vec<GpsFix>,
+}
+
 /// Evaluates the trajectory `(time, x, y)` against GPS: the fixes are aligned into the
 /// estimate's frame and compared with the interpolated estimate.
 pub fn evaluate(
     traj: &[(f64, f64, f64)],
     fixes: &[GpsFix],
     cfg: &GpsConfig,
-) -> Result<(GpsErrors, Vec<GpsResidual>), GpsError> {
+) -> Result<GpsEvaluation, GpsError> {
     let keep = inliers(fixes, cfg);
-    let mut times = Vec::new();
+    let mut used = Vec::new();
     let mut src = Vec::new();
     let mut dst = Vec::new();
     for &i in &keep {
         let f = &fixes[i];
         if let Some(e) = interpolate(traj, f.time) {
-            times.push(f.time);
+            used.push(*f);
             src.push([f.x, f.y]);
             dst.push(e);
         }
@@ -166,7 +205,7 @@ pub fn evaluate(
         ax += ex.abs();
         ay += ey.abs();
         residuals.push(GpsResidual {
-            time: times[k],
+            time: used[k].time,
             est_x: dst[k][0],
             est_y: dst[k][1],
             gps_x: g[0],
@@ -175,8 +214,8 @@ pub fn evaluate(
         });
     }
     let n = src.len() as f64;
-    Ok((
-        GpsErrors {
+    Ok(GpsEvaluation {
+        errors: GpsErrors {
             rmse: (sq / n).sqrt(),
             max,
             mean_abs_x: ax / n,
@@ -187,7 +226,8 @@ pub fn evaluate(
             transform: T,
         },
         residuals,
-    ))
+        fixes: used,
+    })
 }
 
 #[cfg(test)]
@@ -231,7 +271,12 @@ mod tests {
             max_speed: 1e9,
             ..GpsConfig::default()
         };
-        let (e, res) = evaluate(&traj, &fixes, &cfg).expect("evaluates");
+        let GpsEvaluation {
+            errors: e,
+            residuals: res,
+            fixes: used,
+        } = evaluate(&traj, &fixes, &cfg).expect("evaluates");
+        assert_eq!(used, fixes);
         assert_relative_eq!(e.transform.theta, T.theta, epsilon = 1e-9);
         assert_relative_eq!(e.transform.tx, T.tx, epsilon = 1e-7);
         assert_relative_eq!(e.transform.ty, T.ty, epsilon = 1e-7);
@@ -247,7 +292,9 @@ mod tests {
         let fixes: Vec<GpsFix> = (0..=100)
             .map(|k| fix(k as f64, k as f64, if k % 2 == 0 { 1.0 } else { -1.0 }))
             .collect();
-        let (e, _) = evaluate(&traj, &fixes, &GpsConfig::default()).expect("evaluates");
+        let e = evaluate(&traj, &fixes, &GpsConfig::default())
+            .expect("evaluates")
+            .errors;
         assert_relative_eq!(e.rmse, 1.0, epsilon = 1e-3);
         assert_relative_eq!(e.mean_abs_y, 1.0, epsilon = 1e-3);
         assert!(e.mean_abs_x < 1e-3);
@@ -289,6 +336,42 @@ mod tests {
         )
         .unwrap_err();
         assert_eq!(e, GpsError::Degenerate);
+    }
+
+    #[test]
+    fn used_fixes_are_the_inliers_inside_the_span() {
+        let traj: Vec<(f64, f64, f64)> = (0..=10).map(|k| (k as f64, k as f64, 0.0)).collect();
+        let mut fixes: Vec<GpsFix> = (0..=12).map(|k| fix(k as f64, k as f64, 0.5)).collect();
+        fixes[4].y = 500.0; // an outlier
+        let ev = evaluate(&traj, &fixes, &GpsConfig::default()).expect("evaluates");
+        // Fixes 11 and 12 are after the trajectory's end.
+        let want: Vec<GpsFix> = (0..=10).filter(|&k| k != 4).map(|k| fixes[k]).collect();
+        assert_eq!(ev.fixes, want);
+        assert_eq!(ev.residuals.len(), want.len());
+        for (r, f) in ev.residuals.iter().zip(&want) {
+            assert_eq!(r.time, f.time);
+            assert_eq!([r.est_x, r.est_y], interpolate(&traj, f.time).unwrap());
+        }
+        assert_eq!(ev.errors.outliers, 1);
+    }
+
+    #[test]
+    fn pose_interpolation_takes_the_shorter_arc() {
+        use std::f64::consts::PI;
+        let traj = vec![
+            (0.0, 0.0, 0.0, PI - 0.1),
+            (1.0, 2.0, 4.0, -PI + 0.1),
+            (3.0, 4.0, 4.0, 0.0),
+        ];
+        let xy: Vec<(f64, f64, f64)> = traj.iter().map(|p| (p.0, p.1, p.2)).collect();
+        let p = interpolate_pose(&traj, 0.5).unwrap();
+        assert_relative_eq!(p[2], PI, epsilon = 1e-12);
+        for t in [0.0, 0.25, 0.5, 1.0, 1.7, 3.0] {
+            let p = interpolate_pose(&traj, t).unwrap();
+            assert_eq!([p[0], p[1]], interpolate(&xy, t).unwrap());
+        }
+        assert_eq!(interpolate_pose(&traj, 3.5), None);
+        assert_eq!(interpolate_pose(&[], 0.0), None);
     }
 
     #[test]

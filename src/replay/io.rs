@@ -7,7 +7,8 @@ use serde::de::DeserializeOwned;
 
 use super::{MapRow, ReplayResult, StepRow, Summary, TrajectoryRow};
 use crate::config::Config;
-use crate::eval::gps::GpsResidual;
+use crate::eval::gps::{self, GpsResidual};
+use crate::eval::tum::{self, PlanarPose};
 use crate::output::Outputs;
 
 /// The files of a run folder.
@@ -17,6 +18,13 @@ pub const TRAJECTORY: &str = "trajectory.csv";
 pub const MAP: &str = "map.csv";
 pub const GPS: &str = "gps.csv";
 pub const CONFIG: &str = "config.toml";
+/// The estimate at every time of `trajectory.csv` (the last row of a repeated time), in
+/// the TUM format (for evo).
+pub const TRAJECTORY_TUM: &str = "trajectory.tum";
+/// The GPS fixes the evaluation used, in the GPS frame, in the TUM format (heading 0).
+pub const GPS_TUM: &str = "gps.tum";
+/// The estimate interpolated at the times of `gps.tum`, in the TUM format.
+pub const TRAJECTORY_AT_GPS_TUM: &str = "trajectory_at_gps.tum";
 
 /// The outputs of a replay, ready to be committed into a run folder.
 pub fn outputs(result: &ReplayResult, cfg: &Config) -> Result<Outputs> {
@@ -27,7 +35,60 @@ pub fn outputs(result: &ReplayResult, cfg: &Config) -> Result<Outputs> {
     o.add_csv(MAP, &result.map)?;
     o.add_csv(GPS, &result.gps_residuals)?;
     o.add(CONFIG, cfg.to_toml().into_bytes());
+    for (name, poses) in tum_exports(result) {
+        let text = tum::format(&poses).with_context(|| format!("writing {name}"))?;
+        o.add(name, text.into_bytes());
+    }
     Ok(o)
+}
+
+/// The poses of the three TUM files. `gps.tum` and `trajectory_at_gps.tum` hold the pairs
+/// of the GPS evaluation (one line per row of `gps.csv`, the same times), so
+/// `evo_ape tum gps.tum trajectory_at_gps.tum --align` fits the same rigid transform and
+/// reports summary.json's RMSE and max: the positions of `trajectory_at_gps.tum` are
+/// `gps.csv`'s `est_x, est_y` and its heading is interpolated the same way (shorter arc).
+/// Both are empty when the GPS evaluation had too few fixes.
+fn tum_exports(result: &ReplayResult) -> [(&'static str, Vec<PlanarPose>); 3] {
+    let traj: Vec<(f64, f64, f64, f64)> = result
+        .trajectory
+        .iter()
+        .map(|r| (r.time, r.x, r.y, r.phi))
+        .collect();
+    // One pose per time: where an odometry sample and a laser frame share a time,
+    // trajectory.csv has the pose before and after the laser update; the file keeps the
+    // latter (evo's checks reject repeated timestamps).
+    let trajectory = traj
+        .iter()
+        .zip(traj.iter().skip(1).map(|p| Some(p.0)).chain([None]))
+        .filter(|(p, next)| *next != Some(p.0))
+        .map(|(&(time, x, y, yaw), _)| PlanarPose { time, x, y, yaw })
+        .collect();
+    let fixes = result
+        .gps_fixes
+        .iter()
+        .map(|f| PlanarPose {
+            time: f.time,
+            x: f.x,
+            y: f.y,
+            yaw: 0.0,
+        })
+        .collect();
+    let at_fixes = result
+        .gps_residuals
+        .iter()
+        .map(|r| PlanarPose {
+            time: r.time,
+            x: r.est_x,
+            y: r.est_y,
+            // Every residual's time lies inside the trajectory's span.
+            yaw: gps::interpolate_pose(&traj, r.time).map_or(f64::NAN, |p| p[2]),
+        })
+        .collect();
+    [
+        (TRAJECTORY_TUM, trajectory),
+        (GPS_TUM, fixes),
+        (TRAJECTORY_AT_GPS_TUM, at_fixes),
+    ]
 }
 
 /// A run folder read back.

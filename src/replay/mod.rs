@@ -57,6 +57,9 @@ pub struct ReplayResult {
     pub trajectory: Vec<TrajectoryRow>,
     pub map: Vec<MapRow>,
     pub gps_residuals: Vec<GpsResidual>,
+    /// The GPS fixes the evaluation used, as read (GPS frame), one per row of
+    /// `gps_residuals`: outliers and fixes outside the trajectory's span removed.
+    pub gps_fixes: Vec<GpsFix>,
     /// One JSON problem per laser frame with measurements, when asked for.
     pub problems: Vec<String>,
 }
@@ -281,9 +284,9 @@ pub fn replay(
     let wall_s = clock.now().saturating_sub(start).as_secs_f64();
 
     let traj_xy: Vec<(f64, f64, f64)> = trajectory.iter().map(|r| (r.time, r.x, r.y)).collect();
-    let (gps_error_m, gps_residuals) = match gps::evaluate(&traj_xy, &fixes, &cfg.gps) {
-        Ok((e, r)) => (Some(e), r),
-        Err(_) => (None, Vec::new()),
+    let (gps_error_m, gps_residuals, gps_fixes) = match gps::evaluate(&traj_xy, &fixes, &cfg.gps) {
+        Ok(e) => (Some(e.errors), e.residuals, e.fixes),
+        Err(_) => (None, Vec::new(), Vec::new()),
     };
     let map = map_rows(&slam);
     let assoc_ms: Vec<f64> = steps.iter().map(|s| s.assoc_ms).collect();
@@ -320,6 +323,7 @@ pub fn replay(
         trajectory,
         map,
         gps_residuals,
+        gps_fixes,
         problems,
     })
 }
