@@ -826,9 +826,20 @@ fn json_message(e: &serde_json::Error) -> String {
     }
 }
 
+/// Raw scans read by `data`, trees found by the pure detector, rows in the format of
+/// `measurements.dat`.
 fn cmd_detect(a: DetectArgs) -> Result<Outcome> {
-    let frames = crate::detect::detect_file(&a.file)?;
-    let text = crate::detect::format_measurements(&frames);
+    let mut frames = Vec::new();
+    data::for_each_scan(&a.file, |scan, time, ranges| {
+        let detections = crate::detect::detect(ranges).map_err(|source| data::DataError::Scan {
+            file: a.file.clone(),
+            scan,
+            source,
+        })?;
+        frames.push(data::LaserFrame { time, detections });
+        Ok(())
+    })?;
+    let text = data::detections::format_measurements(&frames);
     match &a.out {
         Some(p) => {
             let mut o = Outputs::new();
@@ -870,5 +881,10 @@ fn cmd_inspect(a: InspectArgs) -> Result<Outcome> {
     } else {
         out!("{inv}");
     }
-    Ok(Outcome::Success)
+    // The inventory is printed either way; a file present that cannot be read, or no
+    // complete set, is an input error (exit 2), so `inspect && replay` stops here.
+    match inv.problem() {
+        Some(problem) => bail!("{problem}"),
+        None => Ok(Outcome::Success),
+    }
 }

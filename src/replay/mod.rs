@@ -69,6 +69,9 @@ pub struct ReplayResult {
     pub gps_residuals: Vec<GpsResidual>,
     /// Per measurement of every frame, its decision (`decisions.csv`).
     pub decisions: Vec<DecisionRow>,
+    /// The GPS fixes the evaluation used, as read (GPS frame), one per row of
+    /// `gps_residuals`: outliers and fixes outside the trajectory's span removed.
+    pub gps_fixes: Vec<GpsFix>,
     /// One JSON problem per laser frame with measurements, when asked for.
     pub problems: Vec<String>,
 }
@@ -400,9 +403,9 @@ pub fn replay_with(
     let wall_s = clock.now().saturating_sub(start.wall).as_secs_f64();
 
     let traj_xy: Vec<(f64, f64, f64)> = trajectory.iter().map(|r| (r.time, r.x, r.y)).collect();
-    let (gps_error_m, gps_residuals) = match gps::evaluate(&traj_xy, &fixes, &cfg.gps) {
-        Ok((e, r)) => (Some(e), r),
-        Err(_) => (None, Vec::new()),
+    let (gps_error_m, gps_residuals, gps_fixes) = match gps::evaluate(&traj_xy, &fixes, &cfg.gps) {
+        Ok(e) => (Some(e.errors), e.residuals, e.fixes),
+        Err(_) => (None, Vec::new(), Vec::new()),
     };
     let map = map_rows(&slam);
     let assoc_ms: Vec<f64> = steps.iter().map(|s| s.assoc_ms).collect();
@@ -459,6 +462,7 @@ pub fn replay_with(
         map,
         gps_residuals,
         decisions: decision_rows,
+        gps_fixes,
         problems,
     })
 }
