@@ -497,6 +497,38 @@ fn check_invariants(r: &RunResult) {
     let landmarks: std::collections::BTreeSet<usize> = r.map.iter().filter_map(|f| f.origin).collect();
     assert_eq!(r.map.len(), landmarks.len() + r.duplicates + r.clutter_features);
     assert_eq!(r.steps.last().map(|s| s.map_size), Some(r.map.len()));
+    // Every false negative has one cause and every false positive one kind.
+    assert_eq!(r.explained.fn_causes.total(), r.counts.fn_, "{:?}", r.explained);
+    assert_eq!(r.explained.fp_causes.total(), r.counts.fp, "{:?}", r.explained);
+    assert!(r.explained.tp_duplicate <= r.counts.tp);
+}
+
+#[test]
+fn lost_measurements_have_causes_the_method_explains() {
+    let m = generate_dense_map(&small_spec()).expect("valid spec");
+    let cfg = SimConfig {
+        clutter_mean: 1.0,
+        loops: 1,
+        ..SimConfig::default()
+    };
+    let ocd = run_with(&m, &cfg, "ocdjcbb", 5);
+    let wide = run_with(&m, &cfg, "ocdjcbb-wide", 5);
+    let jcbb = run_with(&m, &cfg, "jcbb", 5);
+    for r in [&ocd, &wide, &jcbb] {
+        check_invariants(r);
+    }
+    // Only a method with a local region loses measurements outside it, and widening the
+    // region behind the sensor removes most of those.
+    assert_eq!(jcbb.explained.fn_causes.outside_region, 0);
+    assert!(ocd.explained.fn_causes.outside_region > 0, "{:?}", ocd.explained);
+    assert!(wide.explained.fn_causes.outside_region < ocd.explained.fn_causes.outside_region);
+    // The baselines never reject: an incompatible measurement becomes a (duplicate)
+    // feature; OCDJCBB's augmented threshold rejects such measurements as noise.
+    assert_eq!(jcbb.explained.fn_causes.rejected_as_noise, 0);
+    assert!(ocd.explained.fn_causes.rejected_as_noise > 0);
+    // With clutter in the map, some real measurements go to features made of clutter.
+    assert!(jcbb.clutter_features > 0);
+    assert!(jcbb.explained.fp_causes.total() > 0, "{:?}", jcbb.explained);
 }
 
 #[test]

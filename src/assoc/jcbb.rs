@@ -338,6 +338,13 @@ impl Associator for Jcbb {
     fn name(&self) -> &str {
         "jcbb"
     }
+    fn individual_view(
+        &self,
+        frame: &Frame<'_>,
+        features: &[usize],
+    ) -> Result<super::IndividualView, AssocError> {
+        super::linear::ekf_view(frame, features, self.gate.get(self.cfg.individual_confidence))
+    }
     fn associate(&self, frame: &Frame<'_>) -> Result<Association, AssocError> {
         self.associate_until(frame, &Never)
     }

@@ -365,6 +365,33 @@ pub fn joint_nis_direct(
     Ok(nu.dot(&chol.solve(&nu)))
 }
 
+/// [`super::Associator::individual_view`] with the EKF model over `features` (every
+/// feature considered) and gate `gate`.
+pub fn ekf_view(
+    frame: &Frame<'_>,
+    features: &[usize],
+    gate: f64,
+) -> Result<super::IndividualView, AssocError> {
+    let model = EkfModel::new(frame, features)?;
+    let nis = frame
+        .z
+        .iter()
+        .map(|z| {
+            (0..features.len())
+                .map(|k| {
+                    super::gating::nis2(&model.innovation(z, k), &model.s_block(k, k))
+                        .unwrap_or(f64::INFINITY)
+                })
+                .collect()
+        })
+        .collect();
+    Ok(super::IndividualView {
+        considered: vec![true; features.len()],
+        nis,
+        gate,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -205,6 +205,28 @@ pub trait Associator: Send + Sync {
         let _ = stop;
         self.associate(frame)
     }
+
+    /// How the method's own individual test sees map features `features` for the frame's
+    /// measurements: whether it considers each (the local region), their individual NIS
+    /// under its model, and its gate. Used to explain decisions (why a measurement was
+    /// lost), outside any timing. The default is the EKF model over the whole map with the
+    /// gate `χ²(2, 0.99)`; a method with its own model or region overrides it.
+    fn individual_view(&self, frame: &Frame<'_>, features: &[usize]) -> Result<IndividualView, AssocError> {
+        linear::ekf_view(frame, features, gating::chi2_quantile(0.99, 2))
+    }
+}
+
+/// What [`Associator::individual_view`] reports.
+#[derive(Clone, Debug, PartialEq)]
+pub struct IndividualView {
+    /// Per feature asked, whether the method considers it at this frame (e.g. it lies in
+    /// OCDJCBB's local region).
+    pub considered: Vec<bool>,
+    /// `nis[i][k]`: individual NIS of measurement `i` with feature `features[k]` under the
+    /// method's model (∞ where the model cannot predict it).
+    pub nis: Vec<Vec<f64>>,
+    /// The method's individual gate: a pairing needs `nis ≤ gate`.
+    pub gate: f64,
 }
 
 /// Predicted measurements of a set of candidate features and blocks of their joint

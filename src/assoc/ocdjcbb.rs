@@ -55,8 +55,8 @@ use super::linear::EkfModel;
 use super::optics::{self, GroupingConfig};
 use super::region;
 use super::{
-    AssocConfig, AssocError, Association, Associator, Decision, Diagnostics, Frame, JointModel, Never, Stop,
-    Work,
+    AssocConfig, AssocError, Association, Associator, Decision, Diagnostics, Frame, IndividualView,
+    JointModel, Never, Stop, Work,
 };
 use crate::model::RangeBearing;
 
@@ -486,6 +486,31 @@ impl Associator for Ocdjcbb {
 
     fn associate(&self, frame: &Frame<'_>) -> Result<Association, AssocError> {
         self.associate_until(frame, &Never)
+    }
+
+    /// The local region (Eq. 7, with this variant's rear margin) and the individual model
+    /// in use (central difference or EKF, joint or block-diagonal covariance), gate `G_d`.
+    fn individual_view(&self, frame: &Frame<'_>, features: &[usize]) -> Result<IndividualView, AssocError> {
+        let local = self.local_features(frame);
+        let considered = features.iter().map(|j| local.binary_search(j).is_ok()).collect();
+        let mut ind = Vec::new();
+        self.individual(frame, features, &mut ind, &mut Work::default())?;
+        let nis = frame
+            .z
+            .iter()
+            .map(|z| {
+                ind.iter()
+                    .map(|(zhat, S)| {
+                        gating::nis2(&RangeBearing::innovation(z, zhat), S).unwrap_or(f64::INFINITY)
+                    })
+                    .collect()
+            })
+            .collect();
+        Ok(IndividualView {
+            considered,
+            nis,
+            gate: self.gate.get(self.cfg.individual_confidence),
+        })
     }
 
     fn associate_until(&self, frame: &Frame<'_>, stop: &dyn Stop) -> Result<Association, AssocError> {

@@ -315,6 +315,189 @@ pub fn score_frame(
     Ok(counts)
 }
 
+/// Why measurements were left unpaired although their landmark was in the map (false
+/// negatives), each FN counted once, under the first cause that applies in this order.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FnCauses {
+    /// No feature of its landmark was considered: outside the local region (Eq. 7).
+    pub outside_region: u64,
+    /// Every considered feature of its landmark is individually incompatible (NIS above the
+    /// gate), and the measurement became a new feature (a duplicate).
+    pub individually_incompatible: u64,
+    /// Individually incompatible with its landmark's features, and rejected as noise by
+    /// the augmented threshold (`G_d < m ≤ G_a`, or compatible with another feature).
+    pub rejected_as_noise: u64,
+    /// Compatible with a feature of its landmark, but every such feature was paired with
+    /// another measurement of the frame (by another group, or within the same search).
+    pub feature_taken: u64,
+    /// Compatible with a free feature of its landmark, but the chosen hypothesis leaves it
+    /// unpaired: lost in the joint test.
+    pub lost_joint_test: u64,
+}
+
+impl FnCauses {
+    pub fn total(&self) -> u64 {
+        self.outside_region
+            + self.individually_incompatible
+            + self.rejected_as_noise
+            + self.feature_taken
+            + self.lost_joint_test
+    }
+}
+
+impl std::ops::AddAssign for FnCauses {
+    fn add_assign(&mut self, o: FnCauses) {
+        self.outside_region += o.outside_region;
+        self.individually_incompatible += o.individually_incompatible;
+        self.rejected_as_noise += o.rejected_as_noise;
+        self.feature_taken += o.feature_taken;
+        self.lost_joint_test += o.lost_joint_test;
+    }
+}
+
+/// What kind of wrong pairing each false positive is.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FpCauses {
+    /// A real measurement paired with a feature of another landmark.
+    pub wrong_landmark: u64,
+    /// A clutter measurement paired with a feature.
+    pub clutter_matched: u64,
+    /// A real measurement paired with a feature created from clutter.
+    pub clutter_feature: u64,
+}
+
+impl FpCauses {
+    pub fn total(&self) -> u64 {
+        self.wrong_landmark + self.clutter_matched + self.clutter_feature
+    }
+}
+
+impl std::ops::AddAssign for FpCauses {
+    fn add_assign(&mut self, o: FpCauses) {
+        self.wrong_landmark += o.wrong_landmark;
+        self.clutter_matched += o.clutter_matched;
+        self.clutter_feature += o.clutter_feature;
+    }
+}
+
+/// The outcomes of a frame explained: [`FnCauses`], [`FpCauses`], and the true positives
+/// that went to a duplicate feature of the right landmark (correct by Eq. 23, but a sign
+/// of a split landmark).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Explained {
+    pub fn_causes: FnCauses,
+    pub fp_causes: FpCauses,
+    pub tp_duplicate: u64,
+}
+
+impl std::ops::AddAssign for Explained {
+    fn add_assign(&mut self, o: Explained) {
+        self.fn_causes += o.fn_causes;
+        self.fp_causes += o.fp_causes;
+        self.tp_duplicate += o.tp_duplicate;
+    }
+}
+
+/// The features whose view [`explain_frame`] needs: every feature of the landmarks of the
+/// measurements that are false negatives (ascending), given the frame's `outcomes`.
+pub fn features_to_explain(
+    outcomes: &[Outcome],
+    truth: &[Option<usize>],
+    origins: &MapOrigins,
+) -> Vec<usize> {
+    let mut out: Vec<usize> = outcomes
+        .iter()
+        .zip(truth)
+        .filter(|(o, _)| **o == Outcome::FN)
+        .filter_map(|(_, t)| *t)
+        .flat_map(|t| origins.by_landmark.get(&t).into_iter().flatten().copied())
+        .collect();
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
+/// Explains a frame's outcomes (from [`classify`], against the map before its new
+/// features): the cause of every FN and the kind of every FP (see [`FnCauses`],
+/// [`FpCauses`]). `view` is the method's view of the features `features`
+/// ([`features_to_explain`]), measurement by measurement.
+pub fn explain_frame(
+    decisions: &[Decision],
+    truth: &[Option<usize>],
+    outcomes: &[Outcome],
+    origins: &MapOrigins,
+    features: &[usize],
+    view: &crate::assoc::IndividualView,
+) -> Explained {
+    let mut e = Explained::default();
+    let taken: std::collections::BTreeSet<usize> = decisions
+        .iter()
+        .filter_map(|d| match d {
+            Decision::Matched(j) => Some(*j),
+            _ => None,
+        })
+        .collect();
+    for (i, ((d, t), o)) in decisions.iter().zip(truth).zip(outcomes).enumerate() {
+        match o {
+            Outcome::TP => {
+                if let (Decision::Matched(j), Some(t)) = (d, t) {
+                    if origins.first_feature(*t) != Some(*j) {
+                        e.tp_duplicate += 1;
+                    }
+                }
+            }
+            Outcome::FP => {
+                let Decision::Matched(j) = d else { continue };
+                match (t, origins.origin(*j).flatten()) {
+                    (None, _) => e.fp_causes.clutter_matched += 1,
+                    (Some(_), None) => e.fp_causes.clutter_feature += 1,
+                    (Some(_), Some(_)) => e.fp_causes.wrong_landmark += 1,
+                }
+            }
+            Outcome::FN => {
+                let Some(t) = t else { continue };
+                let own: Vec<(usize, usize)> = origins
+                    .by_landmark
+                    .get(t)
+                    .into_iter()
+                    .flatten()
+                    .filter_map(|&j| features.binary_search(&j).ok().map(|k| (j, k)))
+                    .collect();
+                let considered: Vec<(usize, usize)> =
+                    own.iter().copied().filter(|&(_, k)| view.considered[k]).collect();
+                let c = &mut e.fn_causes;
+                if considered.is_empty() {
+                    c.outside_region += 1;
+                    continue;
+                }
+                let compatible: Vec<usize> = considered
+                    .iter()
+                    .filter(|&&(_, k)| {
+                        view.nis
+                            .get(i)
+                            .and_then(|r| r.get(k))
+                            .is_some_and(|&v| v <= view.gate)
+                    })
+                    .map(|&(j, _)| j)
+                    .collect();
+                if compatible.is_empty() {
+                    if *d == Decision::Rejected {
+                        c.rejected_as_noise += 1;
+                    } else {
+                        c.individually_incompatible += 1;
+                    }
+                } else if compatible.iter().all(|j| taken.contains(j)) {
+                    c.feature_taken += 1;
+                } else {
+                    c.lost_joint_test += 1;
+                }
+            }
+            Outcome::TN => {}
+        }
+    }
+    e
+}
+
 /// The ground-truth hypothesis of a frame: `(measurement, feature)` for every measurement
 /// whose true landmark is in the map, paired with that landmark's first feature.
 pub fn true_hypothesis(truth: &[Option<usize>], origins: &MapOrigins) -> Vec<(usize, usize)> {

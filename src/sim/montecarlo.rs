@@ -23,7 +23,7 @@ use super::run::{run_once, Clock, EvalConfig, MapFeature, RunResult, SlamParams}
 use super::simulator::RunSeed;
 use super::{SimConfig, SimError};
 use crate::assoc::{self, AssocConfig, Associator};
-use crate::eval::metrics::{Counts, JcModel, JcSummary, NeesBands, NeesSummary, Rates, Removed};
+use crate::eval::metrics::{Counts, Explained, JcModel, JcSummary, NeesBands, NeesSummary, Rates, Removed};
 use crate::eval::stats::TimeStats;
 use crate::geometry::wrap_angle;
 
@@ -192,6 +192,8 @@ pub struct MethodSummary {
     pub clutter_created: f64,
     /// Features removed by landmark management, mean per run, by origin.
     pub removed: RemovedMeans,
+    /// Why measurements were lost and wrongly paired, over all runs.
+    pub explained: Explained,
     /// Mean absolute pose error over all observation steps of all runs (Table VI).
     pub pose_error: PoseError,
     /// NEES over all observation steps of all runs.
@@ -511,6 +513,10 @@ fn summarise(
         landmarks_seen: per_run(&|r| r.landmarks_seen as f64),
         features_created: per_run(&|r| r.features_created as f64),
         clutter_created: per_run(&|r| r.clutter_created as f64),
+        explained: runs.iter().fold(Explained::default(), |mut e, r| {
+            e += r.explained;
+            e
+        }),
         removed: RemovedMeans {
             clutter: per_run(&|r| r.removed.clutter as f64),
             duplicate: per_run(&|r| r.removed.duplicate as f64),

@@ -5,7 +5,7 @@
 use serde::Serialize;
 
 use super::montecarlo::{MethodSummary, PoseError, RemovedMeans, StudyResult};
-use crate::eval::metrics::{Counts, JcModel, NeesSummary};
+use crate::eval::metrics::{Counts, FnCauses, FpCauses, JcModel, NeesSummary};
 use crate::eval::stats::TimeStats;
 
 /// The paper's reported results (its Matlab implementation on an Intel i5-3470), for the
@@ -103,6 +103,12 @@ pub struct MethodReport {
     pub clutter_created: f64,
     /// Mean features removed by landmark management per run, by origin.
     pub removed: RemovedMeans,
+    /// Why measurements were lost: counts over all runs, adding up to `counts.fn`.
+    pub fn_causes: FnCauses,
+    /// What the wrong pairings were: counts over all runs, adding up to `counts.fp`.
+    pub fp_causes: FpCauses,
+    /// True positives paired with a duplicate feature of the right landmark.
+    pub tp_duplicate: u64,
     pub pose_error: PoseError,
     /// Mean wall time of the filter's work per run (s).
     pub wall_s: Seconds,
@@ -154,6 +160,9 @@ impl MethodReport {
             features_created: m.features_created,
             clutter_created: m.clutter_created,
             removed: m.removed,
+            fn_causes: m.explained.fn_causes,
+            fp_causes: m.explained.fp_causes,
+            tp_duplicate: m.explained.tp_duplicate,
             pose_error: m.pose_error,
             wall_s: Seconds {
                 slam: m.timing.slam_wall_s,
@@ -316,6 +325,25 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
             f(m.removed.clutter, 1),
             f(m.removed.duplicate, 1),
             f(m.removed.landmark, 1)
+        ));
+    }
+    o.push_str("\n## Why measurements are lost (FN) and wrongly paired (FP)\n\nCounts over all runs. A false negative is counted under the first cause that applies: no feature of its landmark in the method's local region; every such feature individually incompatible (then made a new feature, i.e. a duplicate, or rejected as noise by the augmented threshold); every compatible feature paired with another measurement; or compatible with a free feature yet left out by the joint test.\n\n| algorithm | FN | outside region | incompatible → new | incompatible → rejected as noise | feature taken | lost in the joint test | FP | wrong landmark | clutter matched | clutter feature | TP to a duplicate |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    for m in &r.methods {
+        let (c, p) = (&m.fn_causes, &m.fp_causes);
+        o.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            m.method,
+            m.counts.fn_,
+            c.outside_region,
+            c.individually_incompatible,
+            c.rejected_as_noise,
+            c.feature_taken,
+            c.lost_joint_test,
+            m.counts.fp,
+            p.wrong_landmark,
+            p.clutter_matched,
+            p.clutter_feature,
+            m.tp_duplicate
         ));
     }
     o.push_str("\n## Table VI — mean absolute vehicle pose error\n\n| algorithm | X (m) | Y (m) | heading (rad) | X (paper) | Y (paper) | heading (paper) |\n|---|---:|---:|---:|---:|---:|---:|\n");

@@ -14,10 +14,10 @@ use serde::{Deserialize, Serialize};
 use super::map::SimMap;
 use super::simulator::{Finish, RunSeed, Simulator};
 use super::{SimConfig, SimError};
-use crate::assoc::{Associator, Decision, Never, Stop};
+use crate::assoc::{Associator, Decision, IndividualView, Never, Stop};
 use crate::clock::{Reading, Span};
 use crate::ekf::{Ekf, EkfError};
-use crate::eval::metrics::{self, Counts, JcCheck, JcModel, MapOrigins, Removed};
+use crate::eval::metrics::{self, Counts, Explained, JcCheck, JcModel, MapOrigins, Removed};
 use crate::landmarks::{self, LandmarkConfig, Manager};
 use crate::model::{BearingConvention, Bicycle, RangeBearing};
 
@@ -175,6 +175,8 @@ pub struct RunResult {
     pub clutter_created: usize,
     /// What landmark management removed.
     pub removed: Removed,
+    /// Why measurements were lost (FN) or wrongly paired (FP).
+    pub explained: Explained,
     /// The final map with the origin of each feature.
     pub map: Vec<MapFeature>,
     /// The models of [`StepRecord::jc`], in order.
@@ -260,6 +262,7 @@ pub fn run_once_until(
     let mut seen = vec![false; map.landmarks.len()];
     let (mut features_created, mut clutter_created) = (0usize, 0usize);
     let mut scan = 0usize;
+    let mut explained = Explained::default();
 
     loop {
         // The control steps up to and including the next scan, simulated untimed.
@@ -325,8 +328,27 @@ pub fn run_once_until(
             message,
         };
         let n_before = origins.len();
-        let step_counts =
-            metrics::score_frame(&assoc.decisions, &truth, &mut origins).map_err(|e| bad(e.to_string()))?;
+        let outcomes =
+            metrics::classify(&assoc.decisions, &truth, &origins).map_err(|e| bad(e.to_string()))?;
+        let step_counts: Counts = outcomes.iter().copied().collect();
+        let feats = metrics::features_to_explain(&outcomes, &truth, &origins);
+        let view = if feats.is_empty() {
+            IndividualView {
+                considered: Vec::new(),
+                nis: vec![Vec::new(); z.len()],
+                gate: 0.0,
+            }
+        } else {
+            associator
+                .individual_view(&frame, &feats)
+                .map_err(|source| SimError::Assoc { step, source })?
+        };
+        explained += metrics::explain_frame(&assoc.decisions, &truth, &outcomes, &origins, &feats, &view);
+        for (d, t) in assoc.decisions.iter().zip(&truth) {
+            if *d == Decision::New {
+                origins.push(*t);
+            }
+        }
 
         for (d, t) in assoc.decisions.iter().zip(&truth) {
             if *d == Decision::New {
@@ -422,6 +444,7 @@ pub fn run_once_until(
         features_created,
         clutter_created,
         removed,
+        explained,
         map,
         jc_models: eval.jc_models.clone(),
     })
