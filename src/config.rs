@@ -110,6 +110,21 @@ pub struct GpsConfig {
     /// After this many consecutive rejections the chain restarts at the current fix (a
     /// persistent jump is a relocation, not an outlier).
     pub restart_after: u32,
+    /// Reacquisition rule: a fix that comes at least this long (s), and at least three
+    /// median intervals, after the previous fix (the receiver had a dropout; the Victoria
+    /// Park one reports 5 fixes a second otherwise) is used only
+    /// when the fixes after it agree with it (`reacquire_confirm`, `reacquire_tolerance_m`).
+    /// A receiver's first fixes after a dropout are the least reliable: in the Victoria
+    /// Park log the two largest errors of every method are such fixes. Default 1 s; 0 turns
+    /// the rule off.
+    pub reacquire_gap_s: f64,
+    /// Reacquisition rule: how many fixes must follow, each within `reacquire_gap_s` of the
+    /// one before. Default 2.
+    pub reacquire_confirm: u32,
+    /// Reacquisition rule: the fix must lie within this distance (m) of the position the
+    /// confirming fixes give at its time, extrapolated back at their constant velocity.
+    /// Default 2 m (the receiver's noise between neighbouring fixes is a few decimetres).
+    pub reacquire_tolerance_m: f64,
 }
 
 impl Default for GpsConfig {
@@ -118,6 +133,9 @@ impl Default for GpsConfig {
             max_speed: 10.0,
             min_dt: 0.05,
             restart_after: 5,
+            reacquire_gap_s: 1.0,
+            reacquire_confirm: 2,
+            reacquire_tolerance_m: 2.0,
         }
     }
 }
@@ -310,6 +328,8 @@ impl Config {
             ("vehicle.laser_left", self.vehicle.b),
             ("sensor.min_range", self.sensor.min_range),
             ("gps.min_dt", self.gps.min_dt),
+            ("gps.reacquire_gap_s", self.gps.reacquire_gap_s),
+            ("gps.reacquire_tolerance_m", self.gps.reacquire_tolerance_m),
         ] {
             if !v.is_finite() {
                 return bad(field, format!("must be finite, found {v}"));
@@ -323,6 +343,21 @@ impl Config {
         }
         if let Err((field, message)) = self.assoc.check() {
             return bad(&format!("assoc.{field}"), message);
+        }
+        for (field, v) in [
+            ("gps.min_dt", self.gps.min_dt),
+            ("gps.reacquire_gap_s", self.gps.reacquire_gap_s),
+            ("gps.reacquire_tolerance_m", self.gps.reacquire_tolerance_m),
+        ] {
+            if v < 0.0 {
+                return bad(field, format!("must be >= 0, found {v}"));
+            }
+        }
+        if self.gps.reacquire_gap_s > 0.0 && self.gps.reacquire_confirm == 0 {
+            return bad(
+                "gps.reacquire_confirm",
+                "must be at least 1 while the reacquisition rule is on (reacquire_gap_s > 0)".into(),
+            );
         }
         if let Err((field, message)) = self.landmarks.check() {
             return bad(&format!("landmarks.{field}"), message);

@@ -64,15 +64,66 @@ pub fn fit_rigid(src: &[[f64; 2]], dst: &[[f64; 2]]) -> Result<Rigid2, GpsError>
     })
 }
 
+/// The reacquisition rule (`cfg.reacquire_*`): for each fix, whether it is kept. A fix
+/// at least `reacquire_gap_s` after the previous one (the first fix included) is kept only
+/// when the next `reacquire_confirm` fixes follow, each within `reacquire_gap_s` of the one
+/// before, and it lies within `reacquire_tolerance_m` of their constant-velocity line
+/// extrapolated back to its time (the velocity from the first and the last confirming fix;
+/// with one confirming fix, within the tolerance plus `max_speed` times the time to it).
+///
+/// A dropout is a gap of at least `reacquire_gap_s` *and* at least three times the median
+/// interval between fixes, so a receiver reporting once a second is not one long dropout.
+pub fn reacquisition_kept(fixes: &[GpsFix], cfg: &GpsConfig) -> Vec<bool> {
+    let k = cfg.reacquire_confirm as usize;
+    if cfg.reacquire_gap_s <= 0.0 || k == 0 {
+        return vec![true; fixes.len()];
+    }
+    let mut dts: Vec<f64> = fixes.windows(2).map(|w| w[1].time - w[0].time).collect();
+    dts.sort_by(f64::total_cmp);
+    let median = dts.get(dts.len() / 2).copied().unwrap_or(0.0);
+    let gap = cfg.reacquire_gap_s.max(3.0 * median);
+    (0..fixes.len())
+        .map(|i| {
+            let after_gap = i == 0 || fixes[i].time - fixes[i - 1].time >= gap;
+            if !after_gap {
+                return true;
+            }
+            let Some(next) = fixes.get(i + 1..=i + k) else {
+                return false;
+            };
+            let mut prev = fixes[i].time;
+            for f in next {
+                if f.time - prev >= gap {
+                    return false;
+                }
+                prev = f.time;
+            }
+            let (a, b) = (&next[0], &next[next.len() - 1]);
+            let f = &fixes[i];
+            let dt0 = f.time - a.time;
+            let (px, py, slack) = if b.time > a.time {
+                let (vx, vy) = ((b.x - a.x) / (b.time - a.time), (b.y - a.y) / (b.time - a.time));
+                (a.x + vx * dt0, a.y + vy * dt0, 0.0)
+            } else {
+                (a.x, a.y, cfg.max_speed * dt0.abs())
+            };
+            (f.x - px).hypot(f.y - py) <= cfg.reacquire_tolerance_m + slack
+        })
+        .collect()
+}
+
 /// Indices of the GPS fixes kept by the outlier rule: a fix is accepted when the speed it
 /// implies from the last accepted fix is at most `cfg.max_speed` (fixes less than
 /// `cfg.min_dt` after it are tested against `max_speed · min_dt` of distance instead);
 /// after `cfg.restart_after` consecutive rejections the chain restarts at the current fix.
+///
+/// Fixes the reacquisition rule drops ([`reacquisition_kept`]) are left out first.
 pub fn inliers(fixes: &[GpsFix], cfg: &GpsConfig) -> Vec<usize> {
+    let reacquired = reacquisition_kept(fixes, cfg);
     let mut kept: Vec<usize> = Vec::with_capacity(fixes.len());
     let mut rejected_run = 0u32;
     for (i, f) in fixes.iter().enumerate() {
-        if !(f.x.is_finite() && f.y.is_finite()) {
+        if !(f.x.is_finite() && f.y.is_finite()) || !reacquired[i] {
             continue;
         }
         let ok = match kept.last() {
@@ -145,9 +196,15 @@ pub struct GpsErrors {
     pub max: f64,
     pub mean_abs_x: f64,
     pub mean_abs_y: f64,
+    /// Median and 95th percentile of the errors (robust figures beside RMSE and max).
+    pub median: f64,
+    pub p95: f64,
     pub fixes_used: usize,
     pub fixes_total: usize,
+    /// Fixes dropped: by the reacquisition rule and the speed rule together.
     pub outliers: usize,
+    /// Of those, dropped by the reacquisition rule.
+    pub reacquisition_dropped: usize,
     /// Transform taking GPS coordinates into the estimate's frame.
     pub transform: Rigid2,
 }
@@ -214,15 +271,20 @@ pub fn evaluate(
         });
     }
     let n = src.len() as f64;
+    let errs: Vec<f64> = residuals.iter().map(|r| r.error).collect();
+    let q = crate::eval::stats::TimeStats::of(&errs);
     Ok(GpsEvaluation {
         errors: GpsErrors {
             rmse: (sq / n).sqrt(),
             max,
             mean_abs_x: ax / n,
             mean_abs_y: ay / n,
+            median: q.p50,
+            p95: q.p95,
             fixes_used: src.len(),
             fixes_total: fixes.len(),
             outliers: fixes.len() - keep.len(),
+            reacquisition_dropped: reacquisition_kept(fixes, cfg).iter().filter(|k| !**k).count(),
             transform: T,
         },
         residuals,
@@ -238,6 +300,40 @@ mod tests {
 
     fn fix(time: f64, x: f64, y: f64) -> GpsFix {
         GpsFix { time, x, y }
+    }
+
+    #[test]
+    fn a_fix_after_a_dropout_needs_the_next_fixes_to_agree() {
+        // 5 Hz along x at 2 m/s, a 2 s dropout, a fix 12 m off, then 5 Hz again; later a
+        // 3 s dropout ending in a good fix.
+        let mut fixes: Vec<GpsFix> = (0..10)
+            .map(|k| fix(0.2 * k as f64, 0.4 * k as f64, 0.0))
+            .collect();
+        fixes.push(fix(3.8, 3.8 * 2.0 - 12.0, 0.0)); // 10: bad reacquisition
+        fixes.extend((0..10).map(|k| {
+            let t = 4.0 + 0.2 * k as f64;
+            fix(t, 2.0 * t, 0.0)
+        }));
+        fixes.push(fix(9.0, 18.0, 0.1)); // 21: good reacquisition after 3.2 s
+        fixes.extend((1..4).map(|k| {
+            let t = 9.0 + 0.2 * k as f64;
+            fix(t, 2.0 * t, 0.0)
+        }));
+        fixes.push(fix(20.0, 40.0, 0.0)); // 25: last fix, nothing after it to agree
+        let cfg = GpsConfig::default();
+        let kept = reacquisition_kept(&fixes, &cfg);
+        let dropped: Vec<usize> = (0..fixes.len()).filter(|&i| !kept[i]).collect();
+        assert_eq!(dropped, vec![10, 25]);
+        // Off, every fix is kept; the speed rule alone lets fix 10 through (6 m/s).
+        let off = GpsConfig {
+            reacquire_gap_s: 0.0,
+            ..GpsConfig::default()
+        };
+        assert!(reacquisition_kept(&fixes, &off).iter().all(|k| *k));
+        assert!(inliers(&fixes, &off).contains(&10));
+        assert!(!inliers(&fixes, &cfg).contains(&10));
+        // The first fix of the log is a reacquisition too; here its followers agree.
+        assert!(kept[0]);
     }
 
     #[test]
@@ -269,6 +365,7 @@ mod tests {
             .collect();
         let cfg = GpsConfig {
             max_speed: 1e9,
+            reacquire_gap_s: 0.0,
             ..GpsConfig::default()
         };
         let GpsEvaluation {
@@ -306,6 +403,9 @@ mod tests {
             max_speed: 10.0,
             min_dt: 0.05,
             restart_after: 2,
+            // 1 Hz fixes: every one would follow a "dropout"; the speed rule alone here.
+            reacquire_gap_s: 0.0,
+            ..GpsConfig::default()
         };
         let mut f: Vec<GpsFix> = (0..10).map(|k| fix(k as f64, k as f64, 0.0)).collect();
         f[4].y = 500.0; // a spike
@@ -319,22 +419,22 @@ mod tests {
 
     #[test]
     fn too_few_or_degenerate_fixes_are_errors() {
+        // Isolated fixes: the reacquisition rule would drop them all.
+        let plain = GpsConfig {
+            reacquire_gap_s: 0.0,
+            ..GpsConfig::default()
+        };
         let traj = vec![(0.0, 0.0, 0.0), (1.0, 1.0, 0.0)];
         assert_eq!(
-            evaluate(&traj, &[fix(0.5, 0.0, 0.0)], &GpsConfig::default()).unwrap_err(),
+            evaluate(&traj, &[fix(0.5, 0.0, 0.0)], &plain).unwrap_err(),
             GpsError::TooFewFixes(1)
         );
         assert_eq!(
-            evaluate(&traj, &[fix(5.0, 0.0, 0.0)], &GpsConfig::default()).unwrap_err(),
+            evaluate(&traj, &[fix(5.0, 0.0, 0.0)], &plain).unwrap_err(),
             GpsError::TooFewFixes(0)
         );
         let still = vec![(0.0, 2.0, 2.0), (1.0, 2.0, 2.0)];
-        let e = evaluate(
-            &still,
-            &[fix(0.0, 1.0, 1.0), fix(1.0, 1.0, 1.0)],
-            &GpsConfig::default(),
-        )
-        .unwrap_err();
+        let e = evaluate(&still, &[fix(0.0, 1.0, 1.0), fix(1.0, 1.0, 1.0)], &plain).unwrap_err();
         assert_eq!(e, GpsError::Degenerate);
     }
 
@@ -343,7 +443,11 @@ mod tests {
         let traj: Vec<(f64, f64, f64)> = (0..=10).map(|k| (k as f64, k as f64, 0.0)).collect();
         let mut fixes: Vec<GpsFix> = (0..=12).map(|k| fix(k as f64, k as f64, 0.5)).collect();
         fixes[4].y = 500.0; // an outlier
-        let ev = evaluate(&traj, &fixes, &GpsConfig::default()).expect("evaluates");
+        let plain = GpsConfig {
+            reacquire_gap_s: 0.0,
+            ..GpsConfig::default()
+        };
+        let ev = evaluate(&traj, &fixes, &plain).expect("evaluates");
         // Fixes 11 and 12 are after the trajectory's end.
         let want: Vec<GpsFix> = (0..=10).filter(|&k| k != 4).map(|k| fixes[k]).collect();
         assert_eq!(ev.fixes, want);

@@ -157,8 +157,17 @@ pub struct GpsSummary {
     pub max: f64,
     pub mean_abs_x: f64,
     pub mean_abs_y: f64,
+    /// Median and 95th percentile of the errors.
+    #[serde(default)]
+    pub median: f64,
+    #[serde(default)]
+    pub p95: f64,
     pub fixes_used: usize,
+    /// Fixes dropped by the reacquisition and speed rules.
     pub outliers: usize,
+    /// Of those, dropped by the reacquisition rule (`gps.reacquire_*`).
+    #[serde(default)]
+    pub reacquisition_dropped: usize,
 }
 
 impl From<GpsErrors> for GpsSummary {
@@ -168,8 +177,11 @@ impl From<GpsErrors> for GpsSummary {
             max: e.max,
             mean_abs_x: e.mean_abs_x,
             mean_abs_y: e.mean_abs_y,
+            median: e.median,
+            p95: e.p95,
             fixes_used: e.fixes_used,
             outliers: e.outliers,
+            reacquisition_dropped: e.reacquisition_dropped,
         }
     }
 }
