@@ -123,7 +123,7 @@ pub fn inliers(fixes: &[GpsFix], cfg: &GpsConfig) -> Vec<usize> {
     let mut kept: Vec<usize> = Vec::with_capacity(fixes.len());
     let mut rejected_run = 0u32;
     for (i, f) in fixes.iter().enumerate() {
-        if !(f.x.is_finite() && f.y.is_finite()) || !reacquired[i] {
+        if !(f.x.is_finite() && f.y.is_finite() && reacquired[i]) {
             continue;
         }
         let ok = match kept.last() {
