@@ -970,3 +970,69 @@ fn bad_satellite_input_is_exit_2_and_writes_nothing() {
         .code(2)
         .stderr(predicate::str::contains("data-fetch.sh --satellite"));
 }
+
+#[test]
+fn diff_finds_where_two_runs_part_and_checks_the_covariance() {
+    let data = cut(120.0);
+    let out = tempfile::tempdir().expect("tempdir");
+    for m in ["ocdjcbb", "ocdjcbb-blockdiag"] {
+        vpslam()
+            .args(["replay", "--quiet", "--landmarks", "none", "--assoc", m, "--data"])
+            .arg(data.path())
+            .arg("--out")
+            .arg(out.path().join(m))
+            .assert()
+            .success();
+    }
+    let report = out.path().join("diff");
+    vpslam()
+        .args(["diff", "--covariance", "--json", "--out"])
+        .arg(&report)
+        .arg(out.path().join("ocdjcbb"))
+        .arg(out.path().join("ocdjcbb-blockdiag"))
+        .assert()
+        .success();
+    let d = read_json(&report.join("diff.json"));
+    let used = read_json(&out.path().join("ocdjcbb/summary.json"))["measurements_used"].as_u64();
+    assert_eq!(
+        d["compared"].as_u64(),
+        used,
+        "every measurement of the same data compared"
+    );
+    assert!(d["differing"].as_u64() >= d["pairing_differences"].as_u64());
+    // The covariance check saw every pairing the block-diagonal run made.
+    let c = &d["covariance"];
+    let (_, steps) = csv_rows(&out.path().join("ocdjcbb-blockdiag/steps.csv"));
+    let matched: u64 = steps.iter().map(|r| r[5].parse::<u64>().expect("matched")).sum();
+    assert_eq!(c["pairings"].as_u64(), Some(matched));
+    // Eq. 9 only widens the individual gate: nothing passes under the joint covariance alone.
+    assert_eq!(c["joint_only"].as_u64(), Some(0));
+    for f in [
+        "diff.md",
+        "covariance.csv",
+        "plots/diff_error.png",
+        "plots/diff_covariance.svg",
+    ] {
+        assert!(report.join(f).is_file(), "{f}");
+    }
+    // A run against itself: nothing differs.
+    let a = vpslam()
+        .args(["diff", "--json"])
+        .arg(out.path().join("ocdjcbb"))
+        .arg(out.path().join("ocdjcbb"))
+        .assert()
+        .success();
+    let same: Value = serde_json::from_slice(&a.get_output().stdout).expect("JSON");
+    assert_eq!(same["differing"], 0);
+    assert_eq!(same["max_separation"], 0.0);
+    // Not a run folder: exit 2, nothing written.
+    vpslam()
+        .args(["diff", "--out"])
+        .arg(out.path().join("nothing"))
+        .arg(out.path().join("ocdjcbb"))
+        .arg(data.path())
+        .assert()
+        .code(2)
+        .stdout(predicate::str::is_empty());
+    assert!(!out.path().join("nothing").exists());
+}

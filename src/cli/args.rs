@@ -38,6 +38,10 @@ pub enum Command {
     Inspect(InspectArgs),
     /// The paper's simulation study: Monte Carlo runs with association ground truth.
     Simulate(SimulateArgs),
+    /// Where two runs of the same data part ways: first differing pairings, path
+    /// separation, GPS error over time; optionally every pairing re-tested under the joint
+    /// and the block-diagonal (Eq. 9) covariance.
+    Diff(DiffArgs),
 }
 
 /// Where the satellite image comes from (the commands that draw maps or score them).
@@ -292,4 +296,28 @@ pub struct SimulateArgs {
     /// No progress bar and no summary.
     #[arg(long, short)]
     pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct DiffArgs {
+    /// The first run folder (e.g. runs/compare/ocdjcbb).
+    pub a: PathBuf,
+    /// The second run folder (e.g. runs/compare/ocdjcbb-blockdiag).
+    pub b: PathBuf,
+    /// How many of the first pairing differences to list.
+    #[arg(long, default_value_t = 10)]
+    pub first: usize,
+    /// Replay run B and test each of its pairings under the joint covariance and under the
+    /// paper's block-diagonal Eq. 9, at the state it had.
+    #[arg(long)]
+    pub covariance: bool,
+    /// Data folder for --covariance (default: the one run B recorded).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Write diff.md, diff.json, covariance.csv and plots here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print the comparison as JSON.
+    #[arg(long)]
+    pub json: bool,
 }

@@ -52,6 +52,7 @@ pub fn dispatch(cli: Cli) -> Result<Outcome> {
         Command::Detect(a) => cmd_detect(a),
         Command::Inspect(a) => cmd_inspect(a),
         Command::Simulate(a) => super::simulate::cmd_simulate(a),
+        Command::Diff(a) => super::diff::cmd_diff(a),
     }
 }
 

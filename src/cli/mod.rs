@@ -5,6 +5,7 @@
 
 mod args;
 mod commands;
+mod diff;
 mod simulate;
 
 use std::process::ExitCode;

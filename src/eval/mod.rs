@@ -4,6 +4,7 @@
 
 pub mod audit;
 pub mod compare;
+pub mod diff;
 pub mod gps;
 pub mod metrics;
 pub mod stats;

@@ -91,7 +91,7 @@ pub struct DecisionRow {
 }
 
 /// One pose of `trajectory.csv`: the laser pose and its 3×3 covariance (upper triangle).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TrajectoryRow {
     pub time: f64,
     pub x: f64,

@@ -1,0 +1,312 @@
+//! `vpslam diff`: where two runs part ways.
+
+use anyhow::{bail, Context, Result};
+
+use super::args::DiffArgs;
+use super::commands::RunContext;
+use super::Outcome;
+use crate::clock::MonotonicClock;
+use crate::eval::diff::{self, CovarianceCheck, CovarianceRow, RunDiff};
+use crate::output::Outputs;
+use crate::plot::chart::{line_plot, HLine, LinePlot, Series};
+use crate::plot::palette;
+use crate::replay::io as runio;
+use crate::replay::{self, ReplayOptions};
+
+/// The comparison and, with `--covariance`, the check of run B.
+#[derive(serde::Serialize)]
+struct DiffReport {
+    #[serde(flatten)]
+    diff: RunDiff,
+    covariance: Option<CovarianceSummary>,
+}
+
+/// The covariance check summed up.
+#[derive(serde::Serialize)]
+struct CovarianceSummary {
+    frames: usize,
+    pairings: usize,
+    block_diagonal_only: usize,
+    joint_only: usize,
+    /// The first frames with a pairing only Eq. 9 accepts.
+    first_block_diagonal_only: Vec<CovarianceRow>,
+    /// The frames with a pairing only Eq. 9 accepts in the 30 s before the paths diverge
+    /// (and 3 s after).
+    before_divergence: Vec<CovarianceRow>,
+    /// Per 100 s of the log: (start s, pairings, block-diagonal-only, mean gate ratio, mean
+    /// pose σ).
+    per_100s: Vec<(f64, usize, usize, f64, f64)>,
+}
+
+fn summarise(rows: &[CovarianceRow], first: usize, diverged_at: Option<f64>) -> CovarianceSummary {
+    let mut per: std::collections::BTreeMap<i64, (usize, usize, f64, f64, usize)> = Default::default();
+    for r in rows {
+        let e = per.entry((r.time / 100.0).floor() as i64).or_default();
+        e.0 += r.pairings;
+        e.1 += r.block_diagonal_only;
+        e.2 += r.mean_gate_ratio * r.pairings as f64;
+        e.3 += r.pose_sigma;
+        e.4 += 1;
+    }
+    CovarianceSummary {
+        frames: rows.len(),
+        pairings: rows.iter().map(|r| r.pairings).sum(),
+        block_diagonal_only: rows.iter().map(|r| r.block_diagonal_only).sum(),
+        joint_only: rows.iter().map(|r| r.joint_only).sum(),
+        first_block_diagonal_only: rows
+            .iter()
+            .filter(|r| r.block_diagonal_only > 0)
+            .take(first)
+            .cloned()
+            .collect(),
+        before_divergence: diverged_at.map_or_else(Vec::new, |t| {
+            rows.iter()
+                .filter(|r| r.block_diagonal_only > 0 && r.time > t - 30.0 && r.time <= t + 3.0)
+                .cloned()
+                .collect()
+        }),
+        per_100s: per
+            .into_iter()
+            .map(|(k, (p, b, g, s, n))| {
+                (
+                    k as f64 * 100.0,
+                    p,
+                    b,
+                    if p > 0 { g / p as f64 } else { 0.0 },
+                    s / n.max(1) as f64,
+                )
+            })
+            .collect(),
+    }
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map_or("–".into(), |v| format!("{v:.2}"))
+}
+
+fn show(d: &(String, Option<(usize, usize)>)) -> String {
+    match d.1 {
+        Some((f, m)) => format!("{} (landmark of #{f}.{m})", d.0),
+        None => d.0.clone(),
+    }
+}
+
+fn markdown(r: &DiffReport) -> String {
+    let d = &r.diff;
+    let mut o = format!(
+        "# {} against {}\n\n{} measurements compared; {} decided differently in {} frames, {} of them paired differently in {} frames. Largest distance between the two paths: {:.2} m{}.\n\n",
+        d.a,
+        d.b,
+        d.compared,
+        d.differing,
+        d.differing_frames,
+        d.pairing_differences,
+        d.pairing_frames,
+        d.max_separation,
+        d.diverged_at
+            .map_or(String::new(), |t| format!("; more than {} m apart from t = {t:.3} s on", diff::DIVERGED_M))
+    );
+    if let Some(f) = &d.first_difference {
+        o.push_str(&format!(
+            "First difference: frame {} (t = {:.3} s), measurement {}: {} in {}, {} in {}.\n\n",
+            f.frame,
+            f.time,
+            f.measurement,
+            show(&f.a),
+            d.a,
+            show(&f.b),
+            d.b
+        ));
+    }
+    if !d.first_pairings.is_empty() {
+        o.push_str(&format!(
+            "First pairing differences (a landmark is named by the measurement that created it, frame.index):\n\n| frame | t (s) | measurement | range (m) | bearing (rad) | {} | {} | min NIS {} | min NIS {} |\n|---:|---:|---:|---:|---:|---|---|---:|---:|\n",
+            d.a, d.b, d.a, d.b
+        ));
+        for p in &d.first_pairings {
+            o.push_str(&format!(
+                "| {} | {:.3} | {} | {:.2} | {:.4} | {} | {} | {} | {} |\n",
+                p.frame,
+                p.time,
+                p.measurement,
+                p.range,
+                p.bearing,
+                show(&p.a),
+                show(&p.b),
+                opt(p.nis_a),
+                opt(p.nis_b)
+            ));
+        }
+        o.push('\n');
+    }
+    if let Some(c) = &r.covariance {
+        o.push_str(&format!(
+            "Covariance check of {}: {} pairings in {} frames, each tested at the state the run had with the individual central-difference model under the joint covariance and under Eq. 9's block-diagonal one. {} pairings pass only under Eq. 9 (NIS above the gate with the joint covariance), {} only under the joint covariance.\n\n",
+            d.b, c.pairings, c.frames, c.block_diagonal_only, c.joint_only
+        ));
+        o.push_str("| from (s) | pairings | Eq. 9 only | mean gate area ratio Eq. 9 / joint | mean pose σ (m) |\n|---:|---:|---:|---:|---:|\n");
+        for (t, p, b, g, s) in &c.per_100s {
+            o.push_str(&format!("| {t:.0} | {p} | {b} | {g:.2} | {s:.2} |\n"));
+        }
+        let table = |o: &mut String, title: &str, rows: &[CovarianceRow]| {
+            if rows.is_empty() {
+                return;
+            }
+            o.push_str(&format!("\n{title}\n\n| frame | t (s) | pairings | Eq. 9 only | largest gate area ratio | pose σ (m) |\n|---:|---:|---:|---:|---:|---:|\n"));
+            for r in rows {
+                o.push_str(&format!(
+                    "| {} | {:.3} | {} | {} | {:.2} | {:.2} |\n",
+                    r.frame, r.time, r.pairings, r.block_diagonal_only, r.max_gate_ratio, r.pose_sigma
+                ));
+            }
+        };
+        table(
+            &mut o,
+            "First frames with a pairing only Eq. 9 accepts:",
+            &c.first_block_diagonal_only,
+        );
+        table(
+            &mut o,
+            "Frames with a pairing only Eq. 9 accepts, in the 30 s before the paths diverge:",
+            &c.before_divergence,
+        );
+    }
+    o
+}
+
+fn plots(r: &DiffReport, rows: &[CovarianceRow]) -> Result<Vec<(String, Vec<u8>)>> {
+    let d = &r.diff;
+    let mut out = Vec::new();
+    let mut p = LinePlot::new(
+        format!(
+            "{} against {}: error against GPS and distance between the paths",
+            d.a, d.b
+        ),
+        "time (s)",
+        "m",
+    );
+    p.series.push(Series::line(
+        format!("{} GPS error", d.a),
+        d.gps_error_a.clone(),
+        palette::BLUE,
+    ));
+    p.series.push(Series::line(
+        format!("{} GPS error", d.b),
+        d.gps_error_b.clone(),
+        palette::VERMILION,
+    ));
+    p.series.push(Series::line(
+        "distance between the paths",
+        d.separation.clone(),
+        palette::BLACK,
+    ));
+    let f = line_plot(&p)?;
+    out.push(("diff_error.png".to_string(), f.png));
+    out.push(("diff_error.svg".to_string(), f.svg.into_bytes()));
+    if !rows.is_empty() {
+        let mut cum = 0usize;
+        let pts: Vec<(f64, f64)> = rows
+            .iter()
+            .map(|r| {
+                cum += r.block_diagonal_only;
+                (r.time, cum as f64)
+            })
+            .collect();
+        let mut c = LinePlot::new(
+            format!("{}: pairings only Eq. 9's block-diagonal covariance accepts", d.b),
+            "time (s)",
+            "pairings (cumulative) / pose σ (m) × 100",
+        );
+        c.series.push(Series::line(
+            "pairings accepted only under Eq. 9 (cumulative)",
+            pts,
+            palette::VERMILION,
+        ));
+        c.series.push(Series::line(
+            "pose position σ × 100 (m)",
+            rows.iter().map(|r| (r.time, 100.0 * r.pose_sigma)).collect(),
+            palette::GREY,
+        ));
+        c.hlines.push(HLine {
+            y: 0.0,
+            label: String::new(),
+            color: palette::BLACK,
+        });
+        let f = line_plot(&c)?;
+        out.push(("diff_covariance.png".to_string(), f.png));
+        out.push(("diff_covariance.svg".to_string(), f.svg.into_bytes()));
+    }
+    Ok(out)
+}
+
+pub fn cmd_diff(a: DiffArgs) -> Result<Outcome> {
+    let name = |p: &std::path::Path| p.display().to_string();
+    let (da, db) = (runio::read_decisions(&a.a)?, runio::read_decisions(&a.b)?);
+    let (ra, rb) = (runio::read_run(&a.a)?, runio::read_run(&a.b)?);
+    if ra.summary.data_format != rb.summary.data_format || ra.summary.data_dir != rb.summary.data_dir {
+        bail!(
+            "{} and {} replayed different data ({} {:?} against {} {:?}): diff compares runs of the same data",
+            a.a.display(),
+            a.b.display(),
+            ra.summary.data_format,
+            ra.summary.data_dir,
+            rb.summary.data_format,
+            rb.summary.data_dir
+        );
+    }
+    let d = diff::diff(
+        (&name(&a.a), &name(&a.b)),
+        (&da, &db),
+        (&ra.trajectory, &rb.trajectory),
+        (&ra.gps, &rb.gps),
+        a.first,
+    );
+    let mut rows = Vec::new();
+    let covariance = if a.covariance {
+        let ctx = RunContext::load(&a.b, a.data.as_deref())?;
+        let associator = crate::assoc::build(&ctx.summary.assoc, &ctx.cfg.assoc)?;
+        let mut check = CovarianceCheck::new(associator.as_ref(), ctx.cfg.assoc.individual_confidence);
+        let opts = ReplayOptions::default();
+        replay::replay_with(
+            &ctx.data,
+            &ctx.cfg,
+            associator.as_ref(),
+            &opts,
+            &MonotonicClock::new(),
+            &mut check,
+        )
+        .with_context(|| format!("{}: replaying for the covariance check", a.b.display()))?;
+        if let Some(e) = &check.error {
+            bail!("{}: covariance check: {e}", a.b.display());
+        }
+        rows = check.rows;
+        Some(summarise(&rows, a.first, d.diverged_at))
+    } else {
+        None
+    };
+    let report = DiffReport { diff: d, covariance };
+    let md = markdown(&report);
+    if let Some(out) = &a.out {
+        let mut o = Outputs::new();
+        o.add("diff.md", md.clone().into_bytes());
+        o.add_json("diff.json", &report)?;
+        if !rows.is_empty() {
+            o.add_csv("covariance.csv", &rows)?;
+        }
+        for (n, bytes) in plots(&report, &rows)? {
+            o.add(std::path::PathBuf::from("plots").join(n), bytes);
+        }
+        o.commit(out)?;
+    }
+    use std::io::Write;
+    let text = if a.json {
+        serde_json::to_string_pretty(&report)? + "\n"
+    } else {
+        md
+    };
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
+        r => r.context("writing to stdout")?,
+    }
+    Ok(Outcome::Success)
+}
