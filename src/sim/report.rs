@@ -139,6 +139,8 @@ pub struct StudyReport {
     pub runs: usize,
     pub seed: u64,
     pub methods: Vec<MethodReport>,
+    /// The paper's claims judged for each reading of its method in the study.
+    pub claims: Vec<Claim>,
     pub version: String,
 }
 
@@ -209,14 +211,17 @@ impl MethodReport {
 
 impl StudyReport {
     pub fn of(s: &StudyResult) -> StudyReport {
-        StudyReport {
+        let mut r = StudyReport {
             map: s.map.clone(),
             landmarks: s.landmarks,
             runs: s.config.runs,
             seed: s.config.seed,
             methods: s.methods.iter().map(MethodReport::of).collect(),
+            claims: Vec::new(),
             version: env!("CARGO_PKG_VERSION").to_string(),
-        }
+        };
+        r.claims = claims(&r);
+        r
     }
 }
 
@@ -390,82 +395,151 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
     o.push_str(
         "\nA calibrated joint test at confidence 0.99 accepts the true hypothesis in about 99% of frames.\n",
     );
-    o.push_str("\n## The paper's claims, checked on this measurement\n\n");
-    for line in claims(&r) {
-        o.push_str(&format!("- {line}\n"));
-    }
+    o.push_str("\n## The paper's claims, checked on this measurement\n\nFor each reading of the paper's method in the study (the joint covariance, Eq. 9's block-diagonal covariance, the local region widened behind the sensor), against JCBB and SCNN.\n\n");
+    o.push_str(&claims_markdown(&r.claims));
     o
 }
 
-/// Each claim of the paper's Section 4 with whether it holds in `r`.
-pub fn claims(r: &StudyReport) -> Vec<String> {
+/// The readings of the paper's method a study can judge: the joint covariance (our
+/// default), Eq. 9 as written (block-diagonal), and the region widened behind the sensor.
+pub const READINGS: [(&str, &str); 3] = [
+    ("ocdjcbb", "joint covariance"),
+    ("ocdjcbb-blockdiag", "Eq. 9, block-diagonal"),
+    ("ocdjcbb-wide", "rear margin d"),
+];
+
+/// One claim of the paper's Section 4 judged for each reading of its method present in
+/// the study: per reading, whether it holds and the numbers.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Claim {
+    pub claim: String,
+    /// `(reading's method name, holds, the numbers)`.
+    pub readings: Vec<(String, bool, String)>,
+}
+
+/// The paper's claims for every reading of OCDJCBB in `r` (see [`READINGS`]), against
+/// JCBB and SCNN; empty when JCBB, SCNN or every reading is missing.
+pub fn claims(r: &StudyReport) -> Vec<Claim> {
     let get = |name: &str| r.methods.iter().find(|m| m.method == name);
-    let (Some(o), Some(j), Some(s)) = (get("ocdjcbb"), get("jcbb"), get("scnn")) else {
-        return vec!["the claims compare ocdjcbb, jcbb and scnn: run all three to check them".to_string()];
+    let (Some(j), Some(s)) = (get("jcbb"), get("scnn")) else {
+        return Vec::new();
     };
-    let verdict = |ok: bool| if ok { "**holds**" } else { "**does not hold**" };
-    let mut out = Vec::new();
-    let (ta, tj, ts) = (o.table_iii().assoc, j.table_iii().assoc, s.table_iii().assoc);
-    let kind = if o.cpu_s.is_some() { "CPU" } else { "wall" };
-    out.push(format!(
-        "Table III, OCDJCBB spends the least time in association: {} ({kind} time ocdjcbb {ta:.3} s, jcbb {tj:.3} s, scnn {ts:.3} s per run; ratio jcbb/ocdjcbb {:.1}, paper 8.1).",
-        verdict(ta < tj && ta < ts),
-        tj / ta.max(1e-12)
-    ));
-    let over = |m: &MethodReport| m.assoc_step_ms().max > 200.0;
-    out.push(format!(
-        "Fig. 5, JCBB and SCNN exceed the 0.2 s observation period: {} (worst step, {kind} time: jcbb {:.3} ms, scnn {:.3} ms; ocdjcbb {:.3} ms).",
-        verdict(over(j) && over(s)),
-        j.assoc_step_ms().max,
-        s.assoc_step_ms().max,
-        o.assoc_step_ms().max
-    ));
-    out.push(format!(
-        "Table IV, OCDJCBB has the highest TPR: {} ({:.4} vs jcbb {:.4}, scnn {:.4}).",
-        verdict(o.tpr > j.tpr && o.tpr > s.tpr),
-        o.tpr,
-        j.tpr,
-        s.tpr
-    ));
-    out.push(format!(
-        "Table IV, OCDJCBB has the lowest FNR: {} ({:.4} vs jcbb {:.4}, scnn {:.4}).",
-        verdict(o.fnr < j.fnr && o.fnr < s.fnr),
-        o.fnr,
-        j.fnr,
-        s.fnr
-    ));
-    out.push(format!(
-        "Table IV, OCDJCBB has the highest FPR (the paper's admitted cost of the local region): {} ({:.4} vs jcbb {:.4}, scnn {:.4}).",
-        verdict(o.fpr > j.fpr && o.fpr > s.fpr),
-        o.fpr,
-        j.fpr,
-        s.fpr
-    ));
-    out.push(format!(
-        "Table V, AA ranks OCDJCBB > JCBB > SCNN: {} ({:.4}, {:.4}, {:.4}).",
-        verdict(o.aa > j.aa && j.aa > s.aa),
-        o.aa,
-        j.aa,
-        s.aa
-    ));
-    out.push(format!(
-        "Table V, every method's AA is above 0.98: {}.",
-        verdict(o.aa > 0.98 && j.aa > 0.98 && s.aa > 0.98)
-    ));
-    out.push(format!(
-        "Table VI, OCDJCBB has the smallest pose error in X and Y: {} (X {:.3}/{:.3}/{:.3} m, Y {:.3}/{:.3}/{:.3} m for ocdjcbb/jcbb/scnn).",
-        verdict(
-            o.pose_error.x < j.pose_error.x
-                && o.pose_error.x < s.pose_error.x
-                && o.pose_error.y < j.pose_error.y
-                && o.pose_error.y < s.pose_error.y
+    let readings: Vec<&MethodReport> = READINGS.iter().filter_map(|(n, _)| get(n)).collect();
+    if readings.is_empty() {
+        return Vec::new();
+    }
+    let kind = if j.cpu_s.is_some() { "CPU" } else { "wall" };
+    type Judge<'a> = Box<dyn Fn(&MethodReport) -> (bool, String) + 'a>;
+    let list: Vec<(String, Judge)> = vec![
+        (
+            format!("Table III: it spends the least time in association ({kind} time per run; paper 8.1× less than JCBB)"),
+            Box::new(|o: &MethodReport| {
+                let (ta, tj, ts) = (o.table_iii().assoc, j.table_iii().assoc, s.table_iii().assoc);
+                (
+                    ta < tj && ta < ts,
+                    format!("{ta:.3} s vs jcbb {tj:.3}, scnn {ts:.3}; jcbb/it {:.1}", tj / ta.max(1e-12)),
+                )
+            }),
         ),
-        o.pose_error.x,
-        j.pose_error.x,
-        s.pose_error.x,
-        o.pose_error.y,
-        j.pose_error.y,
-        s.pose_error.y
-    ));
-    out
+        (
+            format!("Fig. 5: JCBB and SCNN exceed the 0.2 s observation period ({kind} time), it does not"),
+            Box::new(|o: &MethodReport| {
+                let over = |m: &MethodReport| m.assoc_step_ms().max > 200.0;
+                (
+                    over(j) && over(s) && !over(o),
+                    format!(
+                        "worst step {:.3} ms vs jcbb {:.3}, scnn {:.3}",
+                        o.assoc_step_ms().max,
+                        j.assoc_step_ms().max,
+                        s.assoc_step_ms().max
+                    ),
+                )
+            }),
+        ),
+        (
+            "Table IV: it has the highest TPR".into(),
+            Box::new(|o: &MethodReport| {
+                (o.tpr > j.tpr && o.tpr > s.tpr, format!("{:.4} vs {:.4}, {:.4}", o.tpr, j.tpr, s.tpr))
+            }),
+        ),
+        (
+            "Table IV: it has the lowest FNR".into(),
+            Box::new(|o: &MethodReport| {
+                (o.fnr < j.fnr && o.fnr < s.fnr, format!("{:.4} vs {:.4}, {:.4}", o.fnr, j.fnr, s.fnr))
+            }),
+        ),
+        (
+            "Table IV: it has the highest FPR (the paper's admitted cost of the local region)".into(),
+            Box::new(|o: &MethodReport| {
+                (o.fpr > j.fpr && o.fpr > s.fpr, format!("{:.4} vs {:.4}, {:.4}", o.fpr, j.fpr, s.fpr))
+            }),
+        ),
+        (
+            "Table V: AA ranks it > JCBB > SCNN".into(),
+            Box::new(|o: &MethodReport| {
+                (o.aa > j.aa && j.aa > s.aa, format!("{:.4}, {:.4}, {:.4}", o.aa, j.aa, s.aa))
+            }),
+        ),
+        (
+            "Table V: every method's AA is above 0.98".into(),
+            Box::new(|o: &MethodReport| {
+                (o.aa > 0.98 && j.aa > 0.98 && s.aa > 0.98, format!("{:.4}, {:.4}, {:.4}", o.aa, j.aa, s.aa))
+            }),
+        ),
+        (
+            "Table VI: it has the smallest pose error in X and Y".into(),
+            Box::new(|o: &MethodReport| {
+                let (p, q, t) = (&o.pose_error, &j.pose_error, &s.pose_error);
+                (
+                    p.x < q.x && p.x < t.x && p.y < q.y && p.y < t.y,
+                    format!("X {:.3}/{:.3}/{:.3}, Y {:.3}/{:.3}/{:.3} m", p.x, q.x, t.x, p.y, q.y, t.y),
+                )
+            }),
+        ),
+    ];
+    list.into_iter()
+        .map(|(claim, judge)| Claim {
+            claim,
+            readings: readings
+                .iter()
+                .map(|o| {
+                    let (ok, numbers) = judge(o);
+                    (o.method.clone(), ok, numbers)
+                })
+                .collect(),
+        })
+        .collect()
+}
+
+/// The claims as a Markdown table: a row per claim, a column per reading.
+pub fn claims_markdown(claims: &[Claim]) -> String {
+    let Some(first) = claims.first() else {
+        return "The claims compare the paper's method (ocdjcbb, ocdjcbb-blockdiag or ocdjcbb-wide) with jcbb and scnn: run them together to check them.\n".to_string();
+    };
+    let label = |m: &str| {
+        READINGS
+            .iter()
+            .find(|(n, _)| *n == m)
+            .map_or(m.to_string(), |(n, r)| format!("{n} ({r})"))
+    };
+    let mut o = String::from("| claim |");
+    for (m, _, _) in &first.readings {
+        o.push_str(&format!(" {} |", label(m)));
+    }
+    o.push_str("\n|---|");
+    for _ in &first.readings {
+        o.push_str("---|");
+    }
+    o.push('\n');
+    for c in claims {
+        o.push_str(&format!("| {} |", c.claim));
+        for (_, ok, numbers) in &c.readings {
+            o.push_str(&format!(
+                " **{}** ({numbers}) |",
+                if *ok { "holds" } else { "does not hold" }
+            ));
+        }
+        o.push('\n');
+    }
+    o
 }
