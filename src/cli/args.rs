@@ -38,6 +38,11 @@ pub enum Command {
     Inspect(InspectArgs),
     /// The paper's simulation study: Monte Carlo runs with association ground truth.
     Simulate(SimulateArgs),
+    /// The stress study: sweep density, clutter, detection probability or noise and see
+    /// where each method leaves the real-time budget and how accurate it stays.
+    Stress(StressArgs),
+    /// Combine the partial results of `stress --shard` into the study's outputs.
+    Merge(MergeArgs),
     /// Where two runs of the same data part ways: first differing pairings, path
     /// separation, GPS error over time; optionally every pairing re-tested under the joint
     /// and the block-diagonal (Eq. 9) covariance.
@@ -320,4 +325,70 @@ pub struct DiffArgs {
     /// Print the comparison as JSON.
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct StressArgs {
+    /// A sweep axis `NAME=v1,v2,…` (repeat for several: their product): density=k (the
+    /// map's landmarks × k), clutter=λ (spurious detections per scan), pd=p (detection
+    /// probability), noise=s (σr, σb × s), control_noise=s (σV, σG × s).
+    #[arg(long = "axis", value_name = "NAME=v1,v2,…", required = true)]
+    pub axes: Vec<String>,
+    /// Map (as for `simulate`).
+    #[arg(long, default_value = "embedded")]
+    pub map: String,
+    /// Where `webmap` and `densemap` are.
+    #[arg(long, default_value = "data/simulator")]
+    pub maps_dir: PathBuf,
+    /// Comma-separated methods (any `--assoc` name).
+    #[arg(long, default_value = "ocdjcbb,jcbb,scnn", value_delimiter = ',')]
+    pub assoc: Vec<String>,
+    /// Monte Carlo runs per point and method.
+    #[arg(long, default_value_t = 10)]
+    pub runs: usize,
+    /// Study seed (run k of every point and method uses the streams of (seed, k)).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Worker threads (0: one per core). Results do not depend on it.
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Configuration (TOML) with optional tables [sim], [assoc] and [landmarks].
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Landmark management policy (overrides the config): none, m-of-n, quality, misses.
+    #[arg(long, value_enum)]
+    pub landmarks: Option<crate::landmarks::Policy>,
+    /// The real-time budget of a step (ms).
+    #[arg(long, default_value_t = 214.0)]
+    pub budget_ms: f64,
+    /// Wall time (s) after which an uncapped run is stopped and run again with the anytime
+    /// budget (--cap-ms).
+    #[arg(long, default_value_t = 120.0)]
+    pub point_timeout: f64,
+    /// The anytime budget (ms) of a capped run's associations (default: --budget-ms).
+    #[arg(long)]
+    pub cap_ms: Option<f64>,
+    /// Run only the K-th of N disjoint slices of the (point, method, run) jobs and write a
+    /// partial result (partial.json) for `vpslam merge`.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
+    /// Output folder (default `runs/stress-MAP`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// No progress bar and no tables on stdout.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// The shards' output folders (each holding partial.json).
+    #[arg(required = true)]
+    pub shards: Vec<PathBuf>,
+    /// Output folder of the merged study.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// No tables on stdout.
+    #[arg(long, short)]
+    pub quiet: bool,
 }

@@ -53,6 +53,8 @@ pub fn dispatch(cli: Cli) -> Result<Outcome> {
         Command::Inspect(a) => cmd_inspect(a),
         Command::Simulate(a) => super::simulate::cmd_simulate(a),
         Command::Diff(a) => super::diff::cmd_diff(a),
+        Command::Stress(a) => super::stress::cmd_stress(a),
+        Command::Merge(a) => super::stress::cmd_merge(a),
     }
 }
 

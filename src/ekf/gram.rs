@@ -138,6 +138,266 @@ fn small_generic(P: &mut [f64], ld: usize, Wt: &[f64], W: &[f64], d: usize, K: u
     }
 }
 
+/// Dimension from which the symmetric downdate splits its column tiles over two threads
+/// (P of 8 MB and more: the spawn costs tens of microseconds, the pass milliseconds).
+pub(super) const PAR_MIN_DIM: usize = 1024;
+
+/// `P ← P − Wᵀ W` for a **symmetric** `P`, bit for bit what [`sub_gram`] gives (and so
+/// nalgebra's gemm), reading only the lower triangle and computing each pair of mirrored
+/// entries once: half the flops, and three quarters of the memory traffic (the lower half
+/// read, both halves written). Per 8 × 8 tile of the lower triangle, the entries are the
+/// same operations as [`sub_gram`]'s — the FMA chain from zero, `t` ascending, for the
+/// large path; the rounded products subtracted one by one for the small one — on the
+/// operands `Wt[r, t]` and `Wt[c, t] = W[t, c]`, which commute, so entry `(c, r)` is the
+/// same bits as `(r, c)` and is written as the tile's mirror. With `parallel`, the column
+/// tiles are split between two threads (balanced by area; every entry is written by
+/// exactly one thread, see [`sym_tiles`]).
+///
+/// Falls back to [`sub_gram`] where the tiles would not reproduce it: more than 256 terms
+/// (matrixmultiply splits the chain), or a self-check against nalgebra that fails.
+#[allow(non_snake_case, clippy::too_many_arguments)]
+pub(super) fn sub_gram_sym(
+    P: &mut [f64],
+    ld: usize,
+    d: usize,
+    Wt: &[f64],
+    W: &[f64],
+    K: usize,
+    scratch: &mut Vec<f64>,
+    parallel: bool,
+) {
+    let fma = d > SMALL_GEMM && K > SMALL_GEMM;
+    if d == 0 || K == 0 || (fma && !(K <= 256 && sym_usable())) {
+        sub_gram(P, ld, d, Wt, W, K, scratch);
+        return;
+    }
+    assert!(ld >= d && P.len() >= ld * (d - 1) + d && Wt.len() >= d * K);
+    let tiles = d.div_ceil(8);
+    let ptr = SendPtr(P.as_mut_ptr());
+    let run = |range: std::ops::Range<usize>| {
+        // SAFETY: the asserts above bound every access; distinct column-tile ranges write
+        // disjoint entries and read only entries no other range writes (see `sym_tiles`).
+        unsafe { sym_dispatch(ptr, ld, d, &Wt[..d * K], K, range, fma) }
+    };
+    if parallel && d >= PAR_MIN_DIM {
+        // Tile c covers rows c·8..d: split where the lower triangle's area halves.
+        let split = ((1.0 - std::f64::consts::FRAC_1_SQRT_2) * tiles as f64).round() as usize;
+        rayon::join(|| run(0..split), || run(split..tiles));
+    } else {
+        run(0..tiles);
+    }
+}
+
+/// A pointer that may cross to the second thread of [`sub_gram_sym`].
+#[derive(Clone, Copy)]
+struct SendPtr(*mut f64);
+// SAFETY: the two threads of `sub_gram_sym` access disjoint entries through it.
+unsafe impl Send for SendPtr {}
+unsafe impl Sync for SendPtr {}
+
+/// Whether the symmetric tiles reproduce nalgebra's gemm on this CPU (checked once, on
+/// symmetric probes, every bit).
+fn sym_usable() -> bool {
+    static OK: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *OK.get_or_init(sym_self_check)
+}
+
+#[allow(non_snake_case)]
+fn sym_self_check() -> bool {
+    let mut s = 0x2545_f491_4f6c_dd1du64;
+    let mut next = || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    };
+    for (d, K, ld) in [
+        (6usize, 6usize, 6usize),
+        (37, 9, 40),
+        (61, 14, 61),
+        (100, 23, 103),
+    ] {
+        let Wt: Vec<f64> = (0..d * K).map(|_| next()).collect();
+        let mut W = vec![0.0; K * d];
+        for r in 0..d {
+            for t in 0..K {
+                W[r * K + t] = Wt[t * d + r];
+            }
+        }
+        let mut P0 = vec![0.0; ld * d];
+        for c in 0..d {
+            for r in c..d {
+                let v = next();
+                P0[c * ld + r] = v;
+                P0[r * ld + c] = v;
+            }
+        }
+        let mut a = P0.clone();
+        let ptr = SendPtr(a.as_mut_ptr());
+        // SAFETY: the probe's shapes satisfy the kernel's bounds.
+        unsafe { sym_dispatch(ptr, ld, d, &Wt, K, 0..d.div_ceil(8), true) };
+        let mut b = P0;
+        {
+            let Wtv = DMatrixView::from_slice(&Wt, d, K);
+            let Wv = DMatrixView::from_slice(&W, K, d);
+            let mut Pm = DMatrixViewMut::from_slice(&mut b, ld, d);
+            Pm.view_mut((0, 0), (d, d)).gemm(-1.0, &Wtv, &Wv, 1.0);
+        }
+        if a.iter().zip(&b).any(|(x, y)| x.to_bits() != y.to_bits()) {
+            return false;
+        }
+    }
+    true
+}
+
+/// [`sym_tiles`] compiled for the best vector extension the CPU has (the same operations,
+/// so the same bits, on every one).
+///
+/// # Safety
+/// As [`sym_tiles`].
+#[allow(non_snake_case)]
+unsafe fn sym_dispatch(
+    p: SendPtr,
+    ld: usize,
+    d: usize,
+    Wt: &[f64],
+    K: usize,
+    tiles: std::ops::Range<usize>,
+    fma: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        #[cfg(vpslam_avx512)]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return sym_avx512(p, ld, d, Wt, K, tiles, fma);
+        }
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            return sym_avx2(p, ld, d, Wt, K, tiles, fma);
+        }
+    }
+    sym_tiles(p.0, ld, d, Wt, K, tiles, fma)
+}
+
+#[cfg(all(target_arch = "x86_64", vpslam_avx512))]
+#[target_feature(enable = "avx512f")]
+#[allow(non_snake_case)]
+unsafe fn sym_avx512(
+    p: SendPtr,
+    ld: usize,
+    d: usize,
+    Wt: &[f64],
+    K: usize,
+    tiles: std::ops::Range<usize>,
+    fma: bool,
+) {
+    sym_tiles(p.0, ld, d, Wt, K, tiles, fma)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(non_snake_case)]
+unsafe fn sym_avx2(
+    p: SendPtr,
+    ld: usize,
+    d: usize,
+    Wt: &[f64],
+    K: usize,
+    tiles: std::ops::Range<usize>,
+    fma: bool,
+) {
+    sym_tiles(p.0, ld, d, Wt, K, tiles, fma)
+}
+
+/// The tiles of column-tile range `tiles` (tile `c` is columns `8c .. 8c + 8`): for each,
+/// the 8 × 8 blocks from the diagonal block down. A block `(R, C)` below the diagonal reads
+/// the lower block `(R, C)` of `P` and writes it and its mirror `(C, R)`; the diagonal
+/// block reads and writes itself. So column-tile ranges write disjoint entries, and no
+/// range reads an entry another writes (upper blocks are never read).
+///
+/// # Safety
+/// `p` points to a column-major matrix with leading dimension `ld ≥ d` and at least
+/// `ld·(d − 1) + d` entries, whose top-left `d × d` block is symmetric; `Wt` holds `d·K`
+/// values; `tiles` lies within `0..⌈d/8⌉`; no other thread accesses the entries this call
+/// reads or writes.
+#[inline(always)]
+#[allow(non_snake_case, clippy::needless_range_loop)]
+unsafe fn sym_tiles(
+    p: *mut f64,
+    ld: usize,
+    d: usize,
+    Wt: &[f64],
+    K: usize,
+    tiles: std::ops::Range<usize>,
+    fma: bool,
+) {
+    const T: usize = 8;
+    for ct in tiles {
+        let c0 = ct * T;
+        let nc = T.min(d - c0);
+        let mut r0 = c0;
+        while r0 < d {
+            let nr = T.min(d - r0);
+            // acc[j][i]: entry (r0 + i, c0 + j).
+            let mut acc = [[0.0f64; T]; T];
+            if fma {
+                if nr == T && nc == T {
+                    for t in 0..K {
+                        let col = &Wt[t * d..t * d + d];
+                        let a: &[f64; T] = col[r0..r0 + T].try_into().unwrap_or(&[0.0; T]);
+                        let b: &[f64; T] = col[c0..c0 + T].try_into().unwrap_or(&[0.0; T]);
+                        for j in 0..T {
+                            for i in 0..T {
+                                acc[j][i] = a[i].mul_add(b[j], acc[j][i]);
+                            }
+                        }
+                    }
+                } else {
+                    for t in 0..K {
+                        let col = &Wt[t * d..t * d + d];
+                        for j in 0..nc {
+                            for i in 0..nr {
+                                acc[j][i] = col[r0 + i].mul_add(col[c0 + j], acc[j][i]);
+                            }
+                        }
+                    }
+                }
+                for j in 0..nc {
+                    for i in 0..nr {
+                        acc[j][i] = *p.add((c0 + j) * ld + r0 + i) - acc[j][i];
+                    }
+                }
+            } else {
+                for j in 0..nc {
+                    for i in 0..nr {
+                        acc[j][i] = *p.add((c0 + j) * ld + r0 + i);
+                    }
+                }
+                for t in 0..K {
+                    let col = &Wt[t * d..t * d + d];
+                    for j in 0..nc {
+                        for i in 0..nr {
+                            acc[j][i] += -col[r0 + i] * col[c0 + j];
+                        }
+                    }
+                }
+            }
+            for j in 0..nc {
+                for i in 0..nr {
+                    *p.add((c0 + j) * ld + r0 + i) = acc[j][i];
+                }
+            }
+            if r0 != c0 {
+                for i in 0..nr {
+                    for j in 0..nc {
+                        *p.add((r0 + i) * ld + c0 + j) = acc[j][i];
+                    }
+                }
+            }
+            r0 += T;
+        }
+    }
+}
+
 // Compiled only by Rust ≥ 1.89 (build.rs), where the AVX-512 intrinsics are stable.
 #[cfg(all(target_arch = "x86_64", vpslam_avx512))]
 #[clippy::msrv = "1.89"]
@@ -338,6 +598,56 @@ mod tests {
                     reference(&mut b, ld, d, &Wt, &W, K);
                     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                     assert_eq!(bits(&a), bits(&b), "d = {d}, K = {K}, ld = {ld}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    #[allow(non_snake_case)]
+    fn the_symmetric_downdate_matches_nalgebra_bit_for_bit_on_symmetric_matrices() {
+        let mut s = 11u64;
+        let mut next = || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let mut scratch = Vec::new();
+        for d in [1usize, 2, 5, 6, 7, 8, 9, 16, 17, 23, 31, 64, 97, 1030] {
+            for K in [1usize, 2, 3, 5, 6, 7, 12, 14, 40] {
+                if d == 1030 && K > 12 {
+                    continue;
+                }
+                for pad in [0usize, 3] {
+                    let ld = d + pad;
+                    let Wt: Vec<f64> = (0..d * K).map(|_| next()).collect();
+                    let mut W = vec![0.0; K * d];
+                    for r in 0..d {
+                        for t in 0..K {
+                            W[r * K + t] = Wt[t * d + r];
+                        }
+                    }
+                    let mut P0 = vec![0.0; ld * d];
+                    for c in 0..d {
+                        for r in c..d {
+                            let v = next();
+                            P0[c * ld + r] = v;
+                            P0[r * ld + c] = v;
+                        }
+                    }
+                    let mut b = P0.clone();
+                    reference(&mut b, ld, d, &Wt, &W, K);
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    for parallel in [false, true] {
+                        let mut a = P0.clone();
+                        sub_gram_sym(&mut a, ld, d, &Wt, &W, K, &mut scratch, parallel);
+                        assert_eq!(
+                            bits(&a),
+                            bits(&b),
+                            "d = {d}, K = {K}, ld = {ld}, parallel {parallel}"
+                        );
+                    }
                 }
             }
         }

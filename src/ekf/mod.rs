@@ -92,6 +92,25 @@ pub struct Ekf {
     dim: usize,
     /// Buffers of [`Ekf::update`], kept between calls (no numerical state).
     ws: UpdateWorkspace,
+    /// How the update's downdate `P − Wᵀ W` runs (the same bits whichever).
+    downdate: Downdate,
+}
+
+/// How [`Ekf::update`] computes `P ← P − Wᵀ W`. Every choice gives the same bits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Downdate {
+    /// The whole matrix, every entry computed (the reference).
+    Full,
+    /// The lower triangle computed and mirrored (half the flops, three quarters of the
+    /// memory traffic); with `parallel`, on two threads from 1024 state entries on. The
+    /// default, parallel.
+    Symmetric { parallel: bool },
+}
+
+impl Default for Downdate {
+    fn default() -> Self {
+        Downdate::Symmetric { parallel: true }
+    }
 }
 
 /// Scratch of [`Ekf::update`]: grown to the largest update seen, never shrunk.
@@ -126,6 +145,7 @@ impl Ekf {
             P,
             dim: 3,
             ws: UpdateWorkspace::default(),
+            downdate: Downdate::default(),
         }
     }
 
@@ -144,9 +164,15 @@ impl Ekf {
             P,
             dim: d,
             ws: UpdateWorkspace::default(),
+            downdate: Downdate::default(),
         };
         e.x[2] = wrap_angle(e.x[2]);
         Ok(e)
+    }
+
+    /// Chooses how the update's downdate runs (the results are the same bits).
+    pub fn set_downdate(&mut self, d: Downdate) {
+        self.downdate = d;
     }
 
     pub fn pose(&self) -> Vector3<f64> {
@@ -198,7 +224,10 @@ impl Ekf {
         if need <= cap {
             return;
         }
-        let new_cap = need.max(2 * cap);
+        // Grow by a quarter (at least 32 landmarks): the copy is O(n²) but happens once per
+        // growth, so O(n) per added landmark amortised, and the storage stays within 1.56×
+        // of P's size (doubling would allow 4×: 2.3 GB for 5000 landmarks).
+        let new_cap = need.max(cap + (cap / 4).max(2 * INITIAL_LANDMARKS));
         let d = self.dim;
         let mut x = DVector::zeros(new_cap);
         x.rows_mut(0, d).copy_from(&self.x.rows(0, d));
@@ -325,15 +354,13 @@ impl Ekf {
         // products in the same order (tested bit for bit below), so no O(n²)
         // re-symmetrisation pass is needed. `gram` gives nalgebra's gemm result bit for bit.
         let ld = self.P.nrows();
-        gram::sub_gram(
-            self.P.as_mut_slice(),
-            ld,
-            d,
-            &ws.Wt[..d * K],
-            &ws.W[..K * d],
-            K,
-            &mut ws.pack,
-        );
+        let (P, Wt, W) = (self.P.as_mut_slice(), &ws.Wt[..d * K], &ws.W[..K * d]);
+        match self.downdate {
+            Downdate::Full => gram::sub_gram(P, ld, d, Wt, W, K, &mut ws.pack),
+            Downdate::Symmetric { parallel } => {
+                gram::sub_gram_sym(P, ld, d, Wt, W, K, &mut ws.pack, parallel)
+            }
+        }
         Ok(())
     }
 

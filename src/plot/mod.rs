@@ -29,6 +29,7 @@ pub mod raster;
 pub mod runs;
 pub mod satellite;
 pub mod sim;
+pub mod stress;
 pub mod style;
 
 use anyhow::Result;

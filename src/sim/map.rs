@@ -112,6 +112,43 @@ impl SimMap {
         generate(&EmbeddedMapSpec::default())
     }
 
+    /// The map with its landmark count multiplied by `factor` (≥ 1): `round(n·(factor − 1))`
+    /// landmarks are added, the j-th a copy of landmark `j mod n` displaced uniformly within
+    /// ±`jitter` metres in x and y, drawn from a ChaCha8 stream keyed by `seed` (so the same
+    /// map for the same seed, whatever else runs). The original landmarks keep their
+    /// indices and come first; the way points are unchanged. `factor = 1` is the map itself.
+    pub fn densified(&self, factor: f64, seed: u64, jitter: f64) -> Result<SimMap, SimError> {
+        if !(factor.is_finite() && factor >= 1.0) {
+            return Err(SimError::InvalidMap(format!(
+                "density factor must be a finite number >= 1, found {factor}"
+            )));
+        }
+        let n = self.landmarks.len();
+        let extra = (n as f64 * (factor - 1.0)).round() as usize;
+        let mut key = [0u8; 32];
+        key[..8].copy_from_slice(&seed.to_le_bytes());
+        key[8..].copy_from_slice(b"vpslam-density-landmarks");
+        let mut rng = ChaCha8Rng::from_seed(key);
+        let mut landmarks = self.landmarks.clone();
+        for j in 0..extra {
+            let base = self.landmarks[j % n.max(1)];
+            let dx = (rng.random::<f64>() * 2.0 - 1.0) * jitter;
+            let dy = (rng.random::<f64>() * 2.0 - 1.0) * jitter;
+            landmarks.push(base + Vector2::new(dx, dy));
+        }
+        let map = SimMap {
+            landmarks,
+            waypoints: self.waypoints.clone(),
+            name: if extra == 0 {
+                self.name.clone()
+            } else {
+                format!("{}×{factor}", self.name)
+            },
+        };
+        map.validate()?;
+        Ok(map)
+    }
+
     /// Smallest distance between two landmarks (∞ with fewer than two). O(n²).
     pub fn min_landmark_spacing(&self) -> f64 {
         let mut best = f64::INFINITY;

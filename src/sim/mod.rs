@@ -63,6 +63,8 @@ pub mod montecarlo;
 pub mod report;
 pub mod run;
 pub mod simulator;
+pub mod stress;
+pub mod stress_report;
 
 use serde::{Deserialize, Serialize};
 
