@@ -17,9 +17,10 @@
 //!
 //! The shared machinery: [`JointModel`] gives predicted measurements and blocks of the
 //! joint innovation covariance, [`gating`] builds the individual-compatibility table and the
-//! χ² quantiles.
+//! χ² quantiles. [`explain`] tells, for one frame, why each measurement got its decision.
 
 pub mod cdt;
+pub mod explain;
 pub mod gating;
 pub mod icnn;
 pub mod jcbb;

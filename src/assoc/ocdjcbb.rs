@@ -470,7 +470,7 @@ pub fn unpaired_decision(min_nis: f64, g_d: f64, g_a: f64) -> Decision {
 }
 
 /// Order in which groups are searched: clusters by decreasing size (stable), noise last.
-fn search_order(grouping: &optics::Grouping, order: &mut Vec<usize>) {
+pub fn search_order(grouping: &optics::Grouping, order: &mut Vec<usize>) {
     let n = grouping.groups.len();
     let clusters = n - usize::from(grouping.has_noise_group);
     order.clear();
@@ -497,6 +497,27 @@ impl Associator for Ocdjcbb {
 }
 
 impl Ocdjcbb {
+    /// `(ẑ_j, S_jj)` (`R` included) of map features `feats` of `frame` with the model this
+    /// variant gates with (the per-feature central-difference transform, or the EKF
+    /// linearisation for `ocdjcbb-ekf`): the individual table behind the gate `G_d` and
+    /// the augmented threshold, the same numbers the association uses.
+    pub fn predictions(&self, frame: &Frame<'_>, feats: &[usize]) -> Result<Vec<Individual>, AssocError> {
+        cdt::check_frame(frame)?;
+        let mut out = Vec::with_capacity(feats.len());
+        self.individual(frame, feats, &mut out, &mut Work::default())?;
+        Ok(out)
+    }
+
+    /// `G_d`, the individual gate `χ²(2, individual_confidence)`, as a NIS value.
+    pub fn gate(&self) -> f64 {
+        self.gate.get(self.cfg.individual_confidence)
+    }
+
+    /// `G_a`, the augmented threshold of Section 3.4, as a NIS value.
+    pub fn augmented_threshold(&self) -> f64 {
+        self.g_a()
+    }
+
     /// The map features of `frame` in the local region this variant uses (all of them
     /// without the region).
     pub fn local_features(&self, frame: &Frame<'_>) -> Vec<usize> {

@@ -38,6 +38,9 @@ pub enum Command {
     Inspect(InspectArgs),
     /// The paper's simulation study: Monte Carlo runs with association ground truth.
     Simulate(SimulateArgs),
+    /// Draw one laser frame of a saved run: pose, local region, features, measurements,
+    /// OPTICS groups and every decision with its reason (PNG and SVG; --json: the numbers).
+    Frame(FrameArgs),
 }
 
 /// Where the satellite image comes from (the commands that draw maps or score them).
@@ -292,4 +295,29 @@ pub struct SimulateArgs {
     /// No progress bar and no summary.
     #[arg(long, short)]
     pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct FrameArgs {
+    /// Run folder (written by `replay` or `compare`).
+    pub run: PathBuf,
+    /// The laser frame to draw (0-based: the row of steps.csv, `frame` of decisions.csv).
+    #[arg(long)]
+    pub frame: usize,
+    /// Picture to write: `F.png` or `F.svg` writes both F.png and F.svg (default
+    /// `frame_N.png` and `frame_N.svg` in the current folder).
+    #[arg(long, value_name = "F.png")]
+    pub out: Option<PathBuf>,
+    /// Take the frame's state from this file of `replay --dump-problems` (one line per
+    /// frame with measurements) instead of rebuilding it by replaying the run.
+    #[arg(long, value_name = "FILE")]
+    pub problems: Option<PathBuf>,
+    /// Data folder to rebuild the frame from (default: the one the run recorded).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Print the frame's explanation as JSON on stdout (pictures only with --out).
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub satellite: SatelliteArgs,
 }

@@ -33,7 +33,7 @@ macro_rules! outln {
     };
 }
 
-fn write_stdout(args: std::fmt::Arguments<'_>) -> Result<()> {
+pub(super) fn write_stdout(args: std::fmt::Arguments<'_>) -> Result<()> {
     use std::io::Write;
     match std::io::stdout().lock().write_fmt(args) {
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
@@ -52,6 +52,7 @@ pub fn dispatch(cli: Cli) -> Result<Outcome> {
         Command::Detect(a) => cmd_detect(a),
         Command::Inspect(a) => cmd_inspect(a),
         Command::Simulate(a) => super::simulate::cmd_simulate(a),
+        Command::Frame(a) => super::views::cmd_frame(a),
     }
 }
 
@@ -123,15 +124,15 @@ fn satellite_path(
 }
 
 /// The satellite image of a command, and the note to print when it finishes without one.
-struct SatelliteChoice {
-    image: Option<Arc<Satellite>>,
-    note: Option<String>,
+pub(super) struct SatelliteChoice {
+    pub image: Option<Arc<Satellite>>,
+    pub note: Option<String>,
 }
 
 impl SatelliteChoice {
     /// Prints the note (one line on stderr), after the command's own output: a failing
     /// command prints only its error.
-    fn print_note(&self) {
+    pub fn print_note(&self) {
         if let Some(n) = &self.note {
             eprintln!("{n}");
         }
@@ -143,7 +144,11 @@ impl SatelliteChoice {
 /// it); the data folder's copy is used when it loads, and when it is missing or
 /// unreadable the maps are drawn plain and a note says why. An image that does not fit
 /// the georeference is an error either way.
-fn load_satellite(args: &SatelliteArgs, cfg: &SatelliteConfig, data: &Path) -> Result<SatelliteChoice> {
+pub(super) fn load_satellite(
+    args: &SatelliteArgs,
+    cfg: &SatelliteConfig,
+    data: &Path,
+) -> Result<SatelliteChoice> {
     if args.no_satellite {
         return Ok(SatelliteChoice {
             image: None,

@@ -6,6 +6,7 @@
 mod args;
 mod commands;
 mod simulate;
+mod views;
 
 use std::process::ExitCode;
 

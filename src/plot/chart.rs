@@ -62,6 +62,23 @@ impl Series {
     }
 }
 
+/// A text drawn at a point of the data (clipped to the plotting area): a name beside a
+/// marker.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Label {
+    /// Position in data units.
+    pub x: f64,
+    pub y: f64,
+    pub text: String,
+    pub color: RGBColor,
+    /// Font size in figure pixels.
+    pub size: f64,
+    /// Offset of the text's left end (centred vertically) from the point, in figure
+    /// pixels (y down).
+    pub dx: f64,
+    pub dy: f64,
+}
+
 /// A horizontal reference line across the whole chart, with a legend entry.
 #[derive(Clone, Debug, PartialEq)]
 pub struct HLine {
@@ -268,6 +285,8 @@ pub(crate) struct Axes<'a> {
     pub equal_aspect: bool,
     pub legend: Legend,
     pub backdrop: Option<&'a Satellite>,
+    /// Texts at data points, drawn over the series.
+    pub labels: &'a [Label],
 }
 
 impl<'a> Axes<'a> {
@@ -285,6 +304,7 @@ impl<'a> Axes<'a> {
             equal_aspect: false,
             legend: p.legend,
             backdrop: None,
+            labels: &[],
         }
     }
 }
@@ -703,6 +723,20 @@ where
         }
     }
 
+    for l in ax.labels {
+        let inside = l.x >= x.0 && l.x <= x.1 && l.y >= y.0 && l.y <= y.1;
+        if !inside || l.text.is_empty() {
+            continue;
+        }
+        let st = (FAMILY, px.f(l.size))
+            .into_font()
+            .color(&l.color)
+            .pos(Pos::new(HPos::Left, VPos::Center));
+        chart.draw_series(std::iter::once(
+            EmptyElement::at((l.x, l.y)) + Text::new(l.text.clone(), (px.i(l.dx), px.i(l.dy)), st),
+        ))?;
+    }
+
     for (h, &v) in ax.hlines.iter().zip(&hl) {
         if !(v.is_finite() && v >= y.0 && v <= y.1) {
             continue;
@@ -790,6 +824,7 @@ impl Draw for XyPlot {
             equal_aspect: true,
             legend: self.legend,
             backdrop: self.backdrop.as_deref(),
+            labels: &[],
         };
         draw_axes(&area, px, &ax)
     }

@@ -12,6 +12,8 @@
 //! | `gps_error` | position error against GPS over time | Fig. 8 analogue |
 //! | `map_size` | landmarks in the map (and considered by the association); measurements per frame | – |
 //!
+//! [`frame`] draws one laser frame's association (`vpslam frame`).
+//!
 //! Blocks for other figures (the simulator's): [`line_plot`] (linear or log y, reference
 //! lines), [`xy_plot`] (equal aspect), [`stacked_plot`] (panels) and [`bar_plot`]
 //! (stacked or grouped). Each figure is drawn once by code generic over the plotters
@@ -25,6 +27,7 @@ pub mod chart;
 pub mod decimate;
 pub mod figure;
 pub mod font;
+pub mod frame;
 pub mod raster;
 pub mod runs;
 pub mod satellite;
@@ -36,7 +39,9 @@ use anyhow::Result;
 use crate::replay::io::SavedRun;
 
 pub use bar::{bar_plot, BarLayout, BarPlot, BarStack};
-pub use chart::{line_plot, stacked_plot, xy_plot, HLine, Legend, LinePlot, Mark, Series, Stacked, XyPlot};
+pub use chart::{
+    line_plot, stacked_plot, xy_plot, HLine, Label, Legend, LinePlot, Mark, Series, Stacked, XyPlot,
+};
 pub use figure::Figure;
 pub use runs::{run_styles, PlotOptions, RunStyle};
 pub use style::palette;
