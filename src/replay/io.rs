@@ -5,7 +5,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use serde::de::DeserializeOwned;
 
-use super::{DecisionRow, MapRow, ReplayResult, StepRow, Summary, TrajectoryRow};
+use super::{DecisionRow, LandmarkRow, MapRow, ReplayResult, StepRow, Summary, TrajectoryRow};
 use crate::config::Config;
 use crate::eval::gps::{self, GpsResidual};
 use crate::eval::tum::{self, PlanarPose};
@@ -18,6 +18,8 @@ pub const TRAJECTORY: &str = "trajectory.csv";
 pub const MAP: &str = "map.csv";
 pub const GPS: &str = "gps.csv";
 pub const DECISIONS: &str = "decisions.csv";
+/// Every landmark created: when, when it was removed, its last estimate.
+pub const LANDMARKS: &str = "landmarks.csv";
 pub const CONFIG: &str = "config.toml";
 /// The estimate at every time of `trajectory.csv` (the last row of a repeated time), in
 /// the TUM format (for evo).
@@ -36,6 +38,7 @@ pub fn outputs(result: &ReplayResult, cfg: &Config) -> Result<Outputs> {
     o.add_csv(MAP, &result.map)?;
     o.add_csv(GPS, &result.gps_residuals)?;
     o.add_csv(DECISIONS, &result.decisions)?;
+    o.add_csv(LANDMARKS, &result.landmarks)?;
     o.add(CONFIG, cfg.to_toml().into_bytes());
     for (name, poses) in tum_exports(result) {
         let text = tum::format(&poses).with_context(|| format!("writing {name}"))?;
@@ -216,6 +219,24 @@ pub fn read_decisions(dir: &Path) -> Result<Vec<DecisionRow>> {
         );
     }
     read_csv(&path)
+}
+
+/// Reads `landmarks.csv` of a run folder; `None` for a folder written before vpslam kept it.
+pub fn read_landmarks(dir: &Path) -> Result<Option<Vec<LandmarkRow>>> {
+    let path = dir.join(LANDMARKS);
+    if !path.exists() {
+        return Ok(None);
+    }
+    let rows: Vec<LandmarkRow> = read_csv(&path)?;
+    for (k, r) in rows.iter().enumerate() {
+        if ![r.x, r.y, r.sxx, r.sxy, r.syy, r.created_time]
+            .iter()
+            .all(|v| v.is_finite())
+        {
+            anyhow::bail!("{}:{}: expected finite numbers", path.display(), k + 2);
+        }
+    }
+    Ok(Some(rows))
 }
 
 /// Reads `summary.json` of a run folder.

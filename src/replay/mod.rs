@@ -14,8 +14,8 @@ pub mod retime;
 mod rows;
 
 pub use rows::{
-    CounterStats, DecisionCounts, DecisionRow, GpsSummary, MapRow, StepRow, Summary, TrajectoryRow,
-    WorkSummary,
+    CounterStats, DecisionCounts, DecisionRow, GpsSummary, LandmarkRow, MapRow, StepRow, Summary,
+    TrajectoryRow, WorkSummary,
 };
 
 use anyhow::{anyhow, Context, Result};
@@ -69,6 +69,8 @@ pub struct ReplayResult {
     pub gps_residuals: Vec<GpsResidual>,
     /// Per measurement of every frame, its decision (`decisions.csv`).
     pub decisions: Vec<DecisionRow>,
+    /// Every landmark created, with when it was created and removed (`landmarks.csv`).
+    pub landmarks: Vec<LandmarkRow>,
     /// The GPS fixes the evaluation used, as read (GPS frame), one per row of
     /// `gps_residuals`: outliers and fixes outside the trajectory's span removed.
     pub gps_fixes: Vec<GpsFix>,
@@ -213,8 +215,14 @@ impl<'a> Slam<'a> {
     }
 
     /// Landmark management after frame `index` with `decisions`: removes the features the
-    /// policy gives up (module [`crate::landmarks`]). Returns how many were removed.
-    fn manage_landmarks(&mut self, index: usize, decisions: &[Decision], z: &[Vector2<f64>]) -> usize {
+    /// policy gives up (module [`crate::landmarks`]). Returns the removed ones' ids and
+    /// estimates `[x, y, σxx, σxy, σyy]`.
+    fn manage_landmarks(
+        &mut self,
+        index: usize,
+        decisions: &[Decision],
+        z: &[Vector2<f64>],
+    ) -> Vec<(u64, [f64; 5])> {
         let missed = if self.manager.policy() == landmarks::Policy::None {
             Vec::new()
         } else {
@@ -231,11 +239,22 @@ impl<'a> Slam<'a> {
         let remove = self
             .manager
             .frame(index, decisions, |j| missed.get(j).copied().unwrap_or(false));
+        let P = self.ekf.P();
+        let gone = remove
+            .iter()
+            .map(|&j| {
+                let (m, k) = (self.ekf.landmark(j), 3 + 2 * j);
+                (
+                    self.ids[j],
+                    [m.x, m.y, P[(k, k)], P[(k, k + 1)], P[(k + 1, k + 1)]],
+                )
+            })
+            .collect();
         self.ekf.remove_landmarks(&remove);
         for &j in remove.iter().rev() {
             self.ids.remove(j);
         }
-        remove.len()
+        gone
     }
 
     fn trajectory_row(&self, time: f64) -> TrajectoryRow {
@@ -296,6 +315,7 @@ pub fn replay_with(
     let mut slam = Slam::new(cfg);
     let mut steps = Vec::with_capacity(total_frames);
     let mut decision_rows = Vec::new();
+    let mut landmark_rows: Vec<LandmarkRow> = Vec::new();
     let mut trajectory = Vec::with_capacity(data.events.len());
     let mut fixes: Vec<GpsFix> = Vec::new();
     let mut problems = Vec::new();
@@ -346,7 +366,39 @@ pub fn replay_with(
                 let ids = slam
                     .apply(&z, &a.decisions)
                     .with_context(|| format!("update failed at laser frame {k} (t = {:.3} s)", frame.time))?;
-                removed += slam.manage_landmarks(k, &a.decisions, &z);
+                for (d, id) in a.decisions.iter().zip(&ids) {
+                    if let (Decision::New, Some(id)) = (d, id) {
+                        landmark_rows.push(LandmarkRow {
+                            id: *id,
+                            created_frame: k,
+                            created_time: frame.time,
+                            removed_frame: None,
+                            removed_time: None,
+                            x: f64::NAN,
+                            y: f64::NAN,
+                            sxx: f64::NAN,
+                            sxy: f64::NAN,
+                            syy: f64::NAN,
+                        });
+                    }
+                }
+                let gone = slam.manage_landmarks(k, &a.decisions, &z);
+                removed += gone.len();
+                for (id, [x, y, sxx, sxy, syy]) in gone {
+                    // Ids are given out in creation order from 0: row `id` is landmark `id`.
+                    if let Some(r) = landmark_rows.get_mut(id as usize).filter(|r| r.id == id) {
+                        *r = LandmarkRow {
+                            removed_frame: Some(k),
+                            removed_time: Some(frame.time),
+                            x,
+                            y,
+                            sxx,
+                            sxy,
+                            syy,
+                            ..r.clone()
+                        };
+                    }
+                }
                 if opts.check_health {
                     slam.ekf.check_health(1e-9).map_err(|e| {
                         anyhow!(
@@ -408,6 +460,11 @@ pub fn replay_with(
         Err(_) => (None, Vec::new(), Vec::new()),
     };
     let map = map_rows(&slam);
+    for m in &map {
+        if let Some(r) = landmark_rows.get_mut(m.id as usize).filter(|r| r.id == m.id) {
+            (r.x, r.y, r.sxx, r.sxy, r.syy) = (m.x, m.y, m.sxx, m.sxy, m.syy);
+        }
+    }
     let assoc_ms: Vec<f64> = steps.iter().map(|s| s.assoc_ms).collect();
     let step_ms: Vec<f64> = steps.iter().map(|s| s.step_ms).collect();
     let over_budget_steps = assoc_ms.iter().filter(|t| **t > opts.budget_ms).count();
@@ -462,6 +519,7 @@ pub fn replay_with(
         map,
         gps_residuals,
         decisions: decision_rows,
+        landmarks: landmark_rows,
         gps_fixes,
         problems,
     })

@@ -90,6 +90,26 @@ pub struct DecisionRow {
     pub nis: Option<f64>,
 }
 
+/// One landmark of `landmarks.csv`: every landmark the run created, when, and — when
+/// landmark management removed it — when it left the map. Its estimate is the one it had
+/// when it was removed, or at the end of the run (then the same as in `map.csv`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LandmarkRow {
+    /// As in `map.csv` and `decisions.csv`.
+    pub id: u64,
+    /// The laser frame (0-based) and log time (s) of the measurement that created it.
+    pub created_frame: usize,
+    pub created_time: f64,
+    /// The laser frame and log time after which it was removed (empty: in the final map).
+    pub removed_frame: Option<usize>,
+    pub removed_time: Option<f64>,
+    pub x: f64,
+    pub y: f64,
+    pub sxx: f64,
+    pub sxy: f64,
+    pub syy: f64,
+}
+
 /// One pose of `trajectory.csv`: the laser pose and its 3×3 covariance (upper triangle).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrajectoryRow {
