@@ -41,6 +41,9 @@ pub enum Command {
     /// Draw one laser frame of a saved run: pose, local region, features, measurements,
     /// OPTICS groups and every decision with its reason (PNG and SVG; --json: the numbers).
     Frame(FrameArgs),
+    /// Animate saved runs as a GIF: paths growing, each scan's rays coloured by decision,
+    /// landmarks appearing, GPS fixes, clock and association time (side by side or overlaid).
+    Animate(AnimateArgs),
 }
 
 /// Where the satellite image comes from (the commands that draw maps or score them).
@@ -318,6 +321,44 @@ pub struct FrameArgs {
     /// Print the frame's explanation as JSON on stdout (pictures only with --out).
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub satellite: SatelliteArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct AnimateArgs {
+    /// Run folders (written by `replay` or `compare`).
+    #[arg(required = true)]
+    pub runs: Vec<PathBuf>,
+    /// The GIF to write.
+    #[arg(long, default_value = "replay.gif")]
+    pub out: PathBuf,
+    /// Log time between pictures (s).
+    #[arg(long, default_value_t = 2.0, value_name = "SECONDS")]
+    pub every: f64,
+    /// Pictures per second when played.
+    #[arg(long, default_value_t = 10.0, value_name = "N")]
+    pub fps: f64,
+    /// Several runs side by side, or overlaid in one panel.
+    #[arg(long, value_enum, default_value_t = crate::plot::animate::Layout::Side)]
+    pub layout: crate::plot::animate::Layout,
+    /// First log time to show (s; the state before it is drawn in the first picture).
+    #[arg(long, value_name = "SECONDS")]
+    pub from: Option<f64>,
+    /// Last log time to show (s).
+    #[arg(long, value_name = "SECONDS")]
+    pub to: Option<f64>,
+    /// Width of the picture (px; default 1600 side by side, 800 for one panel).
+    #[arg(long)]
+    pub width: Option<u32>,
+    /// Data folder whose satellite/ copy of the image is the default (default: the one the
+    /// first run recorded).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Configuration file (TOML) whose `[plot.satellite]` georeference is used (default:
+    /// the first run's config.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     #[command(flatten)]
     pub satellite: SatelliteArgs,
 }

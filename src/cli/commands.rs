@@ -53,6 +53,7 @@ pub fn dispatch(cli: Cli) -> Result<Outcome> {
         Command::Inspect(a) => cmd_inspect(a),
         Command::Simulate(a) => super::simulate::cmd_simulate(a),
         Command::Frame(a) => super::views::cmd_frame(a),
+        Command::Animate(a) => super::views::cmd_animate(a),
     }
 }
 

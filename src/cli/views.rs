@@ -1,4 +1,5 @@
-//! `vpslam frame`: one laser frame of a saved run, drawn and explained.
+//! `vpslam frame` (one laser frame of a saved run, drawn and explained) and `vpslam
+//! animate` (saved runs as a GIF).
 
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -6,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
 
-use super::args::FrameArgs;
+use super::args::{AnimateArgs, FrameArgs};
 use super::commands::{load_satellite, write_stdout, RunContext};
 use super::Outcome;
 use crate::assoc::explain::{self, Explanation};
@@ -371,4 +372,114 @@ fn describe(d: &Decision, ids: Option<&[u64]>) -> String {
         (Decision::Matched(j), _) => format!("matched to feature {j}"),
         (d, _) => replay::decision_name(d).to_string(),
     }
+}
+
+pub(super) fn cmd_animate(a: AnimateArgs) -> Result<Outcome> {
+    use crate::plot::animate::{animate, AnimOptions, AnimRun};
+    if !(a.every.is_finite() && a.every > 0.0) {
+        bail!("--every must be a positive number of seconds, found {}", a.every);
+    }
+    if !(a.fps.is_finite() && a.fps > 0.0 && a.fps <= 50.0) {
+        bail!("--fps must lie in (0, 50] pictures per second, found {}", a.fps);
+    }
+    for (flag, v) in [("--from", a.from), ("--to", a.to)] {
+        if v.is_some_and(|v| !v.is_finite()) {
+            bail!("{flag} must be a number of seconds of log time");
+        }
+    }
+    if let (Some(f), Some(t)) = (a.from, a.to) {
+        if t < f {
+            bail!("--to {t} is before --from {f}");
+        }
+    }
+    if let Some(w) = a.width {
+        if !(200..=4000).contains(&w) {
+            bail!("--width must lie in 200…4000 px, found {w}");
+        }
+    }
+    let ext = a
+        .out
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    if ext.as_deref() != Some("gif") {
+        bail!("--out {}: expected a file name ending in .gif", a.out.display());
+    }
+    let name = a
+        .out
+        .file_name()
+        .map(PathBuf::from)
+        .with_context(|| format!("--out {}: no file name", a.out.display()))?;
+    // Every run is read and checked before anything is drawn.
+    let mut saved = Vec::new();
+    let mut decisions = Vec::new();
+    let mut landmarks = Vec::new();
+    for dir in &a.runs {
+        let r = runio::read_run(dir)?;
+        decisions.push(runio::read_decisions(dir)?);
+        landmarks.push(runio::read_landmarks(dir)?);
+        saved.push(r);
+    }
+    let first = &a.runs[0];
+    let cfg = match &a.config {
+        Some(p) => Config::from_toml_file(p)?,
+        None if first.join(runio::CONFIG).is_file() => run_config(first)?,
+        None => Config::default(),
+    };
+    let data_dir = a
+        .data
+        .clone()
+        .or_else(|| saved[0].summary.data_dir.as_ref().map(PathBuf::from))
+        .unwrap_or_else(|| PathBuf::from("data/victoria-park"));
+    let sat = load_satellite(&a.satellite, &cfg.plot.satellite, &data_dir)?;
+    let styles = crate::plot::run_styles(&saved);
+    let mut runs = Vec::new();
+    for (k, (r, st)) in saved.iter().zip(&styles).enumerate() {
+        runs.push(
+            AnimRun::from_rows(
+                st.label.clone(),
+                st.color,
+                &r.steps,
+                &decisions[k],
+                &r.trajectory,
+                &r.map,
+                landmarks[k].as_deref(),
+                &r.gps,
+            )
+            .map_err(|e| anyhow::anyhow!("{}: {e}", a.runs[k].display()))?,
+        );
+    }
+    let opts = AnimOptions {
+        every_s: a.every,
+        fps: a.fps,
+        layout: a.layout,
+        from: a.from,
+        to: a.to,
+        width: a.width,
+        satellite: sat.image.clone(),
+    };
+    let anim = animate(&runs, &opts)?;
+    let size = anim.gif.len();
+    let mut o = Outputs::new();
+    o.add(&name, anim.gif);
+    let parent = a
+        .out
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    o.commit(parent)?;
+    write_stdout(format_args!(
+        "{}: {} pictures (log time {:.1}–{:.1} s, every {} s, {} per second), {}×{} px, {:.2} MB\n",
+        a.out.display(),
+        anim.frames,
+        anim.first,
+        anim.last,
+        a.every,
+        a.fps,
+        anim.width,
+        anim.height,
+        size as f64 / 1e6
+    ))?;
+    sat.print_note();
+    Ok(Outcome::Success)
 }

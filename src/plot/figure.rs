@@ -140,7 +140,7 @@ fn insert_after_background(svg: &mut String, fragment: &str) {
 }
 
 /// Box filter of an RGB image by an integer factor `k` (dimensions divisible by `k`).
-fn downsample(rgb: &[u8], w: usize, h: usize, k: usize) -> Vec<u8> {
+pub(crate) fn downsample(rgb: &[u8], w: usize, h: usize, k: usize) -> Vec<u8> {
     let (ws, hs) = (w / k, h / k);
     let mut out = vec![0u8; ws * hs * 3];
     let n = (k * k) as u32;

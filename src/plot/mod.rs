@@ -12,7 +12,8 @@
 //! | `gps_error` | position error against GPS over time | Fig. 8 analogue |
 //! | `map_size` | landmarks in the map (and considered by the association); measurements per frame | – |
 //!
-//! [`frame`] draws one laser frame's association (`vpslam frame`).
+//! [`frame`] draws one laser frame's association (`vpslam frame`); [`animate`] the replay
+//! of saved runs as a GIF (`vpslam animate`).
 //!
 //! Blocks for other figures (the simulator's): [`line_plot`] (linear or log y, reference
 //! lines), [`xy_plot`] (equal aspect), [`stacked_plot`] (panels) and [`bar_plot`]
@@ -22,6 +23,7 @@
 //! in pixel space before drawing (see [`decimate`]), so a 70 000-pose trajectory costs a
 //! few thousand path points. Methods keep one colour in every plot ([`style`]).
 
+pub mod animate;
 pub mod bar;
 pub mod chart;
 pub mod decimate;
