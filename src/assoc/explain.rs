@@ -571,16 +571,15 @@ fn explain_baseline(
         f.local = true;
     }
     let m = frame.z.len();
-    if m > 0 {
-        ex.groups.push(Group {
-            index: 0,
-            members: (0..m).collect(),
-            noise: false,
-            search_rank: 0,
-            candidates: Vec::new(),
-            pairings: 0,
-        });
-    }
+    // One group, the whole frame (as the diagnostics count it, measurements or not).
+    ex.groups.push(Group {
+        index: 0,
+        members: (0..m).collect(),
+        noise: false,
+        search_rank: 0,
+        candidates: Vec::new(),
+        pairings: 0,
+    });
     let mut all_cands = Vec::new();
     for (i, zi) in frame.z.iter().enumerate() {
         let nis = |j: usize| gating::nis2(&model.innovation(zi, j), &model.s_block(j, j));

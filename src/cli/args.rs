@@ -348,7 +348,7 @@ pub struct AnimateArgs {
     /// Last log time to show (s).
     #[arg(long, value_name = "SECONDS")]
     pub to: Option<f64>,
-    /// Width of the picture (px; default 1600 side by side, 800 for one panel).
+    /// Width of the picture (px; default 1620 side by side, 800 for one panel).
     #[arg(long)]
     pub width: Option<u32>,
     /// Data folder whose satellite/ copy of the image is the default (default: the one the

@@ -48,6 +48,24 @@ fn picture_paths(out: &Option<PathBuf>, frame: usize) -> Result<(PathBuf, String
     Ok((dir, format!("{stem}.png"), format!("{stem}.svg")))
 }
 
+/// Checks that run folder `dir` holds `files` (one line naming the first missing one).
+fn require(dir: &Path, files: &[&str]) -> Result<()> {
+    if !dir.is_dir() {
+        bail!("{}: no such run folder", dir.display());
+    }
+    for f in files {
+        let p = dir.join(f);
+        if !p.is_file() {
+            bail!(
+                "{}: no such file: is {} a run folder written by `vpslam replay` (this version)?",
+                p.display(),
+                dir.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// The run's configuration (`config.toml`, required).
 fn run_config(dir: &Path) -> Result<Config> {
     let p = dir.join(runio::CONFIG);
@@ -88,6 +106,10 @@ pub(super) fn cmd_frame(a: FrameArgs) -> Result<Outcome> {
     let dir = &a.run;
     let write_pictures = !a.json || a.out.is_some();
     let (out_dir, png_name, svg_name) = picture_paths(&a.out, a.frame)?;
+    require(
+        dir,
+        &[runio::SUMMARY, runio::CONFIG, runio::STEPS, runio::DECISIONS],
+    )?;
     let summary = runio::read_summary(dir)?;
     let cfg = run_config(dir)?;
     let steps = runio::read_steps_file(dir)?;
@@ -244,14 +266,14 @@ fn from_problems(
     }
     // One line per frame with measurements, in frame order.
     let line_no = steps[..frame].iter().filter(|s| s.measurements > 0).count() + 1;
-    let f = std::fs::File::open(file).with_context(|| format!("--problems {name}: cannot read"))?;
+    let f = std::fs::File::open(file).map_err(|e| anyhow::anyhow!("--problems {name}: cannot read: {e}"))?;
     let mut reader = std::io::BufReader::new(f);
     let mut buf = Vec::new();
     for k in 1..=line_no {
         buf.clear();
         let n = reader
             .read_until(b'\n', &mut buf)
-            .with_context(|| format!("--problems {name}:{k}: cannot read"))?;
+            .map_err(|e| anyhow::anyhow!("--problems {name}:{k}: cannot read: {e}"))?;
         if n == 0 {
             bail!(
                 "--problems {name}: has {} lines, but frame {frame} is line {line_no} (one line per frame with measurements): the file is of another run",
@@ -415,6 +437,17 @@ pub(super) fn cmd_animate(a: AnimateArgs) -> Result<Outcome> {
     let mut decisions = Vec::new();
     let mut landmarks = Vec::new();
     for dir in &a.runs {
+        require(
+            dir,
+            &[
+                runio::SUMMARY,
+                runio::STEPS,
+                runio::DECISIONS,
+                runio::TRAJECTORY,
+                runio::MAP,
+                runio::GPS,
+            ],
+        )?;
         let r = runio::read_run(dir)?;
         decisions.push(runio::read_decisions(dir)?);
         landmarks.push(runio::read_landmarks(dir)?);

@@ -219,7 +219,7 @@ pub struct AnimOptions {
     /// drawn in the first picture.
     pub from: Option<f64>,
     pub to: Option<f64>,
-    /// Width of the whole picture (px; default 1600 for several runs side by side, 800
+    /// Width of the whole picture (px; default 1620 for several runs side by side, 800
     /// otherwise).
     pub width: Option<u32>,
     pub satellite: Option<Arc<Satellite>>,
@@ -390,7 +390,7 @@ pub fn animate(runs: &[AnimRun], opts: &AnimOptions) -> Result<Animation> {
     };
     let total_w = opts
         .width
-        .unwrap_or(if n_panels > 1 { 1600 } else { 800 })
+        .unwrap_or(if n_panels > 1 { 1620 } else { 800 })
         .clamp(200, 4000);
     let panel_w = total_w / n_panels as u32;
     let total_w = panel_w * n_panels as u32;
