@@ -654,3 +654,71 @@ fn animate_writes_the_pictures_asked_for_deterministically() {
     assert_eq!(o.status.code(), Some(2));
     assert!(!never.exists());
 }
+
+#[test]
+fn views_over_the_satellite_image() {
+    let sat = data_dir().join("satellite/VictoriaParkSatellite.png");
+    assert!(
+        sat.is_file(),
+        "{} is missing: run `./data-fetch.sh --satellite --from ../shared/data/victoria-park` first",
+        sat.display()
+    );
+    let data = cut(40.0); // a data folder without satellite/
+    let out = tempfile::tempdir().expect("tempdir");
+    let run = out.path().join("run");
+    replay(data.path(), "ocdjcbb", &run, &[]);
+    // Without the image and without --no-satellite: drawn plain, one note on stderr.
+    let plain = out.path().join("plain.png");
+    let o = vpslam()
+        .arg("frame")
+        .arg(&run)
+        .args(["--frame", "50", "--out"])
+        .arg(&plain)
+        .output()
+        .expect("runs");
+    assert!(o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("note: satellite image"));
+    assert!(!fs::read_to_string(out.path().join("plain.svg"))
+        .expect("svg")
+        .contains("<image"));
+    let over = out.path().join("over.png");
+    vpslam()
+        .arg("frame")
+        .arg(&run)
+        .args(["--frame", "50", "--satellite"])
+        .arg(&sat)
+        .arg("--out")
+        .arg(&over)
+        .assert()
+        .success();
+    let svg = fs::read_to_string(out.path().join("over.svg")).expect("svg");
+    assert!(svg.contains("<image") && svg.contains("data:image/png;base64,"));
+    assert!(svg_texts(&svg)
+        .iter()
+        .any(|t| t.contains("over the satellite image")));
+    let gif_path = out.path().join("over.gif");
+    vpslam()
+        .arg("animate")
+        .arg(&run)
+        .args(["--every", "10", "--satellite"])
+        .arg(&sat)
+        .arg("--out")
+        .arg(&gif_path)
+        .assert()
+        .success();
+    let g = decode_gif(&fs::read(&gif_path).expect("gif"));
+    let distinct: std::collections::BTreeSet<&[u8]> = g.canvas.chunks_exact(3).collect();
+    assert!(distinct.len() > 100, "the image's colours: {}", distinct.len());
+    // A named image that cannot be read: exit 2, nothing written.
+    let never = out.path().join("never.gif");
+    let refs = [
+        std::ffi::OsString::from("animate"),
+        run.as_os_str().to_owned(),
+        "--satellite".into(),
+        "/nonexistent/sat.png".into(),
+        "--out".into(),
+        never.as_os_str().to_owned(),
+    ];
+    fails_with(&refs.iter().map(|s| s.as_os_str()).collect::<Vec<_>>(), "sat.png");
+    assert!(!never.exists());
+}

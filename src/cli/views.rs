@@ -16,7 +16,7 @@ use crate::assoc::{AssocConfig, Association, Decision};
 use crate::clock::MonotonicClock;
 use crate::config::Config;
 use crate::output::Outputs;
-use crate::plot::frame::{frame_figure, FrameInfo};
+use crate::plot::frame::{count, frame_figure, FrameInfo};
 use crate::plot::style::display_name;
 use crate::replay::{self, io as runio, DecisionRow, StepRow};
 
@@ -169,7 +169,7 @@ pub(super) fn cmd_frame(a: FrameArgs) -> Result<Outcome> {
         z: &state.z,
         sensor: &state.sensor,
     };
-    check_decisions(&state, &rows, dir, a.frame)?;
+    check_decisions(&state, &rows, dir, a.frame, cfg.assoc.time_budget_ms.is_some())?;
     let ex = explain::explain_answer(
         &frame,
         &summary.assoc,
@@ -204,18 +204,18 @@ pub(super) fn cmd_frame(a: FrameArgs) -> Result<Outcome> {
         write_stdout(format_args!("{}\n", serde_json::to_string_pretty(&report)?))?;
     } else {
         write_stdout(format_args!(
-            "{} frame {} (t = {:.3} s, {}): {} measurements, {} matched, {} new, {} rejected; {} local features, {} groups, {} nodes; written to {} and {}\n",
+            "{} frame {} (t = {:.3} s, {}): {}, {} matched, {} new, {} rejected; {}, {}, {}; written to {} and {}\n",
             summary.assoc,
             a.frame,
             step.time,
             state.source,
-            ex.measurements.len(),
+            count(ex.measurements.len(), "measurement"),
             ex.matched,
             ex.new,
             ex.rejected,
-            ex.local_features,
-            ex.groups.len(),
-            ex.nodes,
+            count(ex.local_features, "local feature"),
+            count(ex.groups.len(), "group"),
+            count(ex.nodes as usize, "node"),
             out_dir.join(&png_name).display(),
             out_dir.join(&svg_name).display()
         ))?;
@@ -336,10 +336,18 @@ fn from_problems(
 }
 
 /// The frame's measurements and decisions must be the run's (`decisions.csv`).
-fn check_decisions(state: &Rebuilt, rows: &[DecisionRow], dir: &Path, frame: usize) -> Result<()> {
+fn check_decisions(
+    state: &Rebuilt,
+    rows: &[DecisionRow],
+    dir: &Path,
+    frame: usize,
+    budget: bool,
+) -> Result<()> {
     let file = dir.join(runio::DECISIONS);
     let what = if state.source.starts_with("from") {
         format!("the problems file ({}) is of another run", state.source)
+    } else if budget {
+        "the run had an association time budget (assoc.time_budget_ms), so its searches depended on the machine's speed and cannot be rebuilt exactly".to_string()
     } else {
         "the data folder, the configuration or vpslam changed since the run".to_string()
     };

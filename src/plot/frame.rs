@@ -137,7 +137,7 @@ pub fn titles(ex: &Explanation, info: &FrameInfo, over_image: bool) -> (String, 
 }
 
 /// `n` and the noun, plural unless `n` is 1.
-fn count(n: usize, noun: &str) -> String {
+pub fn count(n: usize, noun: &str) -> String {
     if n == 1 {
         format!("1 {noun}")
     } else {
