@@ -427,6 +427,15 @@ pub(super) fn cmd_animate(a: AnimateArgs) -> Result<Outcome> {
             bail!("--width must lie in 200…4000 px, found {w}");
         }
     }
+    if a.layout == crate::plot::animate::Layout::Side && a.runs.len() > 1 {
+        let w = a.width.unwrap_or(1620) as usize;
+        if w / a.runs.len() < 240 {
+            bail!(
+                "{} runs side by side need at least 240 px each: raise --width (now {w}) or use --layout overlay",
+                a.runs.len()
+            );
+        }
+    }
     let ext = a
         .out
         .extension()

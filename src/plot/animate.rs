@@ -393,6 +393,11 @@ pub fn animate(runs: &[AnimRun], opts: &AnimOptions) -> Result<Animation> {
         .unwrap_or(if n_panels > 1 { 1620 } else { 800 })
         .clamp(200, 4000);
     let panel_w = total_w / n_panels as u32;
+    if panel_w < 240 {
+        bail!(
+            "{n_panels} runs side by side in {total_w} px leave {panel_w} px each (at least 240 needed): widen the picture or overlay the runs"
+        );
+    }
     let total_w = panel_w * n_panels as u32;
     let map_h = ((panel_w as f64) * (by1 - by0) / (bx1 - bx0))
         .round()
