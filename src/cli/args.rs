@@ -47,6 +47,12 @@ pub enum Command {
     /// separation, GPS error over time; optionally every pairing re-tested under the joint
     /// and the block-diagonal (Eq. 9) covariance.
     Diff(DiffArgs),
+    /// Draw one laser frame of a saved run: pose, local region, features, measurements,
+    /// OPTICS groups and every decision with its reason (PNG and SVG; --json: the numbers).
+    Frame(FrameArgs),
+    /// Animate saved runs as a GIF: paths growing, each scan's rays coloured by decision,
+    /// landmarks appearing, GPS fixes, clock and association time (side by side or overlaid).
+    Animate(AnimateArgs),
 }
 
 /// Where the satellite image comes from (the commands that draw maps or score them).
@@ -391,4 +397,67 @@ pub struct MergeArgs {
     /// No tables on stdout.
     #[arg(long, short)]
     pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct FrameArgs {
+    /// Run folder (written by `replay` or `compare`).
+    pub run: PathBuf,
+    /// The laser frame to draw (0-based: the row of steps.csv, `frame` of decisions.csv).
+    #[arg(long)]
+    pub frame: usize,
+    /// Picture to write: `F.png` or `F.svg` writes both F.png and F.svg (default
+    /// `frame_N.png` and `frame_N.svg` in the current folder).
+    #[arg(long, value_name = "F.png")]
+    pub out: Option<PathBuf>,
+    /// Take the frame's state from this file of `replay --dump-problems` (one line per
+    /// frame with measurements) instead of rebuilding it by replaying the run.
+    #[arg(long, value_name = "FILE")]
+    pub problems: Option<PathBuf>,
+    /// Data folder to rebuild the frame from (default: the one the run recorded).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Print the frame's explanation as JSON on stdout (pictures only with --out).
+    #[arg(long)]
+    pub json: bool,
+    #[command(flatten)]
+    pub satellite: SatelliteArgs,
+}
+
+#[derive(Debug, Args)]
+pub struct AnimateArgs {
+    /// Run folders (written by `replay` or `compare`).
+    #[arg(required = true)]
+    pub runs: Vec<PathBuf>,
+    /// The GIF to write.
+    #[arg(long, default_value = "replay.gif")]
+    pub out: PathBuf,
+    /// Log time between pictures (s).
+    #[arg(long, default_value_t = 2.0, value_name = "SECONDS")]
+    pub every: f64,
+    /// Pictures per second when played.
+    #[arg(long, default_value_t = 10.0, value_name = "N")]
+    pub fps: f64,
+    /// Several runs side by side, or overlaid in one panel.
+    #[arg(long, value_enum, default_value_t = crate::plot::animate::Layout::Side)]
+    pub layout: crate::plot::animate::Layout,
+    /// First log time to show (s; the state before it is drawn in the first picture).
+    #[arg(long, value_name = "SECONDS")]
+    pub from: Option<f64>,
+    /// Last log time to show (s).
+    #[arg(long, value_name = "SECONDS")]
+    pub to: Option<f64>,
+    /// Width of the picture (px; default 1620 side by side, 800 for one panel).
+    #[arg(long)]
+    pub width: Option<u32>,
+    /// Data folder whose satellite/ copy of the image is the default (default: the one the
+    /// first run recorded).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Configuration file (TOML) whose `[plot.satellite]` georeference is used (default:
+    /// the first run's config.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub satellite: SatelliteArgs,
 }

@@ -8,6 +8,7 @@ mod commands;
 mod diff;
 mod simulate;
 mod stress;
+mod views;
 
 use std::process::ExitCode;
 

@@ -12,6 +12,9 @@
 //! | `gps_error` | position error against GPS over time | Fig. 8 analogue |
 //! | `map_size` | landmarks in the map (and considered by the association); measurements per frame | – |
 //!
+//! [`frame`] draws one laser frame's association (`vpslam frame`); [`animate`] the replay
+//! of saved runs as a GIF (`vpslam animate`).
+//!
 //! Blocks for other figures (the simulator's): [`line_plot`] (linear or log y, reference
 //! lines), [`xy_plot`] (equal aspect), [`stacked_plot`] (panels) and [`bar_plot`]
 //! (stacked or grouped). Each figure is drawn once by code generic over the plotters
@@ -20,11 +23,13 @@
 //! in pixel space before drawing (see [`decimate`]), so a 70 000-pose trajectory costs a
 //! few thousand path points. Methods keep one colour in every plot ([`style`]).
 
+pub mod animate;
 pub mod bar;
 pub mod chart;
 pub mod decimate;
 pub mod figure;
 pub mod font;
+pub mod frame;
 pub mod raster;
 pub mod runs;
 pub mod satellite;
@@ -37,7 +42,9 @@ use anyhow::Result;
 use crate::replay::io::SavedRun;
 
 pub use bar::{bar_plot, BarLayout, BarPlot, BarStack};
-pub use chart::{line_plot, stacked_plot, xy_plot, HLine, Legend, LinePlot, Mark, Series, Stacked, XyPlot};
+pub use chart::{
+    line_plot, stacked_plot, xy_plot, HLine, Label, Legend, LinePlot, Mark, Series, Stacked, XyPlot,
+};
 pub use figure::Figure;
 pub use runs::{run_styles, PlotOptions, RunStyle};
 pub use style::palette;
