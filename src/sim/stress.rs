@@ -89,7 +89,7 @@ impl AxisKind {
     fn check(self, v: f64) -> Result<(), String> {
         let ok = v.is_finite()
             && match self {
-                AxisKind::Density => v >= 1.0 && v <= 100.0,
+                AxisKind::Density => (1.0..=100.0).contains(&v),
                 AxisKind::Clutter => (0.0..=1000.0).contains(&v),
                 AxisKind::Pd => v > 0.0 && v <= 1.0,
                 AxisKind::Noise | AxisKind::ControlNoise => v > 0.0 && v <= 100.0,
@@ -785,8 +785,8 @@ fn point_result(cfg: &StressConfig, values: &[f64], method: &str, rs: &[&RunSumm
         counts += r.counts;
         explained += r.explained;
         steps += r.observation_steps;
-        for k in 0..3 {
-            pose[k] += r.pose_error_sum[k];
+        for (acc, v) in pose.iter_mut().zip(r.pose_error_sum) {
+            *acc += v;
         }
         nees += r.nees_sum;
         nees_n += r.nees_count;
