@@ -1305,3 +1305,50 @@ fn wide_variant_keeps_a_feature_just_behind_the_sensor() {
     let c = Ocdjcbb::new(cfg, variant("ocdjcbb"));
     assert_eq!(c.associate(&o.frame()).expect("ok").decisions, b.decisions);
 }
+
+#[test]
+fn the_anytime_budget_stops_the_searches_and_says_so() {
+    use vpslam::assoc::synthetic;
+    // A crowded frame: 40 measurements among 400 landmarks within 20 m, with a loose
+    // individual gate, so the interpretation tree is large.
+    let s = synthetic::scene(400, 40, 20.0, 5);
+    let z = s.z.clone();
+    let frame = Frame {
+        x: s.ekf.x(),
+        P: s.ekf.P(),
+        z: &z,
+        sensor: &s.sensor,
+    };
+    let cfg = AssocConfig {
+        individual_confidence: 0.9999,
+        ..AssocConfig::default()
+    };
+    for name in ["jcbb", "ocdjcbb-nogroup"] {
+        let a = vpslam::assoc::build(name, &cfg).expect("method");
+        let free = a.associate(&frame).expect("exhaustive");
+        assert!(
+            !free.diag.budget_hit,
+            "{name}: an exhaustive search is not stopped"
+        );
+        assert!(
+            free.diag.nodes > 64,
+            "{name}: {} nodes, too easy a frame",
+            free.diag.nodes
+        );
+        // A budget that is already spent: the search stops at its first check (every 64
+        // joint tests) with the best hypothesis so far.
+        let stopped = a.associate_until(&frame, &|| true).expect("stopped");
+        assert!(stopped.diag.budget_hit, "{name}");
+        assert!(
+            stopped.diag.nodes <= 64 * stopped.diag.groups.max(1) as u64,
+            "{name}: {}",
+            stopped.diag.nodes
+        );
+        assert!(stopped.diag.pairings <= free.diag.pairings);
+        assert_eq!(stopped.decisions.len(), z.len());
+        // A budget never spent changes nothing.
+        let never = a.associate_until(&frame, &|| false).expect("full");
+        assert_eq!(never.decisions, free.decisions);
+        assert!(!never.diag.budget_hit);
+    }
+}
