@@ -291,8 +291,6 @@ pub enum SimError {
     },
     #[error("metrics at control step {step}: {source}")]
     Metrics { step: usize, source: MetricsError },
-    #[error("stopped at control step {step} (time limit)")]
-    Aborted { step: usize },
     #[error("thread pool: {0}")]
     ThreadPool(String),
     #[error("{0}")]

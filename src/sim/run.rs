@@ -177,6 +177,9 @@ pub struct RunResult {
     pub removed: Removed,
     /// Why measurements were lost (FN) or wrongly paired (FP).
     pub explained: Explained,
+    /// The run was given up at this control step (`run_once_until`'s `abort`); its figures
+    /// cover the steps before it.
+    pub aborted_at: Option<usize>,
     /// The final map with the origin of each feature.
     pub map: Vec<MapFeature>,
     /// The models of [`StepRecord::jc`], in order.
@@ -231,7 +234,8 @@ pub fn run_once(
 }
 
 /// [`run_once`] that gives up when `abort` says so (asked at every scan and inside the
-/// association's search): [`SimError::Aborted`].
+/// association's search): the result then holds the steps done so far and
+/// [`RunResult::aborted_at`] the control step where it stopped.
 #[allow(clippy::too_many_arguments)]
 pub fn run_once_until(
     map: &SimMap,
@@ -263,6 +267,7 @@ pub fn run_once_until(
     let (mut features_created, mut clutter_created) = (0usize, 0usize);
     let mut scan = 0usize;
     let mut explained = Explained::default();
+    let mut aborted_at = None;
 
     loop {
         // The control steps up to and including the next scan, simulated untimed.
@@ -287,7 +292,8 @@ pub fn run_once_until(
         };
         let step = last.step;
         if abort.stop() {
-            return Err(SimError::Aborted { step });
+            aborted_at = Some(step);
+            break;
         }
         z.clear();
         z.extend(obs.iter().map(|o| o.z));
@@ -418,7 +424,7 @@ pub fn run_once_until(
             jc,
         });
     }
-    if sim.finish() == Finish::StepLimit {
+    if aborted_at.is_none() && sim.finish() == Finish::StepLimit {
         return Err(SimError::StepLimit(sim_cfg.max_control_steps));
     }
     let map = (0..ekf.n_landmarks())
@@ -445,6 +451,7 @@ pub fn run_once_until(
         clutter_created,
         removed,
         explained,
+        aborted_at,
         map,
         jc_models: eval.jc_models.clone(),
     })

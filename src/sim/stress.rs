@@ -16,7 +16,10 @@
 //! within `point_timeout_s` (wall time) is stopped and run again with the anytime budget
 //! `assoc.time_budget_ms = cap_ms` (JCBB's and OCDJCBB's searches return their best
 //! hypothesis so far when it runs out). Such a run is *capped*: its times and decisions
-//! depend on the machine; every result says how many of its runs were capped.
+//! depend on the machine; every result says how many of its runs were capped. A capped
+//! run still going after another `point_timeout_s` (what is slow is then the filter
+//! itself, e.g. the update of a map of thousands of features) is *abandoned*: its figures
+//! cover the steps it did.
 //!
 //! **Scale out.** The (point, method, run) jobs, in that order, are dealt to `N` shards
 //! round robin: shard `K/N` runs jobs `K−1, K−1+N, …` and writes a [`Partial`]. [`merge`]
@@ -362,6 +365,9 @@ pub struct RunSummary {
     pub run: usize,
     /// Stopped at the point timeout and run again with the anytime budget.
     pub capped: bool,
+    /// The capped run too was stopped at the point timeout, at this control step: the
+    /// figures cover the steps before it.
+    pub abandoned_at: Option<usize>,
     pub counts: Counts,
     pub explained: Explained,
     pub map_size: usize,
@@ -418,6 +424,7 @@ impl RunSummary {
             method: job.1,
             run: job.2,
             capped,
+            abandoned_at: r.aborted_at,
             counts: r.counts,
             explained: r.explained,
             map_size: r.map.len(),
@@ -533,27 +540,26 @@ pub fn run_shard(
                     seed,
                     clock,
                     &abort,
-                );
-                let out = match first {
-                    Err(SimError::Aborted { .. }) => {
-                        let res = run_once_until(
-                            world,
-                            sim,
-                            &slam(Some(cfg.cap_ms)),
-                            &eval,
-                            capped[m].as_ref(),
-                            seed,
-                            clock,
-                            &crate::assoc::Never,
-                        )?;
-                        let wall = clock.now().saturating_sub(t0).as_secs_f64();
-                        Ok(RunSummary::of((p, m, r), &res, true, cfg.budget_ms, wall))
-                    }
-                    Err(e) => Err(e),
-                    Ok(res) => {
-                        let wall = clock.now().saturating_sub(t0).as_secs_f64();
-                        Ok(RunSummary::of((p, m, r), &res, false, cfg.budget_ms, wall))
-                    }
+                )?;
+                let out = if first.aborted_at.is_some() {
+                    // Again with the anytime budget, under the same time limit.
+                    let t1 = clock.now();
+                    let abort = || clock.now().saturating_sub(t1) > timeout;
+                    let res = run_once_until(
+                        world,
+                        sim,
+                        &slam(Some(cfg.cap_ms)),
+                        &eval,
+                        capped[m].as_ref(),
+                        seed,
+                        clock,
+                        &abort,
+                    )?;
+                    let wall = clock.now().saturating_sub(t0).as_secs_f64();
+                    Ok(RunSummary::of((p, m, r), &res, true, cfg.budget_ms, wall))
+                } else {
+                    let wall = clock.now().saturating_sub(t0).as_secs_f64();
+                    Ok(RunSummary::of((p, m, r), &first, false, cfg.budget_ms, wall))
                 };
                 progress(&Progress {
                     done: done.fetch_add(1, Ordering::Relaxed) + 1,
@@ -638,6 +644,9 @@ pub struct PointResult {
     pub runs: usize,
     /// Runs stopped at the point timeout and run again with the anytime budget.
     pub capped_runs: usize,
+    /// Of those, runs stopped at the timeout again (the filter itself too slow, e.g. the
+    /// update of a huge map): their figures cover the steps done.
+    pub abandoned_runs: usize,
     pub counts: Counts,
     pub tpr: f64,
     pub tnr: f64,
@@ -807,6 +816,7 @@ fn point_result(cfg: &StressConfig, values: &[f64], method: &str, rs: &[&RunSumm
         method: method.to_string(),
         runs: rs.len(),
         capped_runs: rs.iter().filter(|r| r.capped).count(),
+        abandoned_runs: rs.iter().filter(|r| r.abandoned_at.is_some()).count(),
         counts,
         tpr: rates.tpr,
         tnr: rates.tnr,

@@ -103,7 +103,7 @@ pub fn tables_markdown(r: &StressResult, command: &str) -> String {
             .map(|(_, b)| format!("{} = {}", b.kind.name(), b.values[0]))
             .collect();
         o.push_str(&format!(
-            "\n## Along {}{}\n\n| {} | method | AA | TPR | FPR | FNR | map | landmarks seen | duplicates | pose error x, y (m) | NEES | assoc mean (ms) | assoc p99 | assoc max | assoc CPU max | step p99 | step max | step CPU max | steps over budget | budget hit | most nodes | capped runs |\n|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+            "\n## Along {}{}\n\n| {} | method | AA | TPR | FPR | FNR | map | landmarks seen | duplicates | pose error x, y (m) | NEES | assoc mean (ms) | assoc p99 | assoc max | assoc CPU max | step p99 | step max | step CPU max | steps over budget | budget hit | most nodes | capped / abandoned runs |\n|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
             a.kind.name(),
             if others.is_empty() { String::new() } else { format!(" ({})", others.join(", ")) },
             a.kind.name()
@@ -114,7 +114,7 @@ pub fn tables_markdown(r: &StressResult, command: &str) -> String {
                     continue;
                 };
                 o.push_str(&format!(
-                    "| {v} | {m} | {} | {} | {} | {} | {} | {} | {} | {}, {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {}/{} |\n",
+                    "| {v} | {m} | {} | {} | {} | {} | {} | {} | {} | {}, {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} / {} of {} |\n",
                     f(p.aa, 4),
                     f(p.tpr, 4),
                     f(p.fpr, 4),
@@ -136,6 +136,7 @@ pub fn tables_markdown(r: &StressResult, command: &str) -> String {
                     p.budget_hit_steps,
                     p.max_nodes,
                     p.capped_runs,
+                    p.abandoned_runs,
                     p.runs
                 ));
             }
@@ -179,6 +180,7 @@ pub fn points_csv(r: &StressResult) -> Result<String, SimError> {
             "method",
             "runs",
             "capped_runs",
+            "abandoned_runs",
             "tp",
             "tn",
             "fp",
@@ -227,6 +229,7 @@ pub fn points_csv(r: &StressResult) -> Result<String, SimError> {
             p.method.clone(),
             p.runs.to_string(),
             p.capped_runs.to_string(),
+            p.abandoned_runs.to_string(),
             p.counts.tp.to_string(),
             p.counts.tn.to_string(),
             p.counts.fp.to_string(),
@@ -278,6 +281,7 @@ pub fn runs_csv(r: &StressResult) -> Result<String, SimError> {
             "method",
             "run",
             "capped",
+            "abandoned_at",
             "tp",
             "tn",
             "fp",
@@ -303,6 +307,7 @@ pub fn runs_csv(r: &StressResult) -> Result<String, SimError> {
             cfg.methods[s.method].clone(),
             s.run.to_string(),
             s.capped.to_string(),
+            s.abandoned_at.map(|v| v.to_string()).unwrap_or_default(),
             s.counts.tp.to_string(),
             s.counts.tn.to_string(),
             s.counts.fp.to_string(),
