@@ -92,6 +92,13 @@ pub struct FrameOutcome<'a> {
     pub ekf: &'a Ekf,
     /// The `id` (as in `map.csv`) of each landmark of `ekf`, in state order.
     pub landmark_ids: &'a [u64],
+    /// Per measurement, the `id` of the landmark it was matched to or created as (`None`
+    /// when rejected). The indices of [`Decision::Matched`] are those of the predicted
+    /// state; landmark management may have removed landmarks since, so use these ids (and
+    /// `landmark_ids`) to find a landmark in `ekf`.
+    pub measurement_landmarks: &'a [Option<u64>],
+    /// The sensor model the frame was associated with (bearing convention, `R`, range).
+    pub sensor: &'a RangeBearing,
 }
 
 /// Sees every laser frame of a replay. Every method has a default that does nothing.
@@ -122,6 +129,63 @@ pub struct Progress<F: FnMut(usize, usize)>(pub F);
 impl<F: FnMut(usize, usize)> Observer for Progress<F> {
     fn progress(&mut self, done: usize, total: usize) {
         (self.0)(done, total)
+    }
+}
+
+impl<O: Observer + ?Sized> Observer for &mut O {
+    fn predicted(&mut self, index: usize, time: f64, frame: &Frame<'_>) {
+        (**self).predicted(index, time, frame);
+    }
+    fn updated(&mut self, outcome: &FrameOutcome<'_>) {
+        (**self).updated(outcome);
+    }
+    fn progress(&mut self, done: usize, total: usize) {
+        (**self).progress(done, total);
+    }
+    fn done(&self, index: usize) -> bool {
+        (**self).done(index)
+    }
+}
+
+/// Two observers, both shown every frame (`a` first); the replay may stop when either is
+/// done.
+impl<A: Observer, B: Observer> Observer for (A, B) {
+    fn predicted(&mut self, index: usize, time: f64, frame: &Frame<'_>) {
+        self.0.predicted(index, time, frame);
+        self.1.predicted(index, time, frame);
+    }
+    fn updated(&mut self, outcome: &FrameOutcome<'_>) {
+        self.0.updated(outcome);
+        self.1.updated(outcome);
+    }
+    fn progress(&mut self, done: usize, total: usize) {
+        self.0.progress(done, total);
+        self.1.progress(done, total);
+    }
+    fn done(&self, index: usize) -> bool {
+        self.0.done(index) || self.1.done(index)
+    }
+}
+
+/// An observer that may be absent (`None` sees nothing and is never done).
+impl<O: Observer> Observer for Option<O> {
+    fn predicted(&mut self, index: usize, time: f64, frame: &Frame<'_>) {
+        if let Some(o) = self {
+            o.predicted(index, time, frame);
+        }
+    }
+    fn updated(&mut self, outcome: &FrameOutcome<'_>) {
+        if let Some(o) = self {
+            o.updated(outcome);
+        }
+    }
+    fn progress(&mut self, done: usize, total: usize) {
+        if let Some(o) = self {
+            o.progress(done, total);
+        }
+    }
+    fn done(&self, index: usize) -> bool {
+        self.as_ref().is_some_and(|o| o.done(index))
     }
 }
 
@@ -389,6 +453,8 @@ pub fn replay_with(
                     step: &row,
                     ekf: &slam.ekf,
                     landmark_ids: &slam.ids,
+                    measurement_landmarks: &ids,
+                    sensor: &slam.sensor,
                 });
                 steps.push(row);
                 trajectory.push(slam.trajectory_row(frame.time));
