@@ -545,6 +545,28 @@ fn missing_data_folder_says_to_fetch() {
     assert!(!out.path().join("r").exists());
 }
 
+/// Without the `rerun` feature the flags exist and say, in one line, how to build them.
+#[cfg(not(feature = "rerun"))]
+#[test]
+fn rerun_flags_without_the_feature_say_how_to_build_it() {
+    let out = tempfile::tempdir().expect("tempdir");
+    for cmd in ["replay", "compare"] {
+        vpslam()
+            .args([cmd, "--data", "/nonexistent/vp", "--out"])
+            .arg(out.path().join("r"))
+            .arg("--rerun")
+            .arg(out.path().join("x.rrd"))
+            .assert()
+            .code(2)
+            .stderr(predicate::str::contains("cargo build --release --features rerun"))
+            .stderr(predicate::function(|s: &str| s.lines().count() == 1));
+    }
+    assert!(
+        fs::read_dir(out.path()).expect("ls").next().is_none(),
+        "nothing written"
+    );
+}
+
 #[test]
 fn bad_config_is_exit_2_and_writes_nothing() {
     let data = cut(20.0);

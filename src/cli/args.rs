@@ -102,6 +102,10 @@ pub struct ReplayArgs {
     /// Write every frame's association problem (state form, one JSON per line) here.
     #[arg(long)]
     pub dump_problems: Option<PathBuf>,
+    /// Record the replay for the rerun viewer into this file (`rerun FILE.rrd` opens it); its
+    /// folder must exist. Needs a build with `--features rerun`.
+    #[arg(long, value_name = "FILE.rrd")]
+    pub rerun: Option<PathBuf>,
     #[command(flatten)]
     pub satellite: SatelliteArgs,
 }
@@ -116,6 +120,10 @@ pub struct CompareArgs {
     /// Output folder: one run folder per method, comparison.md, comparison.json, plots/.
     #[arg(long, default_value = "runs/compare")]
     pub out: PathBuf,
+    /// Record every method's replay for the rerun viewer: DIR/METHOD.rrd, one recording per
+    /// method (DIR is created; its parent must exist). Needs a build with `--features rerun`.
+    #[arg(long, value_name = "DIR")]
+    pub rerun: Option<PathBuf>,
     #[command(flatten)]
     pub satellite: SatelliteArgs,
 }

@@ -16,7 +16,106 @@ use crate::eval::audit;
 use crate::output::Outputs;
 use crate::plot::satellite::{self, CanopyMask, Satellite};
 use crate::plot::PlotOptions;
+#[cfg(feature = "rerun")]
+use crate::replay::rerun::{Closed as ClosedRecording, Recorder};
 use crate::replay::{self, io as runio, ReplayOptions, ReplayResult};
+
+/// Without the `rerun` feature there is no recorder: types with no values, so that the
+/// commands read the same in both builds and `--rerun` is refused before anything runs.
+#[cfg(not(feature = "rerun"))]
+enum Recorder {}
+#[cfg(not(feature = "rerun"))]
+enum ClosedRecording {}
+#[cfg(not(feature = "rerun"))]
+impl replay::Observer for Recorder {}
+
+/// The one line a build without the feature answers `--rerun` with.
+#[cfg(not(feature = "rerun"))]
+const RERUN_MISSING: &str = "--rerun: this vpslam was built without the `rerun` feature: build it with `cargo build --release --features rerun` (needs Rust 1.95 or newer)";
+
+/// Checks `replay --rerun FILE` before anything is loaded: its folder must exist.
+fn check_rerun_file(path: &Path) -> Result<()> {
+    #[cfg(feature = "rerun")]
+    return crate::replay::rerun::check_target(path);
+    #[cfg(not(feature = "rerun"))]
+    {
+        let _ = path;
+        bail!(RERUN_MISSING)
+    }
+}
+
+/// Checks `compare --rerun DIR` before anything is loaded: DIR is a folder or does not
+/// exist yet, and the folder it goes into exists.
+fn check_rerun_dir(dir: &Path) -> Result<()> {
+    #[cfg(not(feature = "rerun"))]
+    {
+        let _ = dir;
+        bail!(RERUN_MISSING)
+    }
+    #[cfg(feature = "rerun")]
+    {
+        if dir.as_os_str().is_empty() {
+            bail!("--rerun: the path is empty");
+        }
+        if dir.exists() && !dir.is_dir() {
+            bail!(
+                "--rerun {}: is a file, expected a folder (compare writes one FOLDER/METHOD.rrd per method)",
+                dir.display()
+            );
+        }
+        let parent = rerun_temp_dir(dir);
+        if !parent.is_dir() {
+            bail!(
+                "--rerun {}: folder {} does not exist",
+                dir.display(),
+                parent.display()
+            );
+        }
+        Ok(())
+    }
+}
+
+/// Where `compare --rerun DIR` keeps its temporary files: DIR's parent (DIR itself may
+/// not exist until the recordings are committed).
+#[cfg(feature = "rerun")]
+fn rerun_temp_dir(dir: &Path) -> &Path {
+    dir.parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."))
+}
+
+/// A recorder for `target`, its temporary file in `temp_dir`.
+fn open_recorder(target: &Path, temp_dir: &Path, name: &str) -> Result<Recorder> {
+    #[cfg(feature = "rerun")]
+    return Recorder::create_in(target, temp_dir, name);
+    #[cfg(not(feature = "rerun"))]
+    {
+        let _ = (target, temp_dir, name);
+        bail!(RERUN_MISSING)
+    }
+}
+
+fn close_recorder(r: Recorder, result: &ReplayResult) -> Result<ClosedRecording> {
+    #[cfg(feature = "rerun")]
+    return r.close(result);
+    #[cfg(not(feature = "rerun"))]
+    {
+        let _ = result;
+        match r {}
+    }
+}
+
+/// Renames a closed recording into place; returns its path and size (bytes).
+fn commit_recording(c: ClosedRecording) -> Result<(PathBuf, u64)> {
+    #[cfg(feature = "rerun")]
+    {
+        let path = c.target().to_path_buf();
+        let bytes = c.commit()?;
+        Ok((path, bytes))
+    }
+    #[cfg(not(feature = "rerun"))]
+    match c {}
+}
 
 /// `print!` that returns write errors instead of panicking; a closed stdout
 /// (`vpslam … | head`) is not an error: the reader wants no more output.
@@ -188,8 +287,16 @@ fn progress_bar(quiet: bool, label: &str) -> Option<ProgressBar> {
     Some(pb)
 }
 
-/// Replays one method, returning the result (nothing written).
-fn run_replay(data: &Dataset, cfg: &Config, f: &FilterArgs, assoc: &str, dump: bool) -> Result<ReplayResult> {
+/// Replays one method, returning the result (nothing written but `recorder`'s temporary
+/// file).
+fn run_replay(
+    data: &Dataset,
+    cfg: &Config,
+    f: &FilterArgs,
+    assoc: &str,
+    dump: bool,
+    recorder: Option<&mut Recorder>,
+) -> Result<ReplayResult> {
     let opts = ReplayOptions {
         assoc: assoc.to_string(),
         budget_ms: f.budget_ms,
@@ -209,7 +316,9 @@ fn run_replay(data: &Dataset, cfg: &Config, f: &FilterArgs, assoc: &str, dump: b
             }
         }
     };
-    let result = replay::replay(data, cfg, &opts, &clock, &mut tick);
+    let associator = crate::assoc::build(assoc, &cfg.assoc)?;
+    let mut observer = (replay::Progress(&mut tick), recorder);
+    let result = replay::replay_with(data, cfg, associator.as_ref(), &opts, &clock, &mut observer);
     if let Some(pb) = pb {
         pb.finish_and_clear();
     }
@@ -287,6 +396,9 @@ fn print_summary(r: &ReplayResult, out: &Path) -> Result<()> {
 }
 
 fn cmd_replay(a: ReplayArgs) -> Result<Outcome> {
+    if let Some(p) = &a.rerun {
+        check_rerun_file(p)?;
+    }
     let cfg = load_config(&a.filter)?;
     crate::assoc::build(&a.assoc, &cfg.assoc)?;
     let data = load_data(&a.filter)?;
@@ -295,11 +407,33 @@ fn cmd_replay(a: ReplayArgs) -> Result<Outcome> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(&a.assoc));
-    let mut r = run_replay(&data, &cfg, &a.filter, &a.assoc, a.dump_problems.is_some())?;
+    let mut recorder = match &a.rerun {
+        Some(p) => {
+            let dir = p
+                .parent()
+                .filter(|d| !d.as_os_str().is_empty())
+                .unwrap_or(Path::new("."));
+            Some(open_recorder(p, dir, &a.assoc)?)
+        }
+        None => None,
+    };
+    let mut r = run_replay(
+        &data,
+        &cfg,
+        &a.filter,
+        &a.assoc,
+        a.dump_problems.is_some(),
+        recorder.as_mut(),
+    )?;
     if let Some(mask) = canopy_mask(&sat.image, &cfg.canopy) {
         satellite::score_summary(&mut r.summary, &r.map, &mask, &cfg.canopy);
     }
+    let closed = match recorder {
+        Some(rec) => Some(close_recorder(rec, &r)?),
+        None => None,
+    };
     runio::outputs(&r, &cfg)?.commit(&out)?;
+    let recording = closed.map(commit_recording).transpose()?;
     if let Some(p) = &a.dump_problems {
         let mut o = Outputs::new();
         let mut text = r.problems.join("\n");
@@ -317,12 +451,29 @@ fn cmd_replay(a: ReplayArgs) -> Result<Outcome> {
     }
     if !a.filter.quiet {
         print_summary(&r, &out)?;
+        if let Some((path, bytes)) = &recording {
+            print_recording(path, *bytes)?;
+        }
     }
     sat.print_note();
     Ok(Outcome::Success)
 }
 
+/// One line for a written recording.
+fn print_recording(path: &Path, bytes: u64) -> Result<()> {
+    outln!(
+        "  rerun recording written to {} ({:.1} MB; open it with `rerun {}`)",
+        path.display(),
+        bytes as f64 / 1e6,
+        path.display()
+    );
+    Ok(())
+}
+
 fn cmd_compare(a: CompareArgs) -> Result<Outcome> {
+    if let Some(d) = &a.rerun {
+        check_rerun_dir(d)?;
+    }
     let cfg = load_config(&a.filter)?;
     for m in &a.assoc {
         crate::assoc::build(m, &cfg.assoc)?;
@@ -334,10 +485,24 @@ fn cmd_compare(a: CompareArgs) -> Result<Outcome> {
     // failure of any method (or of the plots) leaves the whole folder as it was.
     let mut runs = Vec::new();
     let mut all = Outputs::new();
+    let mut recordings = Vec::new();
     for m in &a.assoc {
-        let mut r = run_replay(&data, &cfg, &a.filter, m, false)?;
+        let mut recorder = match &a.rerun {
+            Some(dir) => {
+                let temp = dir
+                    .parent()
+                    .filter(|d| !d.as_os_str().is_empty())
+                    .unwrap_or(Path::new("."));
+                Some(open_recorder(&dir.join(format!("{m}.rrd")), temp, m)?)
+            }
+            None => None,
+        };
+        let mut r = run_replay(&data, &cfg, &a.filter, m, false, recorder.as_mut())?;
         if let Some(mask) = &mask {
             satellite::score_summary(&mut r.summary, &r.map, mask, &cfg.canopy);
+        }
+        if let Some(rec) = recorder {
+            recordings.push(close_recorder(rec, &r)?);
         }
         if !a.filter.quiet {
             print_summary(&r, &a.out.join(m))?;
@@ -367,9 +532,16 @@ fn cmd_compare(a: CompareArgs) -> Result<Outcome> {
         all.add(PathBuf::from("plots").join(name), bytes);
     }
     all.commit(&a.out)?;
+    let mut written = Vec::new();
+    for c in recordings {
+        written.push(commit_recording(c)?);
+    }
     if !a.filter.quiet {
         outln!("{}", crate::eval::compare::markdown(&rows));
         outln!("comparison and plots written to {}", a.out.display());
+        for (path, bytes) in &written {
+            print_recording(path, *bytes)?;
+        }
     }
     sat.print_note();
     Ok(Outcome::Success)

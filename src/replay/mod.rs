@@ -10,6 +10,8 @@
 //! predicted state before the association, and the outcome after the update.
 
 pub mod io;
+#[cfg(feature = "rerun")]
+pub mod rerun;
 pub mod retime;
 mod rows;
 
