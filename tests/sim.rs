@@ -840,6 +840,62 @@ fn monte_carlo_is_independent_of_the_thread_count() {
     );
 }
 
+/// A method written outside the crate: JCBB under another name, through the public trait.
+struct External(Box<dyn vpslam::assoc::Associator>);
+
+impl vpslam::assoc::Associator for External {
+    fn name(&self) -> &str {
+        "external"
+    }
+    fn associate(
+        &self,
+        frame: &vpslam::assoc::Frame<'_>,
+    ) -> Result<vpslam::assoc::Association, vpslam::assoc::AssocError> {
+        self.0.associate(frame)
+    }
+}
+
+#[test]
+fn monte_carlo_with_runs_an_external_associator_like_a_named_one() {
+    let m = generate_dense_map(&small_spec()).expect("valid spec");
+    let cfg = StudyConfig {
+        sim: SimConfig {
+            loops: 1,
+            ..SimConfig::default()
+        },
+        runs: 2,
+        seed: 5,
+        threads: 2,
+        ..StudyConfig::default()
+    };
+    let clock = FakeClock::new(Duration::from_micros(3));
+    let named = monte_carlo(&m, &cfg, &[("jcbb", AssocConfig::default())], &clock, &|_| {}).expect("study");
+    let external = External(build("jcbb", &AssocConfig::default()).expect("jcbb"));
+    let names = std::sync::Mutex::new(Vec::new());
+    let with = vpslam::sim::monte_carlo_with(
+        &m,
+        &cfg,
+        &[vpslam::sim::Method::new(&external)],
+        &clock,
+        &|p: &Progress<'_>| names.lock().expect("lock").push(p.method.to_string()),
+    )
+    .expect("study");
+    assert_eq!(names.into_inner().expect("lock"), ["external", "external"]);
+    assert_eq!(with.methods[0].method, "external");
+    assert!(with.rows.iter().all(|r| r.method == "external"));
+    let rename = |r: StudyResult| {
+        let mut r = without_timing(r);
+        for s in &mut r.methods {
+            s.method = "m".into();
+        }
+        for row in &mut r.rows {
+            row.method = "m".into();
+        }
+        serde_json::to_string(&r).expect("json")
+    };
+    assert_eq!(rename(named), rename(with));
+}
+
 #[test]
 fn monte_carlo_rejects_unknown_methods() {
     let m = generate_dense_map(&small_spec()).expect("valid spec");

@@ -22,7 +22,9 @@
 //! - [`map`]: [`SimMap`] (landmarks and way points), CSV loader, the embedded default map.
 //! - [`simulator`]: the [`Simulator`] stepper yielding one [`SimStep`] per control step.
 //! - [`run`]: one EKF-SLAM run against ground truth ([`run_once`]).
-//! - [`montecarlo`]: many runs of several methods in parallel ([`monte_carlo`]).
+//! - [`montecarlo`]: many runs of several methods in parallel ([`monte_carlo`]; any
+//!   [`crate::assoc::Associator`], e.g. one written outside this crate, with
+//!   [`monte_carlo_with`]).
 //!
 //! ```
 //! use std::time::Duration;
@@ -72,7 +74,7 @@ use crate::eval::metrics::MetricsError;
 use crate::model::SteeringForm;
 
 pub use map::SimMap;
-pub use montecarlo::{monte_carlo, StudyConfig, StudyResult};
+pub use montecarlo::{monte_carlo, monte_carlo_with, Method, StudyConfig, StudyResult};
 pub use run::{
     run_once, run_once_until, Clock, EvalConfig, FakeClock, MonotonicClock, RunResult, SlamParams,
 };

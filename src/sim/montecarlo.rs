@@ -249,9 +249,39 @@ pub struct StudyResult {
     pub rows: Vec<RunRow>,
 }
 
+/// One method of a study: any [`Associator`] (one of this crate's, from [`assoc::build`],
+/// or one written outside it) and the anytime budget of its associations.
+#[derive(Clone, Copy)]
+pub struct Method<'a> {
+    /// The method's name in the results ([`MethodSummary::method`], [`RunRow::method`],
+    /// [`Progress::method`]).
+    pub name: &'a str,
+    pub associator: &'a dyn Associator,
+    /// Anytime budget of each association, on the study's clock (`None`: no limit; see
+    /// [`AssocConfig::time_budget_ms`]).
+    pub time_budget: Option<Duration>,
+}
+
+impl<'a> Method<'a> {
+    /// `associator` under its own [`Associator::name`], without a time budget.
+    pub fn new(associator: &'a dyn Associator) -> Self {
+        Method {
+            name: associator.name(),
+            associator,
+            time_budget: None,
+        }
+    }
+}
+
+impl<'a> From<&'a dyn Associator> for Method<'a> {
+    fn from(associator: &'a dyn Associator) -> Self {
+        Method::new(associator)
+    }
+}
+
 /// Runs `cfg.runs` simulations for each method of `methods` (`(name, config)`, `name` as
 /// accepted by [`assoc::build`]) on `cfg.threads` threads. `progress` is called after each
-/// finished run.
+/// finished run. The methods are built here and run through [`monte_carlo_with`].
 ///
 /// Errors: an unknown method, a thread pool that cannot be built, or the first failed run
 /// in (method, run) order.
@@ -262,6 +292,8 @@ pub fn monte_carlo(
     clock: &dyn Clock,
     progress: &(dyn Fn(&Progress<'_>) + Sync),
 ) -> Result<StudyResult, SimError> {
+    // Validated before the methods are built, so that an invalid study is reported as such
+    // whatever the method names.
     cfg.sim.validate()?;
     map.validate()?;
     let associators: Vec<Box<dyn Associator>> = methods
@@ -269,10 +301,37 @@ pub fn monte_carlo(
         .map(|(name, c)| assoc::build(name, c))
         .collect::<Result<_, _>>()
         .map_err(|e| SimError::InvalidConfig(e.to_string()))?;
+    let with: Vec<Method<'_>> = methods
+        .iter()
+        .zip(&associators)
+        .map(|((name, c), a)| Method {
+            name,
+            associator: a.as_ref(),
+            time_budget: c.time_budget_ms.map(|ms| Duration::from_secs_f64(ms / 1e3)),
+        })
+        .collect();
+    monte_carlo_with(map, cfg, &with, clock, progress)
+}
+
+/// [`monte_carlo`] with the methods given as associators: any [`Associator`], e.g. one
+/// written outside this crate. Run `k` of every method uses the same random streams, so the
+/// methods are compared on identical simulations.
+///
+/// Errors: an invalid configuration or map, a thread pool that cannot be built, or the first
+/// failed run in (method, run) order.
+pub fn monte_carlo_with(
+    map: &SimMap,
+    cfg: &StudyConfig,
+    methods: &[Method<'_>],
+    clock: &dyn Clock,
+    progress: &(dyn Fn(&Progress<'_>) + Sync),
+) -> Result<StudyResult, SimError> {
+    cfg.sim.validate()?;
+    map.validate()?;
     let slam: Vec<SlamParams> = methods
         .iter()
-        .map(|(_, c)| SlamParams {
-            time_budget: c.time_budget_ms.map(|ms| Duration::from_secs_f64(ms / 1e3)),
+        .map(|m| SlamParams {
+            time_budget: m.time_budget,
             landmarks: cfg.landmarks.clone(),
             ..SlamParams::from_sim(&cfg.sim)
         })
@@ -298,14 +357,14 @@ pub fn monte_carlo(
                     &cfg.sim,
                     &slam[m],
                     &cfg.eval,
-                    associators[m].as_ref(),
+                    methods[m].associator,
                     seed,
                     clock,
                 );
                 progress(&Progress {
                     done: done.fetch_add(1, Ordering::Relaxed) + 1,
                     total,
-                    method: methods[m].0,
+                    method: methods[m].name,
                     run: r,
                 });
                 res
@@ -317,12 +376,12 @@ pub fn monte_carlo(
     let mut summaries = Vec::with_capacity(methods.len());
     let mut rows = Vec::with_capacity(results.len());
     let bands = NeesBands::default();
-    for (m, (name, _)) in methods.iter().enumerate() {
+    for (m, method) in methods.iter().enumerate() {
         let runs = &results[m * cfg.runs..(m + 1) * cfg.runs];
         for (r, res) in runs.iter().enumerate() {
-            rows.push(run_row(name, r, res, &bands));
+            rows.push(run_row(method.name, r, res, &bands));
         }
-        summaries.push(summarise(name, runs, cfg, map, &bands));
+        summaries.push(summarise(method.name, runs, cfg, map, &bands));
     }
     Ok(StudyResult {
         map: map.name.clone(),
