@@ -278,8 +278,11 @@ pub fn decide(
 }
 
 /// The [`Association`] of a whole-frame method (one group, the model's features as the
-/// local map).
-pub(crate) fn whole_frame_association(
+/// local map): the decisions of [`decide`] (unpaired measurements `New`, or `Rejected`
+/// per [`AssocConfig::baseline_new_nis`]) and the diagnostics of `h` and `compat`. A method
+/// written outside this crate that builds a [`Hypothesis`] over an
+/// [`EkfModel`](super::linear::EkfModel) can answer with it.
+pub fn whole_frame_association(
     model: &dyn JointModel,
     h: &Hypothesis,
     compat: &Compat,
