@@ -281,7 +281,7 @@ pub fn decide(
 /// local map): the decisions of [`decide`] (unpaired measurements `New`, or `Rejected`
 /// per [`AssocConfig::baseline_new_nis`]) and the diagnostics of `h` and `compat`. A method
 /// written outside this crate that builds a [`Hypothesis`] over an
-/// [`EkfModel`](super::linear::EkfModel) can answer with it.
+/// [`EkfModel`] can answer with it.
 pub fn whole_frame_association(
     model: &dyn JointModel,
     h: &Hypothesis,

@@ -3,7 +3,7 @@
 //!
 //! Both are drawn at [`SUPERSAMPLE`] times the figure's size: the bitmap is then
 //! box-filtered down (plotters' bitmap backend draws lines and markers without
-//! anti-aliasing; its text and wide lines go through [`Raster`](super::raster::Raster)),
+//! anti-aliasing; its text and wide lines go through [`super::raster::Raster`]),
 //! the SVG declares the figure's size and keeps the drawing's as its viewBox.
 
 use std::cell::RefCell;

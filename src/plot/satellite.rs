@@ -528,7 +528,7 @@ impl CanopyMask {
 /// georeference fit (m): spurious landmarks far from any tree do not steer it.
 pub const FIT_CAP_M: f64 = 5.0;
 
-/// A georeference tried by [`fit_georef`]: `[plot.satellite]` with another rotation, the
+/// A georeference tried by [`FitField::fit`]: `[plot.satellite]` with another rotation, the
 /// extent shifted by `(dx, dy)` and scaled by `scale` about its centre.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct GeorefFit {
