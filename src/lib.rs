@@ -54,7 +54,7 @@
 //! use vpslam::assoc::gating;
 //! use vpslam::assoc::jcbb::{whole_frame_association, Hypothesis};
 //! use vpslam::assoc::linear::{joint_nis_direct, EkfModel};
-//! use vpslam::assoc::{AssocConfig, AssocError, Association, Associator, Frame};
+//! use vpslam::assoc::{AssocConfig, AssocError, Association, Associator, Frame, JointModel};
 //! use vpslam::sim::{run_once, EvalConfig, FakeClock, SimConfig, SimMap, SlamParams};
 //!
 //! struct SequentialNn {
