@@ -410,7 +410,11 @@ impl Recorder {
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "recording.rrd".into());
-        let tmp = temp_dir.join(format!(".{file_name}.{}.tmp", std::process::id()));
+        // Unique within the process too: `compare --assoc jcbb,jcbb` records the same target
+        // twice (the later one wins, as its run folder does).
+        static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let tmp = temp_dir.join(format!(".{file_name}.{}.{n}.tmp", std::process::id()));
         let pending = Pending {
             tmp: tmp.clone(),
             target: path.to_path_buf(),
@@ -1003,6 +1007,43 @@ mod tests {
         let bytes = rec.close(&empty).expect("close").commit().expect("commit");
         assert_eq!(std::fs::metadata(&target).expect("written").len(), bytes);
         assert_eq!(files(dir.path()), ["sub"]);
+    }
+
+    #[test]
+    fn the_square_root_draws_the_chi2_contour_and_bounds_the_move() {
+        let k = (-2.0 * (1.0 - ELLIPSE_P).ln()).sqrt();
+        let covs = [(4.0, 1.5, 1.0), (0.3, -0.2, 2.0), (1.0, 0.0, 1.0), (2.0, 1.999, 2.0)];
+        for &(sxx, sxy, syy) in &covs {
+            let [a, b, d] = sqrt2(sxx, sxy, syy).expect("PSD");
+            // S S = Σ.
+            assert!((a * a + b * b - sxx).abs() < 1e-9 && (a * b + b * d - sxy).abs() < 1e-9);
+            assert!((b * b + d * d - syy).abs() < 1e-9);
+            // Every drawn point is on dᵀ Σ⁻¹ d = k².
+            let det = sxx * syy - sxy * sxy;
+            for i in 0..16 {
+                let t = i as f64 / 16.0 * std::f64::consts::TAU;
+                let (x, y) = (k * (a * t.cos() + b * t.sin()), k * (b * t.cos() + d * t.sin()));
+                let m = (syy * x * x - 2.0 * sxy * x * y + sxx * y * y) / det;
+                assert!((m - k * k).abs() < 1e-6 * k * k, "{m}");
+            }
+        }
+        // The redraw test's bound holds: no point moves further than |Δc| + k ‖ΔS‖_F.
+        for w in covs.windows(2) {
+            let (p, q) = (w[0], w[1]);
+            let (s0, s1) = (sqrt2(p.0, p.1, p.2).expect("PSD"), sqrt2(q.0, q.1, q.2).expect("PSD"));
+            let (da, db, dd) = (s1[0] - s0[0], s1[1] - s0[1], s1[2] - s0[2]);
+            let bound = 0.3f64.hypot(0.4) + k * (da * da + 2.0 * db * db + dd * dd).sqrt();
+            for i in 0..64 {
+                let t = i as f64 / 64.0 * std::f64::consts::TAU;
+                let (c, s) = (t.cos(), t.sin());
+                let dx = 0.3 + k * (da * c + db * s);
+                let dy = 0.4 + k * (db * c + dd * s);
+                assert!(dx.hypot(dy) <= bound + 1e-12);
+            }
+        }
+        assert_eq!(sqrt2(0.0, 0.0, 0.0), Some([0.0; 3]));
+        assert_eq!(sqrt2(1.0, 2.0, 1.0), None, "indefinite");
+        assert_eq!(sqrt2(f64::NAN, 0.0, 1.0), None);
     }
 
     #[test]
