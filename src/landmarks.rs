@@ -9,9 +9,9 @@
 //!
 //! | policy | a feature is removed when … |
 //! |---|---|
-//! | `none` | never (the paper's protocol; the default) |
+//! | `none` | never (the paper's protocol) |
 //! | `m-of-n` | it is not matched `confirm_hits` (M) times within `window_frames` (N) frames of its creation (then it is confirmed for good) |
-//! | `quality` | its detection score — an exponentially weighted share of the frames in which it was predicted visible and was matched (`decay` per visible frame) — falls below `quality_min` after at least `min_visible` visible frames |
+//! | `quality` | its detection score — an exponentially weighted share of the frames in which it was predicted visible and was matched (`decay` per visible frame) — falls below `quality_min` after at least `min_visible` visible frames (the default, chosen by measurement) |
 //! | `misses` | it was predicted visible and not matched in `max_misses` consecutive frames |
 //!
 //! *Missed* (negative evidence, what the quality score and the miss count use): after the

@@ -996,6 +996,7 @@ mod tests {
             decisions: Vec::new(),
             gps_fixes: Vec::new(),
             problems: Vec::new(),
+            landmarks: Vec::new(),
         };
         let closed = rec.close(&empty).expect("close");
         assert!(closed.bytes() > 0);
