@@ -50,7 +50,7 @@ fn ekf(c: &mut Criterion) {
 }
 
 /// The update at large maps (the regimes of the stress study), k = 6, with each downdate:
-/// the full one, the symmetric one on one thread and on two.
+/// the full one and the symmetric one, each on one thread and on two.
 fn ekf_large(c: &mut Criterion) {
     let mut g = c.benchmark_group("ekf_update_large_k6");
     g.sample_size(10)
@@ -60,11 +60,12 @@ fn ekf_large(c: &mut Criterion) {
         let s = synthetic::scene(n, 6, 60.0, 3);
         let pairs: Vec<(usize, Vector2<f64>)> = s.truth.iter().copied().zip(s.z.iter().copied()).collect();
         let d = 3 + 2 * n;
-        // What the downdate must move at least: the lower triangle read, the whole matrix
-        // written (12·d² bytes).
-        g.throughput(Throughput::Bytes((12 * d * d) as u64));
+        // What the full downdate moves: every entry of P read and written (16·d² bytes;
+        // the symmetric one needs 12·d² in principle).
+        g.throughput(Throughput::Bytes((16 * d * d) as u64));
         for (name, mode) in [
-            ("full", Downdate::Full),
+            ("full", Downdate::Full { parallel: false }),
+            ("full_2_threads", Downdate::Full { parallel: true }),
             ("symmetric", Downdate::Symmetric { parallel: false }),
             ("symmetric_2_threads", Downdate::Symmetric { parallel: true }),
         ] {
@@ -78,37 +79,33 @@ fn ekf_large(c: &mut Criterion) {
     g.finish();
 }
 
-/// The machine's memory bandwidth, for the bound the update is compared with: a
-/// read-modify-write pass `a[i] −= s·b[i]` over two arrays of 256 MiB (what a downdate of
-/// a matrix this size out of cache does), on one thread and on two halves at once.
+/// The machine's memory bandwidth, for the bound the update is compared with: the
+/// downdate's own traffic pattern, every entry of one array read and written once
+/// (`a[i] −= s·a[i]` over 256 MiB, far beyond the caches), on one thread and on two halves
+/// at once: 16 bytes per entry.
 fn memory(c: &mut Criterion) {
-    let n = 32 << 20; // 32 Mi doubles = 256 MiB per array
+    let n = 32 << 20; // 32 Mi doubles = 256 MiB
     let mut a = vec![1.0f64; n];
-    let b = vec![0.5f64; n];
     let mut g = c.benchmark_group("memory_bandwidth");
     g.sample_size(10)
         .measurement_time(Duration::from_secs(5))
         .warm_up_time(Duration::from_millis(500));
-    // Bytes moved: a read and written, b read.
-    g.throughput(Throughput::Bytes((3 * 8 * n) as u64));
-    g.bench_function("rmw_1_thread", |bench| {
+    g.throughput(Throughput::Bytes((2 * 8 * n) as u64));
+    let pass = |x: &mut [f64]| {
+        for v in x.iter_mut() {
+            *v -= 1e-9 * *v;
+        }
+    };
+    g.bench_function("read_write_1_thread", |bench| {
         bench.iter(|| {
-            for (x, y) in a.iter_mut().zip(&b) {
-                *x -= 1e-9 * y;
-            }
+            pass(&mut a);
             black_box(&a);
         })
     });
-    g.bench_function("rmw_2_threads", |bench| {
+    g.bench_function("read_write_2_threads", |bench| {
         bench.iter(|| {
             let (a0, a1) = a.split_at_mut(n / 2);
-            let (b0, b1) = b.split_at(n / 2);
-            let pass = |x: &mut [f64], y: &[f64]| {
-                for (x, y) in x.iter_mut().zip(y) {
-                    *x -= 1e-9 * y;
-                }
-            };
-            rayon::join(|| pass(a0, b0), || pass(a1, b1));
+            rayon::join(|| pass(a0), || pass(a1));
             black_box(&a);
         })
     });

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use vpslam::clock::MonotonicClock;
+use vpslam::clock::{Clock, FakeClock, MonotonicClock};
 use vpslam::config::Config;
 use vpslam::data::{self, DataFormat};
 use vpslam::replay::{self, ReplayOptions};
@@ -85,21 +85,23 @@ fn whole_replay(c: &mut Criterion) {
     g.finish();
 
     // The cost of the timing itself: the same OCDJCBB replay with the full clock (wall,
-    // thread CPU time and context switches at every span: two system calls per reading)
-    // and with wall time only.
+    // thread CPU time and context switches at every span: two system calls per reading),
+    // with wall time only, and with no clock at all (a fake clock that always reads zero).
     let mut g = c.benchmark_group("replay_clock");
     g.sample_size(10)
         .measurement_time(Duration::from_secs(30))
         .warm_up_time(Duration::from_secs(1));
     let opts = ReplayOptions::default();
-    for (name, clock) in [
-        ("wall_and_cpu", MonotonicClock::new()),
-        ("wall_only", MonotonicClock::wall_only()),
-    ] {
-        g.bench_with_input(BenchmarkId::from_parameter(name), &clock, |b, clock| {
+    let run = |g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>,
+               name: &str,
+               clock: &dyn Clock| {
+        g.bench_function(BenchmarkId::from_parameter(name), |b| {
             b.iter(|| black_box(replay::replay(&data, &cfg, &opts, clock, &mut |_, _| {}).expect("replays")))
         });
-    }
+    };
+    run(&mut g, "wall_and_cpu", &MonotonicClock::new());
+    run(&mut g, "wall_only", &MonotonicClock::wall_only());
+    run(&mut g, "no_clock", &FakeClock::new(Duration::ZERO));
     g.finish();
 }
 

@@ -18,9 +18,52 @@
 //! a span's CPU time never exceeds its wall time (a thread cannot run longer than the time
 //! that passes), and the cost of reading the CPU clock (a system call, about a
 //! microsecond) falls into the wall time of the span, not its CPU time.
+//!
+//! **Work handed to other threads.** The one place vpslam computes on two threads — the
+//! EKF's symmetric downdate at large maps, run from a thread outside any rayon pool (the
+//! replay) — hands both halves to rayon's pool and waits. The helpers measure their own CPU
+//! time and context switches ([`measure_here`]) and credit them to the waiting thread
+//! ([`credit_handed_off`]); [`MonotonicClock`]'s readings include what the thread has been
+//! credited. A span's CPU time is then the cost of the work done for it on any thread, and
+//! may exceed its wall time by what ran concurrently (at most twice it, for two halves).
 
+use std::cell::Cell;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
+
+thread_local! {
+    /// CPU time and involuntary context switches that helper threads spent on work this
+    /// thread handed them and waited for (see the module docs).
+    static HANDED_OFF: Cell<(Duration, u64)> = const { Cell::new((Duration::ZERO, 0)) };
+}
+
+/// Runs `f` and returns its result with the CPU time and involuntary context switches it
+/// took on the calling thread (`None` where the system does not measure them). For a helper
+/// thread doing work handed to it: the caller credits the figures to itself with
+/// [`credit_handed_off`].
+pub fn measure_here<T>(f: impl FnOnce() -> T) -> (T, Option<Duration>, Option<u64>) {
+    let (c0, s0) = sys::thread_usage();
+    let out = f();
+    let (c1, s1) = sys::thread_usage();
+    let cpu = c0.zip(c1).map(|(a, b)| b.saturating_sub(a));
+    let switches = s0.zip(s1).map(|(a, b)| b.saturating_sub(a));
+    (out, cpu, switches)
+}
+
+/// Credits the calling thread with CPU time and involuntary context switches that another
+/// thread spent on its behalf while it waited: later [`MonotonicClock`] readings on this
+/// thread include them, so the spans around the hand-off count the work.
+pub fn credit_handed_off(cpu: Duration, switches: u64) {
+    HANDED_OFF.with(|h| {
+        let (c, s) = h.get();
+        h.set((c + cpu, s + switches));
+    });
+}
+
+/// What the calling thread has been credited so far.
+pub(crate) fn handed_off() -> (Duration, u64) {
+    HANDED_OFF.with(|h| h.get())
+}
 
 /// A span whose wall time exceeds its CPU time by more than this was disturbed (switched
 /// out, or waiting) even when no involuntary context switch was counted: 50 µs is fifty
@@ -189,7 +232,7 @@ impl Clock for MonotonicClock {
                 switches: None,
             };
         }
-        let (cpu, switches) = sys::thread_usage();
+        let (cpu, switches) = usage_with_handed_off();
         Reading { wall, cpu, switches }
     }
 
@@ -201,7 +244,7 @@ impl Clock for MonotonicClock {
                 switches: None,
             };
         }
-        let (cpu, switches) = sys::thread_usage();
+        let (cpu, switches) = usage_with_handed_off();
         Reading {
             wall: self.now(),
             cpu,
@@ -212,6 +255,13 @@ impl Clock for MonotonicClock {
     fn measures_cpu(&self) -> bool {
         self.cpu
     }
+}
+
+/// The calling thread's CPU time and switches, with what helper threads were credited to it.
+fn usage_with_handed_off() -> (Option<Duration>, Option<u64>) {
+    let (cpu, switches) = sys::thread_usage();
+    let (hc, hs) = handed_off();
+    (cpu.map(|c| c + hc), switches.map(|s| s + hs))
 }
 
 #[cfg(target_os = "linux")]
@@ -380,6 +430,38 @@ impl Clock for FakeCpuClock {
 
 #[cfg(test)]
 mod tests {
+
+    /// A span around work handed to another thread counts that thread's CPU time.
+    #[test]
+    fn work_handed_to_another_thread_counts_in_the_callers_span() {
+        let clock = MonotonicClock::new();
+        if !clock.measures_cpu() {
+            return;
+        }
+        let a = clock.start();
+        let spent = std::thread::scope(|s| {
+            s.spawn(|| {
+                let ((), cpu, switches) = measure_here(|| {
+                    let t = Instant::now();
+                    let mut x = 0u64;
+                    while t.elapsed() < Duration::from_millis(3) {
+                        x = std::hint::black_box(x.wrapping_add(1));
+                    }
+                });
+                (cpu.expect("measured"), switches.expect("measured"))
+            })
+            .join()
+            .expect("helper")
+        });
+        assert!(spent.0 > Duration::ZERO);
+        credit_handed_off(spent.0, spent.1);
+        let span = a.to(&clock.stop());
+        assert!(span.cpu.expect("measured") >= spent.0, "{span:?} vs {spent:?}");
+        assert!(span.switches.expect("measured") >= spent.1);
+        // Another thread's readings are not affected.
+        let other = std::thread::spawn(handed_off).join().expect("thread");
+        assert_eq!(other, (Duration::ZERO, 0));
+    }
     use super::*;
 
     fn us(v: u64) -> Duration {

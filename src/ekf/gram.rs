@@ -42,16 +42,17 @@ pub(super) fn sub_gram(
     W: &[f64],
     K: usize,
     scratch: &mut Vec<f64>,
+    parallel: bool,
 ) {
     if d > SMALL_GEMM && K > SMALL_GEMM {
         #[cfg(all(target_arch = "x86_64", vpslam_avx512))]
         if avx512::usable(K) {
             // SAFETY: `usable` checked that the CPU has AVX-512F; the shapes are those
             // documented on `avx512::sub_gram`, asserted there.
-            unsafe { avx512::sub_gram(P, ld, d, Wt, K, scratch) };
+            unsafe { avx512::sub_gram(P, ld, d, Wt, K, scratch, parallel) };
             return;
         }
-        let _ = scratch;
+        let _ = (scratch, parallel);
         let Wt = DMatrixView::from_slice(&Wt[..d * K], d, K);
         let W = DMatrixView::from_slice(&W[..K * d], K, d);
         let rows = P.len() / ld;
@@ -151,7 +152,8 @@ pub(super) const PAR_MIN_DIM: usize = 1024;
 /// operands `Wt[r, t]` and `Wt[c, t] = W[t, c]`, which commute, so entry `(c, r)` is the
 /// same bits as `(r, c)` and is written as the tile's mirror. With `parallel`, the column
 /// tiles are split between two threads (balanced by area; every entry is written by
-/// exactly one thread, see [`sym_tiles`]).
+/// exactly one thread, see [`sym_tiles`]) — only when called from outside a rayon pool;
+/// the helpers' CPU time is credited to the caller ([`crate::clock::credit_handed_off`]).
 ///
 /// Falls back to [`sub_gram`] where the tiles would not reproduce it: more than 256 terms
 /// (matrixmultiply splits the chain), or a self-check against nalgebra that fails.
@@ -168,7 +170,7 @@ pub(super) fn sub_gram_sym(
 ) {
     let fma = d > SMALL_GEMM && K > SMALL_GEMM;
     if d == 0 || K == 0 || (fma && !(K <= 256 && sym_usable())) {
-        sub_gram(P, ld, d, Wt, W, K, scratch);
+        sub_gram(P, ld, d, Wt, W, K, scratch, parallel);
         return;
     }
     assert!(ld >= d && P.len() >= ld * (d - 1) + d && Wt.len() >= d * K);
@@ -179,12 +181,34 @@ pub(super) fn sub_gram_sym(
         // disjoint entries and read only entries no other range writes (see `sym_tiles`).
         unsafe { sym_dispatch(ptr, ld, d, &Wt[..d * K], K, range, fma) }
     };
-    if parallel && d >= PAR_MIN_DIM {
+    // Inside a rayon pool (the Monte Carlo study, the stress study) the cores already run
+    // runs, and a thread waiting in `join` would take up other runs' jobs inside this
+    // step's time: two threads only from outside a pool (the replay).
+    if parallel && d >= PAR_MIN_DIM && rayon::current_thread_index().is_none() {
         // Tile c covers rows c·8..d: split where the lower triangle's area halves.
         let split = ((1.0 - std::f64::consts::FRAC_1_SQRT_2) * tiles as f64).round() as usize;
-        rayon::join(|| run(0..split), || run(split..tiles));
+        credit_two(|| run(0..split), || run(split..tiles));
     } else {
         run(0..tiles);
+    }
+}
+
+/// Runs `a` and `b` with `rayon::join` from a thread outside any pool: both run on pool
+/// threads while the caller waits, and their CPU time and switches are credited to the
+/// caller (so the step's CPU time counts the downdate; see [`crate::clock`]).
+fn credit_two(a: impl FnOnce() + Send, b: impl FnOnce() + Send) {
+    fn measured(
+        caller: std::thread::ThreadId,
+        f: impl FnOnce(),
+    ) -> Option<(std::time::Duration, u64)> {
+        let on = std::thread::current().id();
+        let ((), cpu, switches) = crate::clock::measure_here(f);
+        (on != caller).then_some((cpu.unwrap_or_default(), switches.unwrap_or(0)))
+    }
+    let caller = std::thread::current().id();
+    let (ra, rb) = rayon::join(move || measured(caller, a), move || measured(caller, b));
+    for (cpu, switches) in [ra, rb].into_iter().flatten() {
+        crate::clock::credit_handed_off(cpu, switches);
     }
 }
 
@@ -405,6 +429,8 @@ mod avx512 {
     use std::arch::x86_64::*;
     use std::sync::OnceLock;
 
+    use super::{credit_two, SendPtr, PAR_MIN_DIM};
+
     /// matrixmultiply's K block for f64 (`D_KC`): up to this many terms per entry it
     /// runs one FMA chain; beyond, the chain is split and the result differs.
     const KC: usize = 256;
@@ -446,7 +472,7 @@ mod avx512 {
             let P0: Vec<f64> = (0..ld * d).map(|_| next()).collect();
             let mut a = P0.clone();
             // SAFETY: AVX-512F was detected by the caller; shapes as documented.
-            unsafe { sub_gram(&mut a, ld, d, &Wt, K, &mut scratch) };
+            unsafe { sub_gram(&mut a, ld, d, &Wt, K, &mut scratch, false) };
             let mut b = P0;
             {
                 let Wtv = nalgebra::DMatrixView::from_slice(&Wt, d, K);
@@ -475,6 +501,7 @@ mod avx512 {
         Wt: &[f64],
         K: usize,
         scratch: &mut Vec<f64>,
+        parallel: bool,
     ) {
         if d == 0 {
             return;
@@ -495,9 +522,46 @@ mod avx512 {
                 dst[..n].copy_from_slice(&Wt[t * d + r0..t * d + r0 + n]);
             }
         }
-        let p = P.as_mut_ptr();
-        let mut c0 = 0;
-        while c0 < d {
+        let p = SendPtr(P.as_mut_ptr());
+        let ap: &[f64] = ap;
+        let strips = d.div_ceil(NR);
+        if parallel && d >= PAR_MIN_DIM && rayon::current_thread_index().is_none() {
+            // Column strips are independent: half of them each on two pool threads (see
+            // `super::sub_gram_sym` for why not from inside a pool, and the credit).
+            let half = strips / 2;
+            let mut bp2 = vec![0.0; K * NR];
+            let (b1, b2) = (&mut *bp, &mut bp2[..]);
+            credit_two(
+                // SAFETY: as below; the two strip ranges write disjoint columns.
+                || unsafe { sweep(p, ld, d, Wt, ap, b1, K, 0..half) },
+                || unsafe { sweep(p, ld, d, Wt, ap, b2, K, half..strips) },
+            );
+        } else {
+            sweep(p, ld, d, Wt, ap, bp, K, 0..strips);
+        }
+    }
+
+    /// The column strips `strips` (of NR columns each) of [`sub_gram`], with its packed A
+    /// and a packing buffer `bp` of K·NR values.
+    ///
+    /// # Safety
+    /// As [`sub_gram`], whose asserts this relies on.
+    #[target_feature(enable = "avx512f")]
+    #[allow(non_snake_case)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn sweep(
+        p: SendPtr,
+        ld: usize,
+        d: usize,
+        Wt: &[f64],
+        ap: &[f64],
+        bp: &mut [f64],
+        K: usize,
+        strips: std::ops::Range<usize>,
+    ) {
+        let p = p.0;
+        for strip in strips {
+            let c0 = strip * NR;
             let nc = NR.min(d - c0);
             // Packed B: the 8 columns' coefficients, K rows of 8 (columns ≥ d zero).
             for t in 0..K {
@@ -528,7 +592,6 @@ mod avx512 {
                 }
                 r += MR;
             }
-            c0 += NR;
         }
     }
 
@@ -580,7 +643,7 @@ mod tests {
             ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
         };
         let mut scratch = Vec::new();
-        for d in [1usize, 2, 5, 6, 7, 8, 9, 23, 24, 25, 31, 48, 49, 97] {
+        for d in [1usize, 2, 5, 6, 7, 8, 9, 23, 24, 25, 31, 48, 49, 97, 1030] {
             for K in [1usize, 2, 3, 4, 5, 6, 7, 8, 13, 14, 31, 40] {
                 for pad in [0usize, 3] {
                     let ld = d + pad;
@@ -592,12 +655,17 @@ mod tests {
                         }
                     }
                     let P0: Vec<f64> = (0..ld * d).map(|_| next()).collect();
-                    let mut a = P0.clone();
-                    sub_gram(&mut a, ld, d, &Wt, &W, K, &mut scratch);
-                    let mut b = P0;
+                    if d == 1030 && K > 14 {
+                        continue;
+                    }
+                    let mut b = P0.clone();
                     reference(&mut b, ld, d, &Wt, &W, K);
                     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                    assert_eq!(bits(&a), bits(&b), "d = {d}, K = {K}, ld = {ld}");
+                    for parallel in [false, true] {
+                        let mut a = P0.clone();
+                        sub_gram(&mut a, ld, d, &Wt, &W, K, &mut scratch, parallel);
+                        assert_eq!(bits(&a), bits(&b), "d = {d}, K = {K}, ld = {ld}, parallel {parallel}");
+                    }
                 }
             }
         }
@@ -651,6 +719,61 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The two-thread downdate runs only from outside a rayon pool, is the same bits
+    /// either way, and credits its helpers' CPU time to the calling thread (so the replay's
+    /// step CPU time counts it); inside a pool it stays on the calling thread.
+    #[test]
+    #[allow(non_snake_case)]
+    fn two_threads_only_outside_a_pool_and_their_cpu_time_is_credited() {
+        let (d, K) = (1100usize, 12usize);
+        let Wt: Vec<f64> = (0..d * K).map(|i| ((i * 37 % 101) as f64 - 50.0) * 1e-3).collect();
+        let mut W = vec![0.0; K * d];
+        for r in 0..d {
+            for t in 0..K {
+                W[r * K + t] = Wt[t * d + r];
+            }
+        }
+        let mut P0 = vec![0.0; d * d];
+        for c in 0..d {
+            P0[c * d + c] = 10.0;
+        }
+        let mut serial = P0.clone();
+        sub_gram_sym(&mut serial, d, d, &Wt, &W, K, &mut Vec::new(), false);
+        let measures = crate::clock::Clock::measures_cpu(&crate::clock::MonotonicClock::new());
+
+        let before = crate::clock::handed_off();
+        let mut outside = P0.clone();
+        sub_gram_sym(&mut outside, d, d, &Wt, &W, K, &mut Vec::new(), true);
+        let credited = crate::clock::handed_off().0 - before.0;
+        assert_eq!(outside, serial);
+        if measures && sym_usable() {
+            assert!(credited > std::time::Duration::ZERO, "the helpers' CPU time is credited");
+        }
+        // The full downdate likewise (its two-thread path is the AVX-512 kernel's).
+        let mut full = P0.clone();
+        sub_gram(&mut full, d, d, &Wt, &W, K, &mut Vec::new(), false);
+        let before = crate::clock::handed_off();
+        let mut full2 = P0.clone();
+        sub_gram(&mut full2, d, d, &Wt, &W, K, &mut Vec::new(), true);
+        let credited = crate::clock::handed_off().0 - before.0;
+        assert_eq!(full2, full);
+        #[cfg(all(target_arch = "x86_64", vpslam_avx512))]
+        if measures && avx512::usable(K) {
+            assert!(credited > std::time::Duration::ZERO, "the helpers' CPU time is credited");
+        }
+        let _ = credited;
+
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().expect("pool");
+        let (inside, credited_inside) = pool.install(|| {
+            let before = crate::clock::handed_off();
+            let mut a = P0.clone();
+            sub_gram_sym(&mut a, d, d, &Wt, &W, K, &mut Vec::new(), true);
+            (a, crate::clock::handed_off().0 - before.0)
+        });
+        assert_eq!(inside, serial);
+        assert_eq!(credited_inside, std::time::Duration::ZERO, "serial inside a pool");
     }
 
     #[cfg(all(target_arch = "x86_64", vpslam_avx512))]

@@ -99,17 +99,21 @@ pub struct Ekf {
 /// How [`Ekf::update`] computes `P ← P − Wᵀ W`. Every choice gives the same bits.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Downdate {
-    /// The whole matrix, every entry computed (the reference).
-    Full,
-    /// The lower triangle computed and mirrored (half the flops, three quarters of the
-    /// memory traffic); with `parallel`, on two threads from 1024 state entries on. The
-    /// default, parallel.
+    /// The whole matrix, every entry computed, in column strips swept by the AVX-512
+    /// kernel where the CPU has it (nalgebra's gemm otherwise); with `parallel`, the strips
+    /// split between two threads from 1024 state entries on, when called from outside a
+    /// rayon pool. The default, parallel: the fastest measured (README, "Performance").
+    Full { parallel: bool },
+    /// The lower triangle computed and mirrored (half the flops; three quarters of the
+    /// memory traffic in principle), with `parallel` as for `Full`. Measured slower than
+    /// `Full` on this project's machine: reproducing gemm's bits forces 8 × 8 tiles whose
+    /// mirrored stores are scattered over 8 columns each.
     Symmetric { parallel: bool },
 }
 
 impl Default for Downdate {
     fn default() -> Self {
-        Downdate::Symmetric { parallel: true }
+        Downdate::Full { parallel: true }
     }
 }
 
@@ -356,7 +360,7 @@ impl Ekf {
         let ld = self.P.nrows();
         let (P, Wt, W) = (self.P.as_mut_slice(), &ws.Wt[..d * K], &ws.W[..K * d]);
         match self.downdate {
-            Downdate::Full => gram::sub_gram(P, ld, d, Wt, W, K, &mut ws.pack),
+            Downdate::Full { parallel } => gram::sub_gram(P, ld, d, Wt, W, K, &mut ws.pack, parallel),
             Downdate::Symmetric { parallel } => {
                 gram::sub_gram_sym(P, ld, d, Wt, W, K, &mut ws.pack, parallel)
             }
