@@ -70,6 +70,13 @@ pub(crate) fn handed_off() -> (Duration, u64) {
 /// times the cost of reading the clocks and a hundredth of the scheduler's 4–10 ms tick.
 pub const PREEMPTION_MARGIN: Duration = Duration::from_micros(50);
 
+/// A short span is disturbed, too, when the thread ran for less than half of it and the
+/// gap is at least this (five microseconds: over ten times the cost of reading the clocks,
+/// so not their resolution). It catches what the margin misses on short spans: a 36 µs
+/// association that got 12 µs of CPU was stalled (interrupt, or the hypervisor taking the
+/// virtual CPU) without a context switch.
+pub const PREEMPTION_FLOOR: Duration = Duration::from_micros(5);
+
 /// One reading of a clock.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Reading {
@@ -109,13 +116,15 @@ pub struct Span {
 
 impl Span {
     /// Whether the span was disturbed: the thread was switched out involuntarily during
-    /// it, or its wall time exceeds its CPU time by more than [`PREEMPTION_MARGIN`].
-    /// `false` when neither is known.
+    /// it, or its wall time exceeds its CPU time by more than [`PREEMPTION_MARGIN`], or by
+    /// more than half the span and at least [`PREEMPTION_FLOOR`]. `false` when neither is
+    /// known.
     pub fn preempted(&self) -> bool {
         self.switches.is_some_and(|s| s > 0)
-            || self
-                .cpu
-                .is_some_and(|cpu| self.wall.saturating_sub(cpu) > PREEMPTION_MARGIN)
+            || self.cpu.is_some_and(|cpu| {
+                let gap = self.wall.saturating_sub(cpu);
+                gap > PREEMPTION_MARGIN || (gap >= PREEMPTION_FLOOR && gap * 2 > self.wall)
+            })
     }
 
     /// Wall time in milliseconds.
@@ -487,6 +496,20 @@ mod tests {
             switches: Some(0),
         };
         assert!(waited.preempted(), "wall − cpu = 100 µs > margin");
+        // Short spans: stalled for most of the span (and ≥ 5 µs) is disturbed; a gap of
+        // the clocks' own size, or a small share of a longer span, is not.
+        let stalled = |wall: u64, cpu: u64| {
+            Span {
+                wall: us(wall),
+                cpu: Some(us(cpu)),
+                switches: Some(0),
+            }
+            .preempted()
+        };
+        assert!(stalled(36, 12), "24 µs of 36 without the CPU");
+        assert!(!stalled(4, 1), "3 µs: the clocks' resolution");
+        assert!(!stalled(100, 60), "40 µs of 100: under the margin, under half");
+        assert!(!stalled(10, 5), "exactly half is not more than half");
         let unknown = Span {
             wall: us(10_000),
             cpu: None,

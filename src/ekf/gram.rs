@@ -139,9 +139,12 @@ fn small_generic(P: &mut [f64], ld: usize, Wt: &[f64], W: &[f64], d: usize, K: u
     }
 }
 
-/// Dimension from which the symmetric downdate splits its column tiles over two threads
-/// (P of 8 MB and more: the spawn costs tens of microseconds, the pass milliseconds).
-pub(super) const PAR_MIN_DIM: usize = 1024;
+/// Dimension from which the downdates split their columns over two threads: P of 32 MB
+/// (n ≈ 1000 landmarks) and more, where the pass takes milliseconds (`cargo bench --bench
+/// ekf -- ekf_update_large`: at n = 1000, 1.9 ms on two threads against 2.7 ms on one).
+/// Below it the hand-off to rayon's pool (waking a sleeping worker: tens to a hundred
+/// microseconds, measured as waiting in the replay's steps at n ≈ 520) eats the gain.
+pub(super) const PAR_MIN_DIM: usize = 2000;
 
 /// `P ← P − Wᵀ W` for a **symmetric** `P`, bit for bit what [`sub_gram`] gives (and so
 /// nalgebra's gemm), reading only the lower triangle and computing each pair of mirrored
@@ -197,10 +200,7 @@ pub(super) fn sub_gram_sym(
 /// threads while the caller waits, and their CPU time and switches are credited to the
 /// caller (so the step's CPU time counts the downdate; see [`crate::clock`]).
 fn credit_two(a: impl FnOnce() + Send, b: impl FnOnce() + Send) {
-    fn measured(
-        caller: std::thread::ThreadId,
-        f: impl FnOnce(),
-    ) -> Option<(std::time::Duration, u64)> {
+    fn measured(caller: std::thread::ThreadId, f: impl FnOnce()) -> Option<(std::time::Duration, u64)> {
         let on = std::thread::current().id();
         let ((), cpu, switches) = crate::clock::measure_here(f);
         (on != caller).then_some((cpu.unwrap_or_default(), switches.unwrap_or(0)))
@@ -643,7 +643,7 @@ mod tests {
             ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
         };
         let mut scratch = Vec::new();
-        for d in [1usize, 2, 5, 6, 7, 8, 9, 23, 24, 25, 31, 48, 49, 97, 1030] {
+        for d in [1usize, 2, 5, 6, 7, 8, 9, 23, 24, 25, 31, 48, 49, 97, 2003] {
             for K in [1usize, 2, 3, 4, 5, 6, 7, 8, 13, 14, 31, 40] {
                 for pad in [0usize, 3] {
                     let ld = d + pad;
@@ -655,7 +655,7 @@ mod tests {
                         }
                     }
                     let P0: Vec<f64> = (0..ld * d).map(|_| next()).collect();
-                    if d == 1030 && K > 14 {
+                    if d == 2003 && K > 14 {
                         continue;
                     }
                     let mut b = P0.clone();
@@ -664,7 +664,11 @@ mod tests {
                     for parallel in [false, true] {
                         let mut a = P0.clone();
                         sub_gram(&mut a, ld, d, &Wt, &W, K, &mut scratch, parallel);
-                        assert_eq!(bits(&a), bits(&b), "d = {d}, K = {K}, ld = {ld}, parallel {parallel}");
+                        assert_eq!(
+                            bits(&a),
+                            bits(&b),
+                            "d = {d}, K = {K}, ld = {ld}, parallel {parallel}"
+                        );
                     }
                 }
             }
@@ -682,9 +686,9 @@ mod tests {
             ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
         };
         let mut scratch = Vec::new();
-        for d in [1usize, 2, 5, 6, 7, 8, 9, 16, 17, 23, 31, 64, 97, 1030] {
+        for d in [1usize, 2, 5, 6, 7, 8, 9, 16, 17, 23, 31, 64, 97, 2003] {
             for K in [1usize, 2, 3, 5, 6, 7, 12, 14, 40] {
-                if d == 1030 && K > 12 {
+                if d == 2003 && K > 12 {
                     continue;
                 }
                 for pad in [0usize, 3] {
@@ -727,8 +731,10 @@ mod tests {
     #[test]
     #[allow(non_snake_case)]
     fn two_threads_only_outside_a_pool_and_their_cpu_time_is_credited() {
-        let (d, K) = (1100usize, 12usize);
-        let Wt: Vec<f64> = (0..d * K).map(|i| ((i * 37 % 101) as f64 - 50.0) * 1e-3).collect();
+        let (d, K) = (2003usize, 12usize);
+        let Wt: Vec<f64> = (0..d * K)
+            .map(|i| ((i * 37 % 101) as f64 - 50.0) * 1e-3)
+            .collect();
         let mut W = vec![0.0; K * d];
         for r in 0..d {
             for t in 0..K {
@@ -749,7 +755,10 @@ mod tests {
         let credited = crate::clock::handed_off().0 - before.0;
         assert_eq!(outside, serial);
         if measures && sym_usable() {
-            assert!(credited > std::time::Duration::ZERO, "the helpers' CPU time is credited");
+            assert!(
+                credited > std::time::Duration::ZERO,
+                "the helpers' CPU time is credited"
+            );
         }
         // The full downdate likewise (its two-thread path is the AVX-512 kernel's).
         let mut full = P0.clone();
@@ -761,11 +770,17 @@ mod tests {
         assert_eq!(full2, full);
         #[cfg(all(target_arch = "x86_64", vpslam_avx512))]
         if measures && avx512::usable(K) {
-            assert!(credited > std::time::Duration::ZERO, "the helpers' CPU time is credited");
+            assert!(
+                credited > std::time::Duration::ZERO,
+                "the helpers' CPU time is credited"
+            );
         }
         let _ = credited;
 
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().expect("pool");
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .expect("pool");
         let (inside, credited_inside) = pool.install(|| {
             let before = crate::clock::handed_off();
             let mut a = P0.clone();

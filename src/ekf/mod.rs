@@ -101,7 +101,7 @@ pub struct Ekf {
 pub enum Downdate {
     /// The whole matrix, every entry computed, in column strips swept by the AVX-512
     /// kernel where the CPU has it (nalgebra's gemm otherwise); with `parallel`, the strips
-    /// split between two threads from 1024 state entries on, when called from outside a
+    /// split between two threads from 2000 state entries on, when called from outside a
     /// rayon pool. The default, parallel: the fastest measured (README, "Performance").
     Full { parallel: bool },
     /// The lower triangle computed and mirrored (half the flops; three quarters of the

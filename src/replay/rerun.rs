@@ -1013,7 +1013,12 @@ mod tests {
     #[test]
     fn the_square_root_draws_the_chi2_contour_and_bounds_the_move() {
         let k = (-2.0 * (1.0 - ELLIPSE_P).ln()).sqrt();
-        let covs = [(4.0, 1.5, 1.0), (0.3, -0.2, 2.0), (1.0, 0.0, 1.0), (2.0, 1.999, 2.0)];
+        let covs = [
+            (4.0, 1.5, 1.0),
+            (0.3, -0.2, 2.0),
+            (1.0, 0.0, 1.0),
+            (2.0, 1.999, 2.0),
+        ];
         for &(sxx, sxy, syy) in &covs {
             let [a, b, d] = sqrt2(sxx, sxy, syy).expect("PSD");
             // S S = Σ.
@@ -1031,7 +1036,10 @@ mod tests {
         // The redraw test's bound holds: no point moves further than |Δc| + k ‖ΔS‖_F.
         for w in covs.windows(2) {
             let (p, q) = (w[0], w[1]);
-            let (s0, s1) = (sqrt2(p.0, p.1, p.2).expect("PSD"), sqrt2(q.0, q.1, q.2).expect("PSD"));
+            let (s0, s1) = (
+                sqrt2(p.0, p.1, p.2).expect("PSD"),
+                sqrt2(q.0, q.1, q.2).expect("PSD"),
+            );
             let (da, db, dd) = (s1[0] - s0[0], s1[1] - s0[1], s1[2] - s0[2]);
             let bound = 0.3f64.hypot(0.4) + k * (da * da + 2.0 * db * db + dd * dd).sqrt();
             for i in 0..64 {

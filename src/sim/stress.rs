@@ -695,10 +695,11 @@ impl PointResult {
 pub struct FrontierRow {
     pub axis: String,
     pub method: String,
-    /// The smallest value tried at which the method's worst step exceeds the budget; `None`:
-    /// not up to the largest value tried.
+    /// The first value, going the way the axis gets harder (up; down for `pd`), at which
+    /// the method's worst step exceeds the budget; `None`: not up to the hardest value tried.
     pub first_over: Option<f64>,
-    pub largest_tried: f64,
+    /// The hardest value tried (the largest; the smallest for `pd`).
+    pub hardest_tried: f64,
     /// Values at which some runs were capped.
     pub capped_at: Vec<f64>,
 }
@@ -765,7 +766,12 @@ fn frontier(cfg: &StressConfig, points: &[PointResult]) -> Vec<FrontierRow> {
     for (i, a) in cfg.axes.iter().enumerate() {
         for m in &cfg.methods {
             let mut line = along(cfg, points, i, m);
+            // In the order the regime gets harder: more density, clutter or noise, fewer
+            // detections.
             line.sort_by(|x, y| x.0.total_cmp(&y.0));
+            if a.kind == AxisKind::Pd {
+                line.reverse();
+            }
             out.push(FrontierRow {
                 axis: a.kind.name().to_string(),
                 method: m.clone(),
@@ -773,7 +779,7 @@ fn frontier(cfg: &StressConfig, points: &[PointResult]) -> Vec<FrontierRow> {
                     .iter()
                     .find(|(_, p)| p.exceeds(cfg.budget_ms))
                     .map(|(v, _)| *v),
-                largest_tried: line.last().map_or(f64::NAN, |(v, _)| *v),
+                hardest_tried: line.last().map_or(f64::NAN, |(v, _)| *v),
                 capped_at: line
                     .iter()
                     .filter(|(_, p)| p.capped_runs > 0)

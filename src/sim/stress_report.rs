@@ -152,7 +152,7 @@ pub fn tables_markdown(r: &StressResult, command: &str) -> String {
             row.axis,
             row.method,
             row.first_over.map_or(
-                format!("not up to the largest value tried ({})", row.largest_tried),
+                format!("not up to the hardest value tried ({})", row.hardest_tried),
                 |v| v.to_string()
             ),
             if row.capped_at.is_empty() {
