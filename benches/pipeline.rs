@@ -105,5 +105,18 @@ fn whole_replay(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, parse, whole_replay);
+/// The cost of one clock reading (a span takes two): wall time, thread CPU time and the
+/// switch count (two system calls), against wall time only.
+fn clock_reading(c: &mut Criterion) {
+    let mut g = c.benchmark_group("clock_reading");
+    for (name, clock) in [
+        ("wall_and_cpu", MonotonicClock::new()),
+        ("wall_only", MonotonicClock::wall_only()),
+    ] {
+        g.bench_function(name, |b| b.iter(|| black_box(clock.start())));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, parse, whole_replay, clock_reading);
 criterion_main!(benches);

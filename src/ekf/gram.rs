@@ -33,7 +33,7 @@ pub(super) const SMALL_GEMM: usize = 5;
 
 /// `P ← P − Wt W` for the d × d top-left block of `P`; see the module docs. `scratch`
 /// holds packed copies of `Wt` between calls.
-#[allow(non_snake_case)]
+#[allow(non_snake_case, clippy::too_many_arguments)]
 pub(super) fn sub_gram(
     P: &mut [f64],
     ld: usize,
