@@ -6,48 +6,11 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use assert_cmd::Command;
 use predicates::prelude::*;
 use serde_json::Value;
 
-fn data_dir() -> PathBuf {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/victoria-park");
-    assert!(
-        d.join("measurements.dat").exists(),
-        "{} has no dataset: run `./data-fetch.sh --from ../shared/data/victoria-park` first",
-        d.display()
-    );
-    d
-}
-
-/// The detections set cut to its first `seconds` of log time.
-fn cut(seconds: f64) -> tempfile::TempDir {
-    let src = data_dir();
-    let dir = tempfile::tempdir().expect("tempdir");
-    for name in ["inputs.dat", "measurements.dat", "gps.dat"] {
-        let text = fs::read_to_string(src.join(name)).expect("read dataset file");
-        let kept: String = text
-            .lines()
-            .filter(|l| {
-                l.split_whitespace()
-                    .next()
-                    .and_then(|t| t.parse::<f64>().ok())
-                    .is_some_and(|t| t <= seconds)
-            })
-            .map(|l| format!("{l}\n"))
-            .collect();
-        fs::write(dir.path().join(name), kept).expect("write cut");
-    }
-    dir
-}
-
-fn vpslam() -> Command {
-    Command::cargo_bin("vpslam").expect("binary built")
-}
-
-fn read_json(p: &Path) -> Value {
-    serde_json::from_str(&fs::read_to_string(p).expect("read json")).expect("valid json")
-}
+mod common;
+use common::{cut, read_json, victoria_park_dir, vpslam};
 
 fn csv_rows(p: &Path) -> (Vec<String>, Vec<Vec<String>>) {
     let mut r = csv::Reader::from_path(p).expect("csv");
@@ -596,7 +559,7 @@ fn bad_config_is_exit_2_and_writes_nothing() {
 
 #[test]
 fn inspect_reports_every_set_and_missing_laser_files() {
-    let shared = data_dir();
+    let shared = victoria_park_dir();
     vpslam()
         .args(["inspect", "--data"])
         .arg(&shared)
@@ -625,7 +588,7 @@ fn inspect_reports_every_set_and_missing_laser_files() {
 fn detect_reproduces_measurements_dat_rows() {
     // A laser sample file holds raw scans; the detector's rows must be exactly the
     // measurements.dat rows with the same times.
-    let vp = data_dir();
+    let vp = victoria_park_dir();
     let truth = fs::read_to_string(vp.join("measurements.dat")).expect("measurements.dat");
     let dir = tempfile::tempdir().expect("tempdir");
     let out = dir.path().join("m.dat");
@@ -750,7 +713,7 @@ fn plot_draws_saved_runs_without_replaying() {
 
 /// The data folder's satellite image (`./data-fetch.sh --satellite`, or `--set all`).
 fn satellite_png() -> PathBuf {
-    let p = data_dir().join("satellite/VictoriaParkSatellite.png");
+    let p = victoria_park_dir().join("satellite/VictoriaParkSatellite.png");
     assert!(
         p.is_file(),
         "{} is missing: run `./data-fetch.sh --satellite --from ../shared/data/victoria-park` first",

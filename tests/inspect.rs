@@ -5,17 +5,13 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use assert_cmd::Command;
 use serde_json::Value;
+
+mod common;
+use common::vpslam;
 
 fn base_detections() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/corpus/base/detections")
-}
-
-fn vpslam() -> Command {
-    let mut c = Command::cargo_bin("vpslam").expect("binary built");
-    c.env_remove("RUST_BACKTRACE");
-    c
 }
 
 /// A copy of the corpus's small, complete detections set.

@@ -17,6 +17,9 @@ use vpslam::plot::{self, line_plot, HLine, LinePlot, PlotOptions, Series};
 use vpslam::replay::io::SavedRun;
 use vpslam::replay::{MapRow, StepRow, Summary, TrajectoryRow};
 
+mod common;
+use common::svg_texts;
+
 /// Synthetic run: a loop of radius ~100 m with a wobble, `per_step` poses per laser
 /// frame, landmarks around the loop, GPS near the path every 5th frame (with a gap) when
 /// `gps`, association times from `assoc_ms(frame, rng)`.
@@ -236,28 +239,6 @@ fn svg_size(svg: &str) -> (u32, u32) {
             .expect("number")
     };
     (attr("width"), attr("height"))
-}
-
-/// The text contents of the SVG's <text> elements (entities decoded).
-fn svg_texts(svg: &str) -> Vec<String> {
-    let mut out = Vec::new();
-    let mut rest = svg;
-    while let Some(i) = rest.find("<text") {
-        let after = &rest[i..];
-        let open = after.find('>').expect("text tag end") + 1;
-        let close = after.find("</text>").expect("closing text");
-        out.push(
-            after[open..close]
-                .trim()
-                .replace("&lt;", "<")
-                .replace("&gt;", ">")
-                .replace("&quot;", "\"")
-                .replace("&apos;", "'")
-                .replace("&amp;", "&"),
-        );
-        rest = &after[close..];
-    }
-    out
 }
 
 fn expected_names(stems: &[&str]) -> BTreeSet<String> {

@@ -5,31 +5,19 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use assert_cmd::Command;
 use predicates::prelude::*;
 use rerun::external::re_log_encoding::Decoder;
 use rerun::log::{Chunk, LogMsg};
 use rerun::{StoreKind, TimelineName};
 
+mod common;
+use common::{victoria_park_dir, vpslam};
+
 /// Laser frames replayed: over one piece of `world/path` ([`PATH_PIECE`] = 256 poses).
 const FRAMES: usize = 300;
 const PATH_PIECE: usize = 256;
-
-fn data_dir() -> PathBuf {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/victoria-park");
-    assert!(
-        d.join("measurements.dat").exists(),
-        "{} has no dataset: run `./data-fetch.sh --from ../shared/data/victoria-park` first",
-        d.display()
-    );
-    d
-}
-
-fn vpslam() -> Command {
-    Command::cargo_bin("vpslam").expect("binary built")
-}
 
 /// One row of an entity: its `frame` and `time` (ns) when temporal, and the number of
 /// instances of each component it holds.
@@ -296,7 +284,7 @@ fn replay_records_every_frame_and_the_recording_reads_back() {
     let file = out.path().join("ocdjcbb.rrd");
     vpslam()
         .args(["replay", "--quiet", "--max-frames", &FRAMES.to_string(), "--data"])
-        .arg(data_dir())
+        .arg(victoria_park_dir())
         .arg("--out")
         .arg(out.path().join("run"))
         .arg("--rerun")
@@ -325,7 +313,7 @@ fn compare_records_one_file_per_method() {
             "120",
             "--data",
         ])
-        .arg(data_dir())
+        .arg(victoria_park_dir())
         .arg("--out")
         .arg(out.path().join("cmp"))
         .arg("--rerun")
@@ -352,7 +340,7 @@ fn a_recording_in_a_missing_folder_is_refused_before_replaying() {
     let run = out.path().join("run");
     vpslam()
         .args(["replay", "--quiet", "--max-frames", "5", "--data"])
-        .arg(data_dir())
+        .arg(victoria_park_dir())
         .arg("--out")
         .arg(&run)
         .arg("--rerun")
@@ -365,7 +353,7 @@ fn a_recording_in_a_missing_folder_is_refused_before_replaying() {
     // A folder where the file should go.
     vpslam()
         .args(["replay", "--quiet", "--max-frames", "5", "--data"])
-        .arg(data_dir())
+        .arg(victoria_park_dir())
         .arg("--out")
         .arg(&run)
         .arg("--rerun")
@@ -377,7 +365,7 @@ fn a_recording_in_a_missing_folder_is_refused_before_replaying() {
     // compare: DIR may be new, but the folder it goes into must exist; a file is refused.
     vpslam()
         .args(["compare", "--quiet", "--max-frames", "5", "--data"])
-        .arg(data_dir())
+        .arg(victoria_park_dir())
         .arg("--out")
         .arg(&run)
         .arg("--rerun")
@@ -389,7 +377,7 @@ fn a_recording_in_a_missing_folder_is_refused_before_replaying() {
     fs::write(&file, b"x").expect("write");
     vpslam()
         .args(["compare", "--quiet", "--max-frames", "5", "--data"])
-        .arg(data_dir())
+        .arg(victoria_park_dir())
         .arg("--out")
         .arg(&run)
         .arg("--rerun")

@@ -13,7 +13,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use assert_cmd::Command;
-use common::{class, MatWriter, Storage};
+use common::{class, cut_into, vpslam, MatWriter, Storage};
 use proptest::prelude::*;
 use vpslam::assoc::problem;
 use vpslam::assoc::AssocConfig;
@@ -22,12 +22,6 @@ use vpslam::detect::BEAMS;
 
 fn corpus() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/corpus")
-}
-
-fn vpslam() -> Command {
-    let mut c = Command::cargo_bin("vpslam").expect("binary built");
-    c.env_remove("RUST_BACKTRACE");
-    c
 }
 
 /// What a case feeds to the binary.
@@ -824,36 +818,6 @@ fn the_base_sets_replay() {
 // ---------------------------------------------------------------------------------------
 // Safe outputs: a failed run leaves the previous contents of its folder intact.
 
-fn data_dir() -> PathBuf {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/victoria-park");
-    assert!(
-        d.join("measurements.dat").exists(),
-        "{} has no dataset: run `./data-fetch.sh --from ../shared/data/victoria-park` first",
-        d.display()
-    );
-    d
-}
-
-/// The real detections set cut to its first `seconds` of log time.
-fn cut(seconds: f64, dir: &Path) {
-    let src = data_dir();
-    fs::create_dir_all(dir).expect("mkdir");
-    for name in ["inputs.dat", "measurements.dat", "gps.dat"] {
-        let text = fs::read_to_string(src.join(name)).expect("read dataset file");
-        let kept: String = text
-            .lines()
-            .filter(|l| {
-                l.split_whitespace()
-                    .next()
-                    .and_then(|t| t.parse::<f64>().ok())
-                    .is_some_and(|t| t <= seconds)
-            })
-            .map(|l| format!("{l}\n"))
-            .collect();
-        fs::write(dir.join(name), kept).expect("write cut");
-    }
-}
-
 /// Replaces line `k` (1-based) of `path` by `f(line)`.
 fn edit_line(path: &Path, k: usize, f: impl FnOnce(&str) -> String) {
     let text = fs::read_to_string(path).expect("read");
@@ -889,7 +853,7 @@ fn fails(cmd: &mut Command) -> String {
 fn failed_replays_leave_the_previous_run_folder_intact() {
     let work = tempfile::tempdir().expect("tempdir");
     let good = work.path().join("good");
-    cut(20.0, &good);
+    cut_into(20.0, &good);
     let run = work.path().join("run");
     let problems = work.path().join("run/problems.jsonl");
     replay_cmd(&good, &run, &["--dump-problems"])
@@ -906,7 +870,7 @@ fn failed_replays_leave_the_previous_run_folder_intact() {
 
     // 1. Parsing fails on a bad line far down the measurements file, before any write.
     let bad_parse = work.path().join("bad-parse");
-    cut(20.0, &bad_parse);
+    cut_into(20.0, &bad_parse);
     let m = bad_parse.join("measurements.dat");
     let k = line_count(&m) - 2;
     edit_line(&m, k, |l| l.replacen('.', ",", 2));
@@ -921,7 +885,7 @@ fn failed_replays_leave_the_previous_run_folder_intact() {
     // 2. The data parse, but the run itself fails midway: a speed of 1e300 m/s makes the
     // predicted state non-finite, which the association reports at the next laser frame.
     let bad_run = work.path().join("bad-run");
-    cut(20.0, &bad_run);
+    cut_into(20.0, &bad_run);
     let inputs = bad_run.join("inputs.dat");
     let k = line_count(&inputs) / 2;
     edit_line(&inputs, k, |l| {

@@ -4,13 +4,11 @@
 use std::fs;
 use std::path::Path;
 
-use assert_cmd::Command;
 use predicates::prelude::*;
 use serde_json::Value;
 
-fn vpslam() -> Command {
-    Command::cargo_bin("vpslam").expect("bin")
-}
+mod common;
+use common::{read_json, vpslam};
 
 /// A small study: the embedded map, one loop, two axes of two values.
 fn study(dir: &Path) -> Vec<String> {
@@ -35,11 +33,6 @@ fn study(dir: &Path) -> Vec<String> {
     .map(|s| s.to_string())
     .chain([cfg.display().to_string()])
     .collect()
-}
-
-fn read_json(p: &Path) -> Value {
-    serde_json::from_str(&fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
-        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
 /// `summary.json` without what is measured time.

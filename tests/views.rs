@@ -3,47 +3,14 @@
 //! (decoded), determinism, and bad input.
 
 use std::fs;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use assert_cmd::Command;
 use serde_json::Value;
 
 use vpslam::plot::frame::{MATCH_COLOR, REGION_COLOR};
 
-fn data_dir() -> PathBuf {
-    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/victoria-park");
-    assert!(
-        d.join("measurements.dat").exists(),
-        "{} has no dataset: run `./data-fetch.sh --from ../shared/data/victoria-park` first",
-        d.display()
-    );
-    d
-}
-
-/// The detections set cut to its first `seconds` of log time.
-fn cut(seconds: f64) -> tempfile::TempDir {
-    let src = data_dir();
-    let dir = tempfile::tempdir().expect("tempdir");
-    for name in ["inputs.dat", "measurements.dat", "gps.dat"] {
-        let text = fs::read_to_string(src.join(name)).expect("read dataset file");
-        let kept: String = text
-            .lines()
-            .filter(|l| {
-                l.split_whitespace()
-                    .next()
-                    .and_then(|t| t.parse::<f64>().ok())
-                    .is_some_and(|t| t <= seconds)
-            })
-            .map(|l| format!("{l}\n"))
-            .collect();
-        fs::write(dir.path().join(name), kept).expect("write cut");
-    }
-    dir
-}
-
-fn vpslam() -> Command {
-    Command::cargo_bin("vpslam").expect("binary built")
-}
+mod common;
+use common::{cut, svg_texts, victoria_park_dir, vpslam};
 
 /// Replays `method` on `data` into `out` (extra arguments appended).
 fn replay(data: &Path, method: &str, out: &Path, extra: &[&str]) {
@@ -75,28 +42,6 @@ fn field(p: &Path, k: usize, name: &str) -> String {
         .position(|x| x == name)
         .unwrap_or_else(|| panic!("{name}"));
     csv_records(p)[k][c].to_string()
-}
-
-/// The text contents of the SVG's <text> elements (entities decoded).
-fn svg_texts(svg: &str) -> Vec<String> {
-    let mut out = Vec::new();
-    let mut rest = svg;
-    while let Some(i) = rest.find("<text") {
-        let after = &rest[i..];
-        let open = after.find('>').expect("text tag end") + 1;
-        let close = after.find("</text>").expect("closing text");
-        out.push(
-            after[open..close]
-                .trim()
-                .replace("&lt;", "<")
-                .replace("&gt;", ">")
-                .replace("&quot;", "\"")
-                .replace("&apos;", "'")
-                .replace("&amp;", "&"),
-        );
-        rest = &after[close..];
-    }
-    out
 }
 
 /// The points of every `<polyline>` stroked in `color`.
@@ -657,7 +602,7 @@ fn animate_writes_the_pictures_asked_for_deterministically() {
 
 #[test]
 fn views_over_the_satellite_image() {
-    let sat = data_dir().join("satellite/VictoriaParkSatellite.png");
+    let sat = victoria_park_dir().join("satellite/VictoriaParkSatellite.png");
     assert!(
         sat.is_file(),
         "{} is missing: run `./data-fetch.sh --satellite --from ../shared/data/victoria-park` first",

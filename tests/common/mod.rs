@@ -222,3 +222,67 @@ pub fn read_scans(path: &Path) -> Vec<(f64, Vec<f64>)> {
         })
         .collect()
 }
+
+/// The `vpslam` binary of this build, with `RUST_BACKTRACE` unset (so that a panic would
+/// show as one, not as a backtrace that a stderr check might mistake for a message).
+pub fn vpslam() -> assert_cmd::Command {
+    let mut c = assert_cmd::Command::cargo_bin("vpslam").expect("binary built");
+    c.env_remove("RUST_BACKTRACE");
+    c
+}
+
+/// The real detections set (`victoria_park_dir()`) cut to its first `seconds` of log time,
+/// written into `dir`.
+pub fn cut_into(seconds: f64, dir: &Path) {
+    let src = victoria_park_dir();
+    std::fs::create_dir_all(dir).expect("mkdir");
+    for name in ["inputs.dat", "measurements.dat", "gps.dat"] {
+        let text = std::fs::read_to_string(src.join(name)).expect("read dataset file");
+        let kept: String = text
+            .lines()
+            .filter(|l| {
+                l.split_whitespace()
+                    .next()
+                    .and_then(|t| t.parse::<f64>().ok())
+                    .is_some_and(|t| t <= seconds)
+            })
+            .map(|l| format!("{l}\n"))
+            .collect();
+        std::fs::write(dir.join(name), kept).expect("write cut");
+    }
+}
+
+/// [`cut_into`] a new temporary folder.
+pub fn cut(seconds: f64) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().expect("tempdir");
+    cut_into(seconds, dir.path());
+    dir
+}
+
+/// A JSON file, parsed; panics naming the file.
+pub fn read_json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
+        .unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// The text contents of an SVG's `<text>` elements (entities decoded).
+pub fn svg_texts(svg: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut rest = svg;
+    while let Some(i) = rest.find("<text") {
+        let after = &rest[i..];
+        let open = after.find('>').expect("text tag end") + 1;
+        let close = after.find("</text>").expect("closing text");
+        out.push(
+            after[open..close]
+                .trim()
+                .replace("&lt;", "<")
+                .replace("&gt;", ">")
+                .replace("&quot;", "\"")
+                .replace("&apos;", "'")
+                .replace("&amp;", "&"),
+        );
+        rest = &after[close..];
+    }
+    out
+}
