@@ -29,6 +29,24 @@ pub(super) struct SimulateFile {
     pub landmarks: LandmarkConfig,
 }
 
+impl SimulateFile {
+    /// Checks the tables after the command line's overrides, and that every method in
+    /// `methods` builds with them; errors name the field or the method.
+    pub(super) fn check(&self, methods: &[String]) -> Result<()> {
+        if let Err((field, message)) = self.landmarks.check() {
+            bail!("landmarks.{field}: {message}");
+        }
+        if let Err((field, message)) = self.assoc.check() {
+            bail!("assoc.{field}: {message}");
+        }
+        self.sim.validate()?;
+        for m in methods {
+            crate::assoc::build(m, &self.assoc)?;
+        }
+        Ok(())
+    }
+}
+
 pub(super) fn load_file(path: &Path) -> Result<SimulateFile> {
     let file = path.display().to_string();
     let text = std::fs::read_to_string(path).with_context(|| format!("{file}: cannot read"))?;
@@ -110,19 +128,10 @@ pub fn cmd_simulate(a: SimulateArgs) -> Result<Outcome> {
     if let Some(p) = a.landmarks {
         file.landmarks = file.landmarks.with_policy(p);
     }
-    if let Err((field, message)) = file.landmarks.check() {
-        bail!("landmarks.{field}: {message}");
-    }
-    if let Err((field, message)) = file.assoc.check() {
-        bail!("assoc.{field}: {message}");
-    }
-    file.sim.validate()?;
     if a.runs == 0 {
         bail!("--runs must be at least 1");
     }
-    for m in &a.assoc {
-        crate::assoc::build(m, &file.assoc)?;
-    }
+    file.check(&a.assoc)?;
     let map = load_map(&a.map, &a.maps_dir)?;
     let cfg = StudyConfig {
         sim: file.sim.clone(),

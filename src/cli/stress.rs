@@ -68,16 +68,7 @@ pub fn cmd_stress(a: StressArgs) -> Result<Outcome> {
     if let Some(p) = a.landmarks {
         file.landmarks = file.landmarks.with_policy(p);
     }
-    if let Err((field, message)) = file.landmarks.check() {
-        bail!("landmarks.{field}: {message}");
-    }
-    if let Err((field, message)) = file.assoc.check() {
-        bail!("assoc.{field}: {message}");
-    }
-    file.sim.validate()?;
-    for m in &a.assoc {
-        crate::assoc::build(m, &file.assoc)?;
-    }
+    file.check(&a.assoc)?;
     let cfg = StressConfig {
         axes,
         methods: a.assoc.clone(),
