@@ -146,6 +146,14 @@ fn small_generic(P: &mut [f64], ld: usize, Wt: &[f64], W: &[f64], d: usize, K: u
 /// microseconds, measured as waiting in the replay's steps at n ≈ 520) eats the gain.
 pub(super) const PAR_MIN_DIM: usize = 2000;
 
+/// Whether a downdate of dimension `d` asked to run `parallel` takes two threads: from
+/// [`PAR_MIN_DIM`] on, and only from outside a rayon pool. Inside one (the Monte Carlo
+/// and stress studies) the cores already run runs, and a thread waiting in `join` would
+/// take up other runs' jobs inside this step's time.
+fn two_threads(parallel: bool, d: usize) -> bool {
+    parallel && d >= PAR_MIN_DIM && rayon::current_thread_index().is_none()
+}
+
 /// `P ← P − Wᵀ W` for a **symmetric** `P`, bit for bit what [`sub_gram`] gives (and so
 /// nalgebra's gemm), reading only the lower triangle and computing each pair of mirrored
 /// entries once: half the flops, and three quarters of the memory traffic (the lower half
@@ -184,10 +192,7 @@ pub(super) fn sub_gram_sym(
         // disjoint entries and read only entries no other range writes (see `sym_tiles`).
         unsafe { sym_dispatch(ptr, ld, d, &Wt[..d * K], K, range, fma) }
     };
-    // Inside a rayon pool (the Monte Carlo study, the stress study) the cores already run
-    // runs, and a thread waiting in `join` would take up other runs' jobs inside this
-    // step's time: two threads only from outside a pool (the replay).
-    if parallel && d >= PAR_MIN_DIM && rayon::current_thread_index().is_none() {
+    if two_threads(parallel, d) {
         // Tile c covers rows c·8..d: split where the lower triangle's area halves.
         let split = ((1.0 - std::f64::consts::FRAC_1_SQRT_2) * tiles as f64).round() as usize;
         credit_two(|| run(0..split), || run(split..tiles));
@@ -429,7 +434,7 @@ mod avx512 {
     use std::arch::x86_64::*;
     use std::sync::OnceLock;
 
-    use super::{credit_two, SendPtr, PAR_MIN_DIM};
+    use super::{credit_two, SendPtr};
 
     /// matrixmultiply's K block for f64 (`D_KC`): up to this many terms per entry it
     /// runs one FMA chain; beyond, the chain is split and the result differs.
@@ -525,9 +530,8 @@ mod avx512 {
         let p = SendPtr(P.as_mut_ptr());
         let ap: &[f64] = ap;
         let strips = d.div_ceil(NR);
-        if parallel && d >= PAR_MIN_DIM && rayon::current_thread_index().is_none() {
-            // Column strips are independent: half of them each on two pool threads (see
-            // `super::sub_gram_sym` for why not from inside a pool, and the credit).
+        if super::two_threads(parallel, d) {
+            // Column strips are independent: half of them each on two pool threads.
             let half = strips / 2;
             let mut bp2 = vec![0.0; K * NR];
             let (b1, b2) = (&mut *bp, &mut bp2[..]);
