@@ -217,6 +217,18 @@ fn credit_two(a: impl FnOnce() + Send, b: impl FnOnce() + Send) {
     }
 }
 
+/// `W` (K × d, column-major) from `Wt` (d × K): the operand layout of the self-checks.
+#[allow(non_snake_case)]
+fn transposed(Wt: &[f64], d: usize, K: usize) -> Vec<f64> {
+    let mut W = vec![0.0; K * d];
+    for r in 0..d {
+        for t in 0..K {
+            W[r * K + t] = Wt[t * d + r];
+        }
+    }
+    W
+}
+
 /// A pointer that may cross to the second thread of [`sub_gram_sym`].
 #[derive(Clone, Copy)]
 struct SendPtr(*mut f64);
@@ -247,12 +259,7 @@ fn sym_self_check() -> bool {
         (100, 23, 103),
     ] {
         let Wt: Vec<f64> = (0..d * K).map(|_| next()).collect();
-        let mut W = vec![0.0; K * d];
-        for r in 0..d {
-            for t in 0..K {
-                W[r * K + t] = Wt[t * d + r];
-            }
-        }
+        let W = transposed(&Wt, d, K);
         let mut P0 = vec![0.0; ld * d];
         for c in 0..d {
             for r in c..d {
@@ -434,7 +441,7 @@ mod avx512 {
     use std::arch::x86_64::*;
     use std::sync::OnceLock;
 
-    use super::{credit_two, SendPtr};
+    use super::{credit_two, transposed, SendPtr};
 
     /// matrixmultiply's K block for f64 (`D_KC`): up to this many terms per entry it
     /// runs one FMA chain; beyond, the chain is split and the result differs.
@@ -468,12 +475,7 @@ mod avx512 {
             (100, 23, 103),
         ] {
             let Wt: Vec<f64> = (0..d * K).map(|_| next()).collect();
-            let mut W = vec![0.0; K * d];
-            for r in 0..d {
-                for t in 0..K {
-                    W[r * K + t] = Wt[t * d + r];
-                }
-            }
+            let W = transposed(&Wt, d, K);
             let P0: Vec<f64> = (0..ld * d).map(|_| next()).collect();
             let mut a = P0.clone();
             // SAFETY: AVX-512F was detected by the caller; shapes as documented.
@@ -652,12 +654,7 @@ mod tests {
                 for pad in [0usize, 3] {
                     let ld = d + pad;
                     let Wt: Vec<f64> = (0..d * K).map(|_| next()).collect();
-                    let mut W = vec![0.0; K * d];
-                    for r in 0..d {
-                        for t in 0..K {
-                            W[r * K + t] = Wt[t * d + r];
-                        }
-                    }
+                    let W = transposed(&Wt, d, K);
                     let P0: Vec<f64> = (0..ld * d).map(|_| next()).collect();
                     if d == 2003 && K > 14 {
                         continue;
@@ -698,12 +695,7 @@ mod tests {
                 for pad in [0usize, 3] {
                     let ld = d + pad;
                     let Wt: Vec<f64> = (0..d * K).map(|_| next()).collect();
-                    let mut W = vec![0.0; K * d];
-                    for r in 0..d {
-                        for t in 0..K {
-                            W[r * K + t] = Wt[t * d + r];
-                        }
-                    }
+                    let W = transposed(&Wt, d, K);
                     let mut P0 = vec![0.0; ld * d];
                     for c in 0..d {
                         for r in c..d {
@@ -739,12 +731,7 @@ mod tests {
         let Wt: Vec<f64> = (0..d * K)
             .map(|i| ((i * 37 % 101) as f64 - 50.0) * 1e-3)
             .collect();
-        let mut W = vec![0.0; K * d];
-        for r in 0..d {
-            for t in 0..K {
-                W[r * K + t] = Wt[t * d + r];
-            }
-        }
+        let W = transposed(&Wt, d, K);
         let mut P0 = vec![0.0; d * d];
         for c in 0..d {
             P0[c * d + c] = 10.0;
