@@ -10,7 +10,7 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use vpslam::assoc::{self, problem, AssocConfig};
+use vpslam::assoc::{self, jcbb, problem, AssocConfig};
 use vpslam::slam::synthetic;
 
 const METHODS: &[&str] = &["ocdjcbb", "jcbb", "scnn", "icnn"];
@@ -55,6 +55,33 @@ fn sweep_n(c: &mut Criterion) {
     g.finish();
 }
 
+/// JCBB's and OCDJCBB's searches with either bound (`assoc.jcbb_bound`) on clustered
+/// frames where measurements compete for a cluster's features; the answers are the same.
+fn dense_bound(c: &mut Criterion) {
+    let mut g = c.benchmark_group("assoc_bound");
+    g.sample_size(20)
+        .measurement_time(Duration::from_secs(2))
+        .warm_up_time(Duration::from_millis(300));
+    for (clusters, copies, clutter, seed) in [(6usize, 2usize, 10usize, 3u64), (6, 3, 10, 1)] {
+        let s = synthetic::clustered(clusters, copies, clutter, seed);
+        let frame = s.ekf.frame(&s.z, &s.sensor);
+        for name in ["jcbb", "ocdjcbb"] {
+            for bound in [jcbb::Bound::Count, jcbb::Bound::Matching] {
+                let cfg = AssocConfig {
+                    jcbb_bound: bound,
+                    ..AssocConfig::default()
+                };
+                let a = assoc::build(name, &cfg).expect("known method");
+                let id = format!("{name}-{bound:?}/{clusters}x{copies}+{clutter}");
+                g.bench_with_input(BenchmarkId::from_parameter(id), &frame, |b, f| {
+                    b.iter(|| black_box(a.associate(f)))
+                });
+            }
+        }
+    }
+    g.finish();
+}
+
 fn recorded(c: &mut Criterion) {
     let Ok(path) = std::env::var("VPSLAM_PROBLEMS") else {
         return;
@@ -85,5 +112,5 @@ fn recorded(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, sweep_m, sweep_n, recorded);
+criterion_group!(benches, sweep_m, sweep_n, dense_bound, recorded);
 criterion_main!(benches);

@@ -163,7 +163,7 @@ fn solve_all(p: &StateProblem) -> Solved {
     let chi2 = Chi2Table::new(0.99, 2 * p.z.len());
     let order: Vec<usize> = (0..p.z.len()).collect();
     Solved {
-        jcbb: jcbb::search(&model, &p.z, &compat, &chi2, None).expect("PD"),
+        jcbb: jcbb::search(&model, &p.z, &compat, &chi2, None, jcbb::Bound::default()).expect("PD"),
         scnn: scnn::solve(&model, &p.z, &compat, &chi2, &order).expect("PD"),
         icnn: icnn::solve(&model, &p.z, &compat).expect("PD"),
         compat,

@@ -9,6 +9,7 @@
 //! [`JointNis`] (O(k²) per node).
 
 use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
 
 use super::gating::{self, CachedQuantile, Chi2Table, Compat};
 use super::linear::{EkfModel, JointNis};
@@ -52,6 +53,10 @@ impl Hypothesis {
 /// is the exact lowest-NIS hypothesis among those with the most pairings (classic JCBB, with a
 /// strict `>` bound, may return a same-size hypothesis with a higher NIS).
 ///
+/// `bound` says how "at most this many more pairings" is computed ([`Bound`]): both
+/// bounds are exact upper bounds, so the answer is the same with either; the matching prunes
+/// where measurements compete for the same features.
+///
 /// `nodes` counts joint-compatibility tests. With `max_nodes = Some(c)` the search stops
 /// after `c` tests and returns the best hypothesis found so far; so it does when `stop`
 /// (asked every [`STOP_CHECK_EVERY`] tests) says so. Errors when a block of `S`
@@ -63,16 +68,73 @@ pub fn search(
     compat: &Compat,
     chi2: &Chi2Table,
     max_nodes: Option<u64>,
+    bound: Bound,
 ) -> Result<Hypothesis, AssocError> {
     search_with(
         model,
         z,
         compat,
         chi2,
-        max_nodes,
+        Limits {
+            max_nodes,
+            bound,
+            order: Order::Given,
+        },
         &Never,
         &mut SearchScratch::default(),
     )
+}
+
+/// How the search bounds the pairings a branch can still add (`assoc.jcbb_bound`).
+///
+/// Both are upper bounds, so the search returns the same hypothesis with either (the
+/// exact lowest-NIS one among those with the most pairings, the first in the tree's order
+/// when two tie exactly); they differ in the nodes it tests.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Bound {
+    /// Neira & Tardós's: the later measurements that have at least one candidate. It
+    /// ignores that candidates are shared: eight measurements whose candidates are the same
+    /// three features count eight.
+    Count,
+    /// A maximum bipartite matching between the later measurements and the candidate
+    /// features not yet used on the branch (augmenting paths on the individually compatible
+    /// graph, computed only where it can prune and only as far as it must), which is never
+    /// larger than `count` and is the most pairings the individual gate allows.
+    #[default]
+    Matching,
+}
+
+/// The order in which the search takes the measurements (`assoc.jcbb_order`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Order {
+    /// As given (the scan's order): Neira & Tardós's search.
+    #[default]
+    Given,
+    /// Fewest individually compatible candidates first, ties by the smallest individual
+    /// NIS, then the given order: the tree branches least near its root.
+    FewestCandidates,
+}
+
+/// What limits one search: the node cap (`None`: exhaustive), the bound it prunes with
+/// and the order of the measurements.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Limits {
+    pub max_nodes: Option<u64>,
+    pub bound: Bound,
+    pub order: Order,
+}
+
+impl Limits {
+    /// The limits `cfg` sets: `jcbb_max_nodes` and `jcbb_bound`.
+    pub fn of(cfg: &AssocConfig) -> Limits {
+        Limits {
+            max_nodes: cfg.jcbb_max_nodes,
+            bound: cfg.jcbb_bound,
+            order: cfg.jcbb_order,
+        }
+    }
 }
 
 /// The search asks its [`Stop`] once every this many joint-compatibility tests (a test
@@ -93,6 +155,12 @@ pub struct SearchScratch {
     jn: Option<JointNis>,
     used: Vec<bool>,
     cur: Vec<Option<usize>>,
+    matcher: Matcher,
+    /// With [`Order::FewestCandidates`]: search position → measurement, and the
+    /// measurements and their candidates in that order.
+    perm: Vec<usize>,
+    z: Vec<Vector2<f64>>,
+    compat: Compat,
 }
 
 /// [`search`] with reused buffers (only the returned hypothesis is allocated).
@@ -101,11 +169,54 @@ pub fn search_with(
     z: &[Vector2<f64>],
     compat: &Compat,
     chi2: &Chi2Table,
-    max_nodes: Option<u64>,
+    limits: Limits,
     stop: &dyn Stop,
     scratch: &mut SearchScratch,
 ) -> Result<Hypothesis, AssocError> {
     check_compat(model, z, compat)?;
+    if limits.order == Order::FewestCandidates {
+        let mut zp = std::mem::take(&mut scratch.z);
+        let mut cp = std::mem::take(&mut scratch.compat);
+        let mut perm = std::mem::take(&mut scratch.perm);
+        perm.clear();
+        perm.extend(0..z.len());
+        let key = |i: usize| {
+            (
+                compat.candidates[i].len(),
+                compat.candidates[i].first().map_or(f64::INFINITY, |c| c.nis),
+            )
+        };
+        perm.sort_by(|&a, &b| {
+            let (ka, kb) = (key(a), key(b));
+            ka.0.cmp(&kb.0).then(ka.1.total_cmp(&kb.1)).then(a.cmp(&b))
+        });
+        zp.clear();
+        zp.extend(perm.iter().map(|&i| z[i]));
+        cp.candidates.resize_with(z.len(), Vec::new);
+        cp.candidates.truncate(z.len());
+        for (row, &i) in cp.candidates.iter_mut().zip(&perm) {
+            row.clear();
+            row.extend_from_slice(&compat.candidates[i]);
+        }
+        cp.min_nis.clear();
+        cp.min_nis.extend(perm.iter().map(|&i| compat.min_nis[i]));
+        cp.tests = compat.tests;
+        let given = Limits {
+            order: Order::Given,
+            ..limits
+        };
+        let r = search_with(model, &zp, &cp, chi2, given, stop, scratch);
+        let r = r.map(|mut h| {
+            let mut pairs = vec![None; z.len()];
+            for (p, &i) in perm.iter().enumerate() {
+                pairs[i] = h.pairs[p];
+            }
+            h.pairs = pairs;
+            h
+        });
+        (scratch.z, scratch.compat, scratch.perm) = (zp, cp, perm);
+        return r;
+    }
     let m = z.len();
     let rem = &mut scratch.rem;
     rem.clear();
@@ -126,17 +237,20 @@ pub fn search_with(
     scratch.used.resize(model.len(), false);
     scratch.cur.clear();
     scratch.cur.resize(m, None);
+    scratch.matcher.reset(model.len());
     let mut s = Search {
         model,
         z,
         compat,
         thresholds: &scratch.thresholds,
         rem: &scratch.rem,
-        max_nodes: max_nodes.unwrap_or(u64::MAX),
+        max_nodes: limits.max_nodes.unwrap_or(u64::MAX),
+        bound: limits.bound,
         stop,
         jn,
         used: &mut scratch.used,
         cur: &mut scratch.cur,
+        matcher: &mut scratch.matcher,
         best: vec![None; m],
         best_k: 0,
         best_d: 0.0,
@@ -191,10 +305,12 @@ struct Search<'m> {
     /// `rem[i]`: measurements in `i..m` with at least one candidate.
     rem: &'m [usize],
     max_nodes: u64,
+    bound: Bound,
     stop: &'m dyn Stop,
     jn: JointNis,
     used: &'m mut [bool],
     cur: &'m mut [Option<usize>],
+    matcher: &'m mut Matcher,
     best: Vec<Option<usize>>,
     best_k: usize,
     best_d: f64,
@@ -211,6 +327,28 @@ impl Search<'_> {
         bound > self.best_k || (bound == self.best_k && d < self.best_d)
     }
 
+    /// At most how many pairings the measurements after `i` can still add to a branch
+    /// holding `k`, as far as the decisions at the current best need to know it: with the
+    /// matching bound, the matching is computed only when `k` does not already beat the
+    /// best, and only up to one more than the best needs (`cached` keeps it for the node;
+    /// the features used on the branch do not change within a node, the best may grow).
+    fn extra(&mut self, i: usize, k: usize, cached: &mut Option<(usize, bool)>) -> usize {
+        let count = self.rem[i + 1];
+        if self.bound == Bound::Count || k > self.best_k {
+            return count;
+        }
+        let need = self.best_k - k;
+        if let Some((v, exact)) = *cached {
+            if exact || v > need {
+                return v;
+            }
+        }
+        let cap = need + 1;
+        let v = self.matcher.max_matching(self.compat, self.used, i + 1, cap);
+        *cached = Some((v, v < cap));
+        v
+    }
+
     fn descend(&mut self, i: usize) -> Result<(), AssocError> {
         let m = self.z.len();
         let k = self.jn.len();
@@ -223,9 +361,9 @@ impl Search<'_> {
             }
             return Ok(());
         }
-        let extra = self.rem[i + 1];
+        let mut cached = None;
         let compat = self.compat;
-        if k + 1 + extra >= self.best_k {
+        if !compat.candidates[i].is_empty() && k + 1 + self.extra(i, k, &mut cached) >= self.best_k {
             for cand in &compat.candidates[i] {
                 if self.used[cand.j] {
                     continue;
@@ -237,24 +375,109 @@ impl Search<'_> {
                 self.nodes += 1;
                 let nu = self.model.innovation(&self.z[i], cand.j);
                 let d = self.jn.push(self.model, &nu, cand.j)?;
-                if d <= self.thresholds[k + 1] && self.promising(k + 1, extra, d) {
-                    self.used[cand.j] = true;
-                    self.cur[i] = Some(cand.j);
-                    let r = self.descend(i + 1);
-                    self.used[cand.j] = false;
-                    self.cur[i] = None;
-                    r?;
+                if d <= self.thresholds[k + 1] {
+                    let extra = self.extra(i, k, &mut cached);
+                    if self.promising(k + 1, extra, d) {
+                        self.used[cand.j] = true;
+                        self.cur[i] = Some(cand.j);
+                        let r = self.descend(i + 1);
+                        self.used[cand.j] = false;
+                        self.cur[i] = None;
+                        r?;
+                    }
                 }
                 self.jn.pop();
             }
         }
-        if !self.stopped && self.promising(k, extra, self.jn.nis()) {
-            // The "unpaired" branch: a node of the tree without a joint test.
-            self.tree_nodes += 1;
-            self.descend(i + 1)?;
+        if !self.stopped {
+            let extra = self.extra(i, k, &mut cached);
+            if self.promising(k, extra, self.jn.nis()) {
+                // The "unpaired" branch: a node of the tree without a joint test.
+                self.tree_nodes += 1;
+                self.descend(i + 1)?;
+            }
         }
         Ok(())
     }
+}
+
+/// Maximum bipartite matching between measurements and features (Kuhn's augmenting
+/// paths), for [`Bound::Matching`]; its buffers are kept between searches.
+#[derive(Clone, Debug, Default)]
+struct Matcher {
+    /// Per feature, the measurement it is matched to ([`FREE`]: none).
+    mate: Vec<usize>,
+    /// Per feature, the augmenting search that last visited it.
+    seen: Vec<u32>,
+    stamp: u32,
+}
+
+const FREE: usize = usize::MAX;
+
+impl Matcher {
+    fn reset(&mut self, features: usize) {
+        self.mate.clear();
+        self.mate.resize(features, FREE);
+        self.seen.clear();
+        self.seen.resize(features, 0);
+        self.stamp = 0;
+    }
+
+    /// The size of a maximum matching between the measurements `from..` of `compat` and
+    /// their candidates not `used`, or `cap` if it is at least `cap`.
+    fn max_matching(&mut self, compat: &Compat, used: &[bool], from: usize, cap: usize) -> usize {
+        let cands = &compat.candidates[from.min(compat.candidates.len())..];
+        for c in cands.iter().flatten() {
+            self.mate[c.j] = FREE;
+        }
+        let mut size = 0;
+        for (r, row) in cands.iter().enumerate() {
+            if size >= cap {
+                break;
+            }
+            if row.is_empty() {
+                continue;
+            }
+            // Most rows find a free feature at once; only the others search for a path.
+            if let Some(c) = row.iter().find(|c| !used[c.j] && self.mate[c.j] == FREE) {
+                self.mate[c.j] = r;
+                size += 1;
+                continue;
+            }
+            if self.stamp == u32::MAX {
+                self.seen.fill(0);
+                self.stamp = 0;
+            }
+            self.stamp += 1;
+            if augment(r, cands, used, &mut self.mate, &mut self.seen, self.stamp) {
+                size += 1;
+            }
+        }
+        size.min(cap)
+    }
+}
+
+/// Looks for an augmenting path from row `r` (Kuhn): true if `r` could be matched, the
+/// matching along the path flipped.
+fn augment(
+    r: usize,
+    cands: &[Vec<gating::Candidate>],
+    used: &[bool],
+    mate: &mut [usize],
+    seen: &mut [u32],
+    stamp: u32,
+) -> bool {
+    for c in &cands[r] {
+        if used[c.j] || seen[c.j] == stamp {
+            continue;
+        }
+        seen[c.j] = stamp;
+        if mate[c.j] == FREE || augment(mate[c.j], cands, used, mate, seen, stamp) {
+            mate[c.j] = r;
+            return true;
+        }
+    }
+    false
 }
 
 /// Turns a hypothesis into one decision per measurement: `Matched(map index)` for a
@@ -359,7 +582,7 @@ impl Associator for Jcbb {
             frame.z,
             &compat,
             &chi2,
-            self.cfg.jcbb_max_nodes,
+            Limits::of(&self.cfg),
             stop,
             &mut SearchScratch::default(),
         )?;
@@ -473,7 +696,7 @@ mod tests {
         let z = [Vector2::new(0.1, 0.0), Vector2::new(0.0, 0.1)];
         let compat = gating::individual(&Singular, &z, 9.0).expect("PD blocks");
         let chi2 = Chi2Table::new(0.99, 4);
-        let r = search(&Singular, &z, &compat, &chi2, None);
+        let r = search(&Singular, &z, &compat, &chi2, None, Bound::Matching);
         assert!(matches!(r, Err(AssocError::NotPositiveDefinite(_))));
     }
 
@@ -483,7 +706,7 @@ mod tests {
         let compat = Compat::default();
         let chi2 = Chi2Table::new(0.99, 4);
         assert!(matches!(
-            search(&Singular, &z, &compat, &chi2, None),
+            search(&Singular, &z, &compat, &chi2, None, Bound::Matching),
             Err(AssocError::Invalid(_))
         ));
     }

@@ -297,6 +297,12 @@ pub struct AssocConfig {
     /// JCBB (and each OCDJCBB group search): stop after this many interpretation-tree
     /// nodes and return the best hypothesis found so far (`None`: exhaustive, the default).
     pub jcbb_max_nodes: Option<u64>,
+    /// The bound JCBB's search (and each OCDJCBB group search) prunes with. Both are exact:
+    /// the answer is the same, only the nodes tested differ ([`jcbb::Bound`]).
+    pub jcbb_bound: jcbb::Bound,
+    /// The order JCBB's search (and each OCDJCBB group search) takes the measurements in
+    /// ([`jcbb::Order`]). Default: as given, the paper's.
+    pub jcbb_order: jcbb::Order,
     /// Anytime budget of one frame's association (ms): JCBB's search and OCDJCBB's group
     /// searches return the best hypothesis found so far when it runs out, and the step
     /// records that the budget was hit. `None` (the default): no time limit. Measured on
@@ -317,6 +323,8 @@ impl Default for AssocConfig {
             baseline_new_nis: None,
             scnn_shuffle_seed: None,
             jcbb_max_nodes: None,
+            jcbb_bound: jcbb::Bound::default(),
+            jcbb_order: jcbb::Order::default(),
             time_budget_ms: None,
             ocdjcbb: ocdjcbb::OcdjcbbConfig::default(),
             lr: lr::LrConfig::default(),

@@ -349,7 +349,7 @@ impl Ocdjcbb {
         work: &mut Work,
     ) -> Result<jcbb::Hypothesis, AssocError> {
         let Tests { gate, chi2, stop } = *tests;
-        let max_nodes = self.cfg.jcbb_max_nodes;
+        let limits = jcbb::Limits::of(&self.cfg);
         let GroupScratch {
             model,
             cdt,
@@ -359,7 +359,7 @@ impl Ocdjcbb {
         let mut run = |model: &dyn JointModel| {
             gating::individual_into(model, z, gate, compat)?;
             work.gating_tests += compat.tests;
-            jcbb::search_with(model, z, compat, chi2, max_nodes, stop, search)
+            jcbb::search_with(model, z, compat, chi2, limits, stop, search)
         };
         let h = if self.variant.central_difference {
             model.rebuild(frame, feats, &self.cdt_config(), cdt)?;

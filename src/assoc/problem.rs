@@ -325,7 +325,15 @@ impl Solver<'_> {
                 let h: Hypothesis = match self.name.as_str() {
                     "icnn" => icnn::solve(p, &p.z, &compat)?,
                     "scnn" => scnn::solve(p, &p.z, &compat, chi2, order)?,
-                    _ => jcbb::search(p, &p.z, &compat, chi2, p.cfg.jcbb_max_nodes)?,
+                    _ => jcbb::search_with(
+                        p,
+                        &p.z,
+                        &compat,
+                        chi2,
+                        jcbb::Limits::of(&p.cfg),
+                        &super::Never,
+                        &mut jcbb::SearchScratch::default(),
+                    )?,
                 };
                 whole_frame_association(p, &h, &compat, &p.cfg)
             }

@@ -76,3 +76,55 @@ pub fn scene(n: usize, m: usize, extent: f64, seed: u64) -> Scene {
         truth,
     }
 }
+
+/// A clustered frame: `clusters` groups of `copies` landmarks within ±1.5 m of each other
+/// in front of the vehicle, one measurement of a landmark of each cluster and `clutter`
+/// more measurements of points near the clusters that are not in the map. Measurements
+/// then compete for the few features of a cluster, as on densemap with copies. The pose
+/// (σ 0.4 m, 0.4 m, 1.5°) and every landmark (σ 0.3 m) are uncorrelated. A clutter
+/// measurement's `truth` is `usize::MAX`; without clusters there is no clutter either.
+pub fn clustered(clusters: usize, copies: usize, clutter: usize, seed: u64) -> Scene {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let sensor = RangeBearing::new(BearingConvention::Laser, 0.1, 0.5f64.to_radians(), 40.0);
+    let pose = Vector3::zeros();
+    let centres: Vec<Vector2<f64>> = (0..clusters)
+        .map(|_| Vector2::new(rng.random_range(5.0..30.0), rng.random_range(-20.0..20.0)))
+        .collect();
+    let near = |c: &Vector2<f64>, rng: &mut ChaCha8Rng| {
+        c + Vector2::new(rng.random_range(-1.5..1.5), rng.random_range(-1.5..1.5))
+    };
+    let lms: Vec<Vector2<f64>> = centres
+        .iter()
+        .flat_map(|c| std::iter::repeat_n(*c, copies))
+        .map(|c| near(&c, &mut rng))
+        .collect();
+    let d = 3 + 2 * lms.len();
+    let mut x = DVector::zeros(d);
+    let mut P = DMatrix::identity(d, d) * 0.09;
+    P[(0, 0)] = 0.16;
+    P[(1, 1)] = 0.16;
+    P[(2, 2)] = 1.5f64.to_radians().powi(2);
+    for (j, l) in lms.iter().enumerate() {
+        x[3 + 2 * j] = l.x;
+        x[4 + 2 * j] = l.y;
+    }
+    let mut z = Vec::new();
+    let mut truth = Vec::new();
+    for (ci, _) in centres.iter().enumerate() {
+        let j = ci * copies + rng.random_range(0..copies);
+        z.push(sensor.predict(&pose, &lms[j]));
+        truth.push(j);
+    }
+    for _ in 0..if clusters == 0 { 0 } else { clutter } {
+        let c = centres[rng.random_range(0..clusters)];
+        z.push(sensor.predict(&pose, &near(&c, &mut rng)));
+        truth.push(usize::MAX);
+    }
+    let ekf = Ekf::from_parts(x, P).unwrap_or_else(|_| unreachable!("dimensions are consistent"));
+    Scene {
+        ekf,
+        sensor,
+        z,
+        truth,
+    }
+}
