@@ -70,14 +70,12 @@ fn whole_replay(c: &mut Criterion) {
         .measurement_time(Duration::from_secs(30))
         .warm_up_time(Duration::from_secs(1));
     for m in ["ocdjcbb", "jcbb", "scnn"] {
-        let opts = ReplayOptions {
-            assoc: m.into(),
-            ..ReplayOptions::default()
-        };
+        let opts = ReplayOptions::default();
         g.bench_with_input(BenchmarkId::from_parameter(m), &opts, |b, o| {
             b.iter(|| {
                 black_box(
-                    replay::replay(&data, &cfg, o, &MonotonicClock::new(), &mut |_, _| {}).expect("replays"),
+                    replay::replay(&data, m, &cfg, o, &MonotonicClock::new(), &mut |_, _| {})
+                        .expect("replays"),
                 )
             })
         });
@@ -96,7 +94,11 @@ fn whole_replay(c: &mut Criterion) {
                name: &str,
                clock: &dyn Clock| {
         g.bench_function(BenchmarkId::from_parameter(name), |b| {
-            b.iter(|| black_box(replay::replay(&data, &cfg, &opts, clock, &mut |_, _| {}).expect("replays")))
+            b.iter(|| {
+                black_box(
+                    replay::replay(&data, "ocdjcbb", &cfg, &opts, clock, &mut |_, _| {}).expect("replays"),
+                )
+            })
         });
     };
     run(&mut g, "wall_and_cpu", &MonotonicClock::new());

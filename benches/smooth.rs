@@ -28,8 +28,15 @@ fn solve(c: &mut Criterion) {
     };
     let cfg = Config::default();
     let clock = FakeClock::new(Duration::from_micros(1));
-    let r =
-        replay::replay(&dataset, &cfg, &ReplayOptions::default(), &clock, &mut |_, _| {}).expect("replays");
+    let r = replay::replay(
+        &dataset,
+        "ocdjcbb",
+        &cfg,
+        &ReplayOptions::default(),
+        &clock,
+        &mut |_, _| {},
+    )
+    .expect("replays");
     let tmp = tempfile::tempdir().expect("tempdir");
     let mut summary = r.summary.clone();
     summary.data_dir = Some(dir.display().to_string());

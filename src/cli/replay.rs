@@ -131,7 +131,6 @@ fn run_replay(
     recorder: Option<&mut Recorder>,
 ) -> Result<ReplayResult> {
     let opts = ReplayOptions {
-        assoc: assoc.to_string(),
         budget_ms: f.budget_ms,
         check_health: f.check_health,
         dump_problems: dump,

@@ -41,9 +41,6 @@ use crate::slam::{landmark_covariance, Hooks, Params, RemovedLandmark, Slam, Ste
 /// Options of one replay that are not part of the filter's configuration.
 #[derive(Clone, Debug)]
 pub struct ReplayOptions {
-    /// The association method (a name of [`assoc::METHOD_NAMES`]); [`replay_with`] reports
-    /// the associator's own name instead.
-    pub assoc: String,
     /// The time budget per step (ms): 214 ms, the laser period.
     pub budget_ms: f64,
     /// Check the covariance's health at every frame and stop at the first failure.
@@ -57,7 +54,6 @@ pub struct ReplayOptions {
 impl Default for ReplayOptions {
     fn default() -> Self {
         ReplayOptions {
-            assoc: "ocdjcbb".into(),
             budget_ms: 214.0,
             check_health: false,
             dump_problems: false,
@@ -205,16 +201,18 @@ impl<O: Observer> Observer for Option<O> {
     }
 }
 
-/// Replays `data` with the method named `opts.assoc` and the configuration given. Progress
-/// is reported as (laser frames done, total) through `progress`.
+/// Replays `data` with the method named `method` (a name of [`assoc::METHOD_NAMES`]) and
+/// the configuration given. Progress is reported as (laser frames done, total) through
+/// `progress`.
 pub fn replay(
     data: &Dataset,
+    method: &str,
     cfg: &Config,
     opts: &ReplayOptions,
     clock: &dyn Clock,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<ReplayResult> {
-    let associator = assoc::build(&opts.assoc, &cfg.assoc)?;
+    let associator = assoc::build(method, &cfg.assoc)?;
     let mut observer = Progress(progress);
     replay_with(data, cfg, associator.as_ref(), opts, clock, &mut observer)
 }
