@@ -40,7 +40,8 @@ Options:
   --maps              also fetch Bailey's simulator maps (example_webmap.mat,
                       example_densemap.mat; with --from/--maps-from also the CSV copies
                       when present)
-  --maps-dest DIR     where to put the maps (default: data/simulator next to this script)
+  --maps-dest DIR     where to put the maps (default: data/simulator next to this script);
+                      --maps-dir DIR is the same (the name vpslam's commands use)
   --maps-from DIR     copy the maps from DIR (default with --from: DIR/../simulator)
   --maps-base-url URL download the maps as URL/FILENAME
   -h, --help          show this help
@@ -127,7 +128,7 @@ while [ "$#" -gt 0 ]; do
         --available) AVAILABLE=1; shift ;;
         --satellite) SATELLITE=1; shift ;;
         --maps) MAPS=1; shift ;;
-        --maps-dest) need_value "$@"; MAPS_DEST="$2"; shift 2 ;;
+        --maps-dest | --maps-dir) need_value "$@"; MAPS_DEST="$2"; shift 2 ;;
         --maps-from) need_value "$@"; MAPS_FROM="$2"; shift 2 ;;
         --maps-base-url) need_value "$@"; MAPS_BASE_URL="${2%/}"; shift 2 ;;
         *) die_usage "unknown option '$1'" ;;

@@ -535,3 +535,116 @@ fn plot_and_canopy_use_the_runs_own_data_folder() {
         .assert()
         .success();
 }
+
+/// Point 8: one flag vocabulary. `-q` on every subcommand (reports and notes left out,
+/// `--json` still printed, exit status unchanged); `--pd` beside
+/// `--detection-probability` and `detection-probability=` beside `pd=`; `frame --time`
+/// in seconds as `animate` takes them; `data-fetch.sh --maps-dir`.
+#[test]
+fn one_flag_vocabulary_across_subcommands() {
+    let data = cut(60.0);
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let run = tmp.path().join("run");
+    vpslam()
+        .args(["-q", "replay", "--no-satellite", "--data"])
+        .arg(data.path())
+        .arg("--out")
+        .arg(&run)
+        .assert()
+        .success()
+        .stdout("")
+        .stderr("");
+    // -q after the subcommand's name too, on commands that had none: nothing printed, the
+    // exit status is the answer.
+    let a = vpslam().args(["audit", "-q"]).arg(&run).assert().success();
+    assert_eq!(stdout_of(&a), "");
+    let a = vpslam()
+        .args(["diff", "-q"])
+        .arg(&run)
+        .arg(&run)
+        .assert()
+        .success();
+    assert_eq!(stdout_of(&a), "");
+    vpslam()
+        .args(["audit", "-q", "--budget-ms", "0.000001"])
+        .arg(&run)
+        .assert()
+        .code(1)
+        .stdout("");
+    // What --json asks for is printed under -q.
+    let a = vpslam()
+        .args(["diff", "-q", "--json"])
+        .arg(&run)
+        .arg(&run)
+        .assert()
+        .success();
+    let j: serde_json::Value = serde_json::from_slice(&a.get_output().stdout).expect("JSON under -q");
+    assert!(j.is_object());
+    // Errors still go to stderr.
+    vpslam()
+        .args(["audit", "-q"])
+        .arg(tmp.path().join("missing"))
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("missing"));
+
+    // frame --time: the first laser frame at or after that log time.
+    let steps: Vec<f64> = csv::Reader::from_path(run.join("steps.csv"))
+        .expect("steps.csv")
+        .records()
+        .map(|r| r.expect("row")[0].parse().expect("time"))
+        .collect();
+    let want = steps.iter().position(|&t| t >= 30.0).expect("a frame after 30 s");
+    let a = vpslam()
+        .args(["frame", "--time", "30", "--json"])
+        .arg(&run)
+        .assert()
+        .success();
+    let j: serde_json::Value = serde_json::from_slice(&a.get_output().stdout).expect("JSON");
+    assert_eq!(j["frame"], want);
+    vpslam()
+        .args(["frame", "--time", "1e9", "--json"])
+        .arg(&run)
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("--time 1000000000"));
+    vpslam()
+        .args(["frame", "--time", "30", "--frame", "2"])
+        .arg(&run)
+        .assert()
+        .code(2);
+
+    // --pd is --detection-probability (the run's configuration records the same value).
+    for (flag, dir) in [("--pd", "pd"), ("--detection-probability", "dp")] {
+        vpslam()
+            .args(["replay", "-q", "--seed", "4", flag, "0.8", "--data"])
+            .arg(data.path())
+            .arg("--out")
+            .arg(tmp.path().join(dir))
+            .assert()
+            .success();
+    }
+    assert_eq!(
+        fs::read(tmp.path().join("pd/decisions.csv")).expect("pd"),
+        fs::read(tmp.path().join("dp/decisions.csv")).expect("dp")
+    );
+
+    // data-fetch.sh --maps-dir is --maps-dest.
+    let maps = tmp.path().join("maps");
+    std::process::Command::new("bash")
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("data-fetch.sh"))
+        .args(["--set", "detections", "--dest"])
+        .arg(tmp.path().join("vp"))
+        .arg("--from")
+        .arg(victoria_park_dir())
+        .args(["--maps", "--maps-from"])
+        .arg(common::shared_data_dir().join("simulator"))
+        .arg("--maps-dir")
+        .arg(&maps)
+        .status()
+        .expect("bash runs")
+        .success()
+        .then_some(())
+        .expect("data-fetch.sh --maps-dir succeeds");
+    assert!(maps.join("example_densemap.mat").is_file());
+}

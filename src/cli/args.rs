@@ -12,6 +12,11 @@ use crate::analysis::audit::{AuditClock, AuditOn};
 #[derive(Debug, Parser)]
 #[command(name = "vpslam", version, about, long_about = None)]
 pub struct Cli {
+    /// Quiet: no progress bar, no messages on stderr and no report on stdout (what `--json`
+    /// asks for is still printed; errors and a missing input's warning still go to stderr). The files are written as
+    /// without it; the exit status says how it went. Accepted by every subcommand.
+    #[arg(long, short, global = true)]
+    pub quiet: bool,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -64,13 +69,13 @@ pub enum Command {
 /// Where the satellite image comes from (the commands that draw maps or score them).
 #[derive(Debug, Args, Clone, Default)]
 pub struct SatelliteArgs {
-    /// Satellite image (PNG) to draw the maps over and to score the map's canopy share
-    /// (default: `plot.satellite.file` of the configuration, else
-    /// DATA/satellite/VictoriaParkSatellite.png when present). A file named here must be
+    /// Satellite image (PNG) to draw the maps over (default: `plot.satellite.file` of the
+    /// configuration, else DATA/satellite/VictoriaParkSatellite.png when present); replay,
+    /// compare and plot also score the map's canopy share on it. A file named here must be
     /// readable.
     #[arg(long, value_name = "PATH")]
     pub satellite: Option<PathBuf>,
-    /// Draw the maps plain and leave the canopy share out.
+    /// Draw the maps plain (replay, compare and plot then leave the canopy share out).
     #[arg(long, conflicts_with = "satellite")]
     pub no_satellite: bool,
 }
@@ -103,8 +108,8 @@ pub struct FilterArgs {
     /// Process only the first N laser frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
-    /// No progress bar and no summary on stderr/stdout.
-    #[arg(long, short)]
+    /// Set from the global `-q/--quiet`.
+    #[arg(skip)]
     pub quiet: bool,
     #[command(flatten)]
     pub perturb: PerturbArgs,
@@ -134,8 +139,9 @@ pub struct PerturbArgs {
     /// Field of view: half angle about the laser's forward axis (degrees, in (0, 90]).
     #[arg(long, value_name = "DEG")]
     pub fov_half_angle: Option<f64>,
-    /// Each real detection is kept with this probability (in (0, 1]).
-    #[arg(long, value_name = "P")]
+    /// Each real detection is kept with this probability (in (0, 1]; `--pd` as in `stress
+    /// --axis pd=…`).
+    #[arg(long, value_name = "P", visible_alias = "pd")]
     pub detection_probability: Option<f64>,
     /// Extra Gaussian noise on the real detections' ranges (m, σ).
     #[arg(long, value_name = "M")]
@@ -385,8 +391,9 @@ pub struct SimulateArgs {
     /// Mean number of clutter detections per scan (Poisson; overrides the config).
     #[arg(long)]
     pub clutter: Option<f64>,
-    /// Probability of detecting a visible landmark (overrides the config).
-    #[arg(long)]
+    /// Probability of detecting a visible landmark (overrides the config; `--pd` as in
+    /// `stress --axis pd=…`).
+    #[arg(long, visible_alias = "pd")]
     pub detection_probability: Option<f64>,
     /// Tentative landmarks that must be re-observed to stay (`--landmarks m-of-n`).
     #[arg(long)]
@@ -401,8 +408,8 @@ pub struct SimulateArgs {
     /// Check the covariance's health after every observation step.
     #[arg(long)]
     pub check_health: bool,
-    /// No progress bar and no summary.
-    #[arg(long, short)]
+    /// Set from the global `-q/--quiet`.
+    #[arg(skip)]
     pub quiet: bool,
 }
 
@@ -434,7 +441,8 @@ pub struct DiffArgs {
 pub struct StressArgs {
     /// A sweep axis `NAME=v1,v2,…` (repeat for several: their product): density=k (the
     /// map's landmarks × k), clutter=λ (spurious detections per scan), pd=p (detection
-    /// probability), noise=s (σr, σb × s), control_noise=s (σV, σG × s).
+    /// probability; also detection-probability=p), noise=s (σr, σb × s), control_noise=s
+    /// (σV, σG × s).
     #[arg(long = "axis", value_name = "NAME=v1,v2,…", required = true)]
     pub axes: Vec<String>,
     /// Map (as for `simulate`).
@@ -482,8 +490,8 @@ pub struct StressArgs {
     /// (never the dataset's folder).
     #[arg(long)]
     pub force: bool,
-    /// No progress bar and no tables on stdout.
-    #[arg(long, short)]
+    /// Set from the global `-q/--quiet`.
+    #[arg(skip)]
     pub quiet: bool,
 }
 
@@ -500,8 +508,8 @@ pub struct MergeArgs {
     /// (never the dataset's folder).
     #[arg(long)]
     pub force: bool,
-    /// No tables on stdout.
-    #[arg(long, short)]
+    /// Set from the global `-q/--quiet`.
+    #[arg(skip)]
     pub quiet: bool,
 }
 
@@ -517,8 +525,12 @@ pub struct FrameArgs {
     /// Run folder (written by `replay` or `compare`).
     pub run: PathBuf,
     /// The laser frame to draw (0-based: the row of steps.csv, `frame` of decisions.csv).
-    #[arg(long)]
-    pub frame: usize,
+    #[arg(long, required_unless_present = "time", conflicts_with = "time")]
+    pub frame: Option<usize>,
+    /// Or the first laser frame at or after this log time (s: `time` of steps.csv, as
+    /// `animate --from/--to` take it).
+    #[arg(long, value_name = "SECONDS")]
+    pub time: Option<f64>,
     /// Picture to write: `F.png` or `F.svg` writes both F.png and F.svg (default
     /// `frame_N.png` and `frame_N.svg` in the current folder).
     #[arg(long, value_name = "F.png")]

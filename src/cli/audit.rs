@@ -87,7 +87,7 @@ pub(super) fn cmd_audit(a: AuditArgs) -> Result<Outcome> {
         reports.push(r);
     }
     if a.json {
-        outln!("{}", serde_json::to_string_pretty(&reports)?);
+        super::context::write_json(&reports)?;
     } else {
         for r in &reports {
             out!("{r}");

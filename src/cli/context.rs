@@ -31,7 +31,32 @@ macro_rules! outln {
     };
 }
 
+/// The global `-q/--quiet`: reports on stdout and notes on stderr are left out.
+static QUIET: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+pub(super) fn set_quiet(q: bool) {
+    QUIET.store(q, std::sync::atomic::Ordering::Relaxed);
+}
+
+pub(super) fn quiet() -> bool {
+    QUIET.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+/// Writes a report to stdout, unless `-q` (see [`write_json`] for what `--json` asks).
 pub(super) fn write_stdout(args: std::fmt::Arguments<'_>) -> Result<()> {
+    if quiet() {
+        return Ok(());
+    }
+    write_data(args)
+}
+
+/// Writes `value` as pretty JSON on stdout, `-q` or not (`--json` asked for it).
+pub(super) fn write_json<T: serde::Serialize>(value: &T) -> Result<()> {
+    write_data(format_args!("{}\n", serde_json::to_string_pretty(value)?))
+}
+
+/// Writes data the command was asked for (not a report) to stdout, `-q` or not.
+pub(super) fn write_data(args: std::fmt::Arguments<'_>) -> Result<()> {
     use std::io::Write;
     match std::io::stdout().lock().write_fmt(args) {
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),

@@ -337,15 +337,10 @@ pub fn cmd_diff(a: DiffArgs) -> Result<Outcome> {
         }
         o.commit(out)?;
     }
-    use std::io::Write;
-    let text = if a.json {
-        serde_json::to_string_pretty(&report)? + "\n"
+    if a.json {
+        super::context::write_json(&report)?;
     } else {
-        md
-    };
-    match std::io::stdout().lock().write_all(text.as_bytes()) {
-        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
-        r => r.context("writing to stdout")?,
+        super::context::write_stdout(format_args!("{md}"))?;
     }
     Ok(Outcome::Success)
 }

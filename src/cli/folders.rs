@@ -48,7 +48,7 @@ pub(super) fn expand_runs(args: &[PathBuf]) -> Result<Vec<PathBuf>> {
             runio::STEPS
         );
     }
-    for s in skipped {
+    for s in skipped.iter().filter(|_| !super::context::quiet()) {
         eprintln!("skipping {}: not a run folder", s.display());
     }
     Ok(runs)

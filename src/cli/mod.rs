@@ -35,23 +35,43 @@ pub enum Outcome {
 
 /// Runs the parsed command line's subcommand.
 pub fn run(cli: Cli) -> anyhow::Result<Outcome> {
+    let q = cli.quiet;
+    context::set_quiet(q);
     match cli.command {
-        Command::Replay(a) => replay::cmd_replay(a),
-        Command::Compare(a) => replay::cmd_compare(a),
+        Command::Replay(mut a) => {
+            a.filter.quiet = q;
+            replay::cmd_replay(a)
+        }
+        Command::Compare(mut a) => {
+            a.filter.quiet = q;
+            replay::cmd_compare(a)
+        }
         Command::Audit(a) => audit::cmd_audit(a),
         Command::Plot(a) => plot::cmd_plot(a),
         Command::Canopy(a) => plot::cmd_canopy(a),
         Command::Associate(a) => tools::cmd_associate(a),
         Command::Detect(a) => tools::cmd_detect(a),
         Command::Inspect(a) => tools::cmd_inspect(a),
-        Command::Simulate(a) => simulate::cmd_simulate(a),
+        Command::Simulate(mut a) => {
+            a.quiet = q;
+            simulate::cmd_simulate(a)
+        }
         Command::Diff(a) => diff::cmd_diff(a),
-        Command::Stress(a) => stress::cmd_stress(a),
-        Command::Merge(a) => stress::cmd_merge(a),
+        Command::Stress(mut a) => {
+            a.quiet = q;
+            stress::cmd_stress(a)
+        }
+        Command::Merge(mut a) => {
+            a.quiet = q;
+            stress::cmd_merge(a)
+        }
         Command::Protocol(a) => tools::cmd_protocol(a),
         Command::Frame(a) => views::cmd_frame(a),
         Command::Animate(a) => views::cmd_animate(a),
-        Command::Smooth(a) => smooth::cmd_smooth(a),
+        Command::Smooth(mut a) => {
+            a.quiet = q;
+            smooth::cmd_smooth(a)
+        }
     }
 }
 

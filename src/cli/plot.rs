@@ -96,7 +96,7 @@ pub(super) fn cmd_canopy(a: CanopyArgs) -> Result<Outcome> {
         ));
     }
     if a.json {
-        outln!("{}", serde_json::to_string_pretty(&reports)?);
+        super::context::write_json(&reports)?;
         return Ok(Outcome::Success);
     }
     let f3 = |v: Option<f64>| v.map_or_else(|| "–".to_string(), |x| format!("{x:.3}"));

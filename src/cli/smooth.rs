@@ -66,8 +66,8 @@ pub struct SmoothArgs {
     /// With --gtsam-dataset: solve it this many times and report the median time.
     #[arg(long, default_value_t = 1, requires = "gtsam_dataset")]
     pub repeat: usize,
-    /// No summary on stdout.
-    #[arg(long, short)]
+    /// Set from the global `-q/--quiet`.
+    #[arg(skip)]
     pub quiet: bool,
 }
 

@@ -74,7 +74,7 @@ pub(super) fn cmd_associate(a: AssociateArgs) -> Result<Outcome> {
         answers.push(o);
     }
     if answers.len() == 1 && a.pretty {
-        outln!("{}", serde_json::to_string_pretty(&answers[0])?);
+        super::context::write_json(&answers[0])?;
     } else {
         for o in &answers {
             outln!("{}", serde_json::to_string(o)?);
@@ -120,13 +120,15 @@ pub(super) fn cmd_detect(a: DetectArgs) -> Result<Outcome> {
                     .unwrap_or(Path::new(".")),
             )?;
             let n: usize = frames.iter().map(|f| f.detections.len()).sum();
-            eprintln!(
-                "{} scans, {n} detections written to {}",
-                frames.len(),
-                p.display()
-            );
+            if !super::context::quiet() {
+                eprintln!(
+                    "{} scans, {n} detections written to {}",
+                    frames.len(),
+                    p.display()
+                );
+            }
         }
-        None => out!("{text}"),
+        None => super::context::write_data(format_args!("{text}"))?,
     }
     Ok(Outcome::Success)
 }
@@ -152,7 +154,7 @@ pub(super) fn cmd_inspect(a: InspectArgs) -> Result<Outcome> {
     }
     let inv = data::inspect(&a.data)?;
     if a.json {
-        outln!("{}", serde_json::to_string_pretty(&inv)?);
+        super::context::write_json(&inv)?;
     } else {
         out!("{inv}");
     }
@@ -169,7 +171,7 @@ pub(super) fn cmd_protocol(a: ProtocolArgs) -> Result<Outcome> {
     match &a.name {
         Some(name) => {
             let p = preset(name).ok_or_else(|| anyhow::anyhow!("unknown protocol {name}"))?;
-            out!("{}", preset_toml(&p));
+            super::context::write_data(format_args!("{}", preset_toml(&p)))?;
         }
         None => {
             for name in PRESET_NAMES {

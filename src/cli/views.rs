@@ -102,33 +102,51 @@ struct Rebuilt {
     source: String,
 }
 
+/// The laser frame `--frame` names, or the first at or after `--time` (log seconds, as
+/// `animate --from/--to` take them).
+fn frame_index(a: &FrameArgs, steps: &[crate::replay::StepRow], dir: &std::path::Path) -> Result<usize> {
+    match (a.frame, a.time) {
+        (Some(f), _) => Ok(f),
+        (None, Some(t)) => match steps.iter().position(|s| s.time >= t) {
+            Some(f) => Ok(f),
+            None => bail!(
+                "--time {t}: the run's laser frames end at {} s ({})",
+                steps.last().map_or(f64::NAN, |s| s.time),
+                dir.join(runio::STEPS).display()
+            ),
+        },
+        (None, None) => bail!("give --frame N or --time SECONDS"),
+    }
+}
+
 pub(super) fn cmd_frame(a: FrameArgs) -> Result<Outcome> {
     let dir = &a.run;
     let write_pictures = !a.json || a.out.is_some();
-    let (out_dir, png_name, svg_name) = picture_paths(&a.out, a.frame)?;
     require(
         dir,
         &[runio::SUMMARY, runio::CONFIG, runio::STEPS, runio::DECISIONS],
     )?;
+    let steps = runio::read_steps_file(dir)?;
+    let frame = frame_index(&a, &steps.rows, dir)?;
+    let (out_dir, png_name, svg_name) = picture_paths(&a.out, frame)?;
     let summary = runio::read_summary(dir)?;
     let cfg = run_config(dir)?;
-    let steps = runio::read_steps_file(dir)?;
     let rows: Vec<DecisionRow> = runio::read_decisions(dir)?
         .into_iter()
-        .filter(|r| r.frame == a.frame)
+        .filter(|r| r.frame == frame)
         .collect();
     let n_frames = steps.rows.len();
-    let Some(step) = steps.rows.get(a.frame) else {
+    let Some(step) = steps.rows.get(frame) else {
         if n_frames == 0 {
             bail!(
                 "--frame {}: {} holds no laser frame",
-                a.frame,
+                frame,
                 dir.join(runio::STEPS).display()
             );
         }
         bail!(
             "--frame {}: the run has {n_frames} laser frames (0…{}) in {}",
-            a.frame,
+            frame,
             n_frames - 1,
             dir.join(runio::STEPS).display()
         );
@@ -137,7 +155,7 @@ pub(super) fn cmd_frame(a: FrameArgs) -> Result<Outcome> {
         bail!(
             "{}: frame {} has {} rows, but steps.csv says {} measurements: the run folder is damaged",
             dir.join(runio::DECISIONS).display(),
-            a.frame,
+            frame,
             rows.len(),
             step.measurements
         );
@@ -155,34 +173,34 @@ pub(super) fn cmd_frame(a: FrameArgs) -> Result<Outcome> {
         Some(file) => from_problems(
             file,
             dir,
-            a.frame,
+            frame,
             &steps.rows,
             &cfg,
             &summary.assoc,
             steps.has_work_columns,
         )?,
-        None => rebuild(dir, a.data.as_deref(), a.frame)?,
+        None => rebuild(dir, a.data.as_deref(), frame)?,
     };
-    let frame = crate::assoc::Frame {
+    let problem = crate::assoc::Frame {
         x: state.x.as_view(),
         P: state.P.as_view(),
         z: &state.z,
         sensor: &state.sensor,
     };
-    check_decisions(&state, &rows, dir, a.frame, cfg.assoc.time_budget_ms.is_some())?;
+    check_decisions(&state, &rows, dir, frame, cfg.assoc.time_budget_ms.is_some())?;
     let ex = explain::explain_answer(
-        &frame,
+        &problem,
         &summary.assoc,
         &cfg.assoc,
         &state.association,
         state.ids.as_deref(),
     )
-    .with_context(|| format!("explaining frame {} of {}", a.frame, dir.display()))?;
+    .with_context(|| format!("explaining frame {} of {}", frame, dir.display()))?;
 
     if write_pictures {
         let info = FrameInfo {
             label: display_name(&summary.assoc),
-            frame: a.frame,
+            frame,
             time: step.time,
             assoc_ms: Some(step.assoc_ms),
         };
@@ -195,18 +213,18 @@ pub(super) fn cmd_frame(a: FrameArgs) -> Result<Outcome> {
     if a.json {
         let report = FrameReport {
             run: dir.display().to_string(),
-            frame: a.frame,
+            frame,
             time: step.time,
             source: state.source.clone(),
             assoc_ms: step.assoc_ms,
             explanation: &ex,
         };
-        write_stdout(format_args!("{}\n", serde_json::to_string_pretty(&report)?))?;
+        super::context::write_json(&report)?;
     } else {
         write_stdout(format_args!(
             "{} frame {} (t = {:.3} s, {}): {}, {} matched, {} new, {} rejected; {}, {}, {}; written to {} and {}\n",
             summary.assoc,
-            a.frame,
+            frame,
             step.time,
             state.source,
             count(ex.measurements.len(), "measurement"),

@@ -122,7 +122,11 @@ impl Axis {
         let (name, values) = spec
             .split_once('=')
             .ok_or_else(|| format!("--axis {spec}: expected NAME=v1,v2,… (e.g. density=1,2,4)"))?;
-        let name = name.trim();
+        // `detection-probability` is the name of simulate's and replay's flag.
+        let name = match name.trim() {
+            "detection-probability" => "pd",
+            n => n,
+        };
         let kind = AxisKind::ALL
             .into_iter()
             .find(|k| k.name() == name)
@@ -865,6 +869,11 @@ mod tests {
         assert_eq!(
             Axis::parse("control_noise=0.5").expect("valid").kind,
             AxisKind::ControlNoise
+        );
+        // simulate's flag name is an axis name too.
+        assert_eq!(
+            Axis::parse("detection-probability=0.9,0.7").expect("valid"),
+            Axis::parse("pd=0.9,0.7").expect("valid")
         );
         for (bad, says) in [
             ("densty=1", "unknown axis `densty`"),
