@@ -847,14 +847,25 @@ fn maps_over_the_satellite_image_and_the_canopy_share() {
         .assert()
         .success();
     let md = fs::read_to_string(cmp.join("comparison.md")).expect("md");
-    assert!(
-        md.lines()
-            .next()
-            .is_some_and(|h| h.ends_with("| on canopy | random on canopy |")),
-        "{md}"
+    let header = md
+        .lines()
+        .filter(|l| l.starts_with("| method |"))
+        .nth(1)
+        .expect("the details table");
+    let col = header
+        .split(" | ")
+        .position(|c| c == "on canopy (random)")
+        .expect("canopy column");
+    let row = md
+        .lines()
+        .filter(|l| l.starts_with("| ocdjcbb |"))
+        .nth(1)
+        .expect("row");
+    assert_eq!(
+        row.split(" | ").nth(col),
+        Some(format!("{share:.3} ({random:.3})").as_str()),
+        "{row}"
     );
-    let row = md.lines().find(|l| l.starts_with("| ocdjcbb |")).expect("row");
-    assert!(row.ends_with(&format!("| {share:.3} | {random:.3} |")), "{row}");
     let j = read_json(&cmp.join("comparison.json"));
     assert_eq!(j[0]["canopy_share"].as_f64(), Some(share));
 }

@@ -648,3 +648,56 @@ fn one_flag_vocabulary_across_subcommands() {
         .expect("data-fetch.sh --maps-dir succeeds");
     assert!(maps.join("example_densemap.mat").is_file());
 }
+
+/// The `| method | …` tables of the README section `name`: each as its header line.
+fn readme_table_headers(section: &str) -> Vec<String> {
+    let readme = fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).expect("README");
+    let body = readme
+        .split("\n## ")
+        .find(|s| s.starts_with(section))
+        .unwrap_or_else(|| panic!("README has a section {section}"));
+    body.lines()
+        .filter(|l| l.starts_with("| method |"))
+        .map(String::from)
+        .collect()
+}
+
+/// Point 10: the tables printed, written and quoted agree: `compare` prints comparison.md
+/// as written, each of its tables is narrow enough for a terminal, and the README's
+/// results table has the columns of its first.
+#[test]
+fn comparison_tables_agree_with_the_readme() {
+    let data = cut(60.0);
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("cmp");
+    let a = vpslam()
+        .args(["compare", "--no-satellite", "--assoc", "ocdjcbb,jcbb", "--data"])
+        .arg(data.path())
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
+    let md = fs::read_to_string(out.join("comparison.md")).expect("comparison.md");
+    assert!(
+        stdout_of(&a).contains(&md),
+        "printed:\n{}\nwritten:\n{md}",
+        stdout_of(&a)
+    );
+    let headers: Vec<String> = md
+        .lines()
+        .filter(|l| l.starts_with("| method |"))
+        .map(String::from)
+        .collect();
+    assert_eq!(headers.len(), 2, "{md}");
+    for h in &headers {
+        assert!(h.matches(" | ").count() < 10, "more than 10 columns: {h}");
+    }
+    assert_eq!(readme_table_headers("Results on Victoria Park"), headers[..1]);
+    for m in ["ocdjcbb", "jcbb"] {
+        assert_eq!(
+            md.lines().filter(|l| l.starts_with(&format!("| {m} |"))).count(),
+            2,
+            "{md}"
+        );
+    }
+}

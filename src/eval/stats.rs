@@ -38,6 +38,33 @@ impl TimeStats {
     }
 }
 
+/// `v` with three significant digits (at most six decimals).
+pub fn sig3(v: f64) -> String {
+    if !v.is_finite() || v == 0.0 {
+        return format!("{v}");
+    }
+    let mut e = v.abs().log10().floor() as i32;
+    // 0.09999 rounds to 0.100: count digits from the rounded value's decade.
+    if (v.abs() / 10f64.powi(e - 2)).round() >= 1000.0 {
+        e += 1;
+    }
+    let d = (2 - e).clamp(0, 6) as usize;
+    format!("{v:.d$}")
+}
+
+/// `n` with its digits grouped by threes with spaces (`41 125`), as the tables print counts.
+pub fn grouped(n: usize) -> String {
+    let d = n.to_string();
+    let mut out = String::with_capacity(d.len() + d.len() / 3);
+    for (i, c) in d.chars().enumerate() {
+        if i > 0 && (d.len() - i) % 3 == 0 {
+            out.push(' ');
+        }
+        out.push(c);
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

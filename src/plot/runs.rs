@@ -10,6 +10,7 @@ use super::bar::{BarPlot, BarStack};
 use super::chart::{fmt_tick, HLine, Legend, LinePlot, Mark, Series, Stacked, XyPlot};
 use super::style::{self, display_name, method_color, palette, tint, EXTRA_COLORS};
 use crate::data::satellite::Satellite;
+use crate::eval::stats::sig3;
 use crate::replay::io::SavedRun;
 use crate::replay::{MapRow, StepRow};
 
@@ -99,20 +100,6 @@ pub fn run_styles(runs: &[SavedRun]) -> Vec<RunStyle> {
             }
         })
         .collect()
-}
-
-/// `v` with three significant digits (at most six decimals).
-fn sig3(v: f64) -> String {
-    if !v.is_finite() || v == 0.0 {
-        return format!("{v}");
-    }
-    let mut e = v.abs().log10().floor() as i32;
-    // 0.09999 rounds to 0.100: count digits from the rounded value's decade.
-    if (v.abs() / 10f64.powi(e - 2)).round() >= 1000.0 {
-        e += 1;
-    }
-    let d = (2 - e).clamp(0, 6) as usize;
-    format!("{v:.d$}")
 }
 
 /// Probability mass inside the drawn covariance ellipses.
