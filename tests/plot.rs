@@ -349,6 +349,13 @@ fn same_input_same_bytes() {
     let a = plot::all(&runs, 214.0).expect("plots");
     let b = plot::all(&runs, 214.0).expect("plots");
     assert_eq!(a, b);
+    // The figures are drawn in parallel: one thread gives the same files in the same order.
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool")
+        .install(|| plot::all(&runs, 214.0).expect("plots"));
+    assert_eq!(a, one);
 }
 
 #[test]

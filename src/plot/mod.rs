@@ -85,27 +85,38 @@ pub fn all_with(runs: &[SavedRun], opts: &PlotOptions) -> Result<Vec<(String, Ve
         return Ok(Vec::new());
     }
     let styles = run_styles(runs);
-    let mut figs: Vec<(String, Figure)> = Vec::new();
+    // Every figure is drawn on its own (rayon, in the order listed: the files are the same
+    // whatever the thread count); the maps over the satellite image dominate.
+    type Job<'a> = Box<dyn Fn() -> Result<(String, Figure)> + Send + Sync + 'a>;
+    let mut jobs: Vec<Job<'_>> = Vec::new();
     for (r, s) in runs.iter().zip(&styles) {
-        figs.push((format!("map_{}", s.stem), xy_plot(&runs::map_plot(r, s, opts))?));
+        jobs.push(Box::new(move || {
+            Ok((format!("map_{}", s.stem), xy_plot(&runs::map_plot(r, s, opts))?))
+        }));
     }
-    figs.push((
-        "map_all".into(),
-        xy_plot(&runs::map_all_plot(runs, &styles, opts))?,
-    ));
-    figs.push((
-        "assoc_time".into(),
-        line_plot(&runs::assoc_time_plot(runs, &styles, opts))?,
-    ));
-    figs.push(("run_time".into(), bar_plot(&runs::run_time_plot(runs, &styles))?));
-    figs.push((
-        "gps_error".into(),
-        line_plot(&runs::gps_error_plot(runs, &styles))?,
-    ));
-    figs.push((
-        "map_size".into(),
-        stacked_plot(&runs::map_size_plot(runs, &styles))?,
-    ));
+    let st = &styles;
+    jobs.push(Box::new(move || {
+        Ok(("map_all".into(), xy_plot(&runs::map_all_plot(runs, st, opts))?))
+    }));
+    jobs.push(Box::new(move || {
+        Ok((
+            "assoc_time".into(),
+            line_plot(&runs::assoc_time_plot(runs, st, opts))?,
+        ))
+    }));
+    jobs.push(Box::new(move || {
+        Ok(("run_time".into(), bar_plot(&runs::run_time_plot(runs, st))?))
+    }));
+    jobs.push(Box::new(move || {
+        Ok(("gps_error".into(), line_plot(&runs::gps_error_plot(runs, st))?))
+    }));
+    jobs.push(Box::new(move || {
+        Ok(("map_size".into(), stacked_plot(&runs::map_size_plot(runs, st))?))
+    }));
+    let figs: Vec<(String, Figure)> = {
+        use rayon::prelude::*;
+        jobs.par_iter().map(|j| j()).collect::<Result<_>>()?
+    };
     let mut files = Vec::with_capacity(2 * figs.len());
     for (name, f) in figs {
         files.push((format!("{name}.png"), f.png));
