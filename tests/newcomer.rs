@@ -701,3 +701,76 @@ fn comparison_tables_agree_with_the_readme() {
         );
     }
 }
+
+/// Point 8: `--json` on the commands that run: replay, compare, simulate and stress print
+/// the summary they wrote, and nothing else, on stdout.
+#[test]
+fn the_running_commands_print_their_summary_as_json() {
+    let data = cut(40.0);
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let maps = common::shared_data_dir().join("simulator");
+    let cases: Vec<(Vec<String>, PathBuf, &str)> = vec![
+        (
+            vec![
+                "replay".into(),
+                "--no-satellite".into(),
+                "--data".into(),
+                data.path().display().to_string(),
+            ],
+            tmp.path().join("r"),
+            "summary.json",
+        ),
+        (
+            vec![
+                "compare".into(),
+                "--no-satellite".into(),
+                "--assoc".into(),
+                "scnn,icnn".into(),
+                "--data".into(),
+                data.path().display().to_string(),
+            ],
+            tmp.path().join("c"),
+            "comparison.json",
+        ),
+        (
+            vec![
+                "simulate".into(),
+                "--runs".into(),
+                "1".into(),
+                "--assoc".into(),
+                "scnn".into(),
+                "--maps-dir".into(),
+                maps.display().to_string(),
+            ],
+            tmp.path().join("s"),
+            "summary.json",
+        ),
+        (
+            vec![
+                "stress".into(),
+                "--axis".into(),
+                "pd=1".into(),
+                "--runs".into(),
+                "1".into(),
+                "--assoc".into(),
+                "scnn".into(),
+                "--maps-dir".into(),
+                maps.display().to_string(),
+            ],
+            tmp.path().join("t"),
+            "summary.json",
+        ),
+    ];
+    for (args, out, file) in cases {
+        let a = vpslam()
+            .args(&args)
+            .arg("--json")
+            .arg("--out")
+            .arg(&out)
+            .assert()
+            .success();
+        let printed: serde_json::Value = serde_json::from_slice(&a.get_output().stdout)
+            .unwrap_or_else(|e| panic!("{args:?}: stdout is not JSON: {e}"));
+        assert_eq!(printed, read_json(&out.join(file)), "{args:?}");
+    }
+}

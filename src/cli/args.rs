@@ -108,6 +108,10 @@ pub struct FilterArgs {
     /// Process only the first N laser frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
+    /// Print the written summary on stdout as JSON instead of the text one (`replay`:
+    /// summary.json; `compare`: comparison.json, with --runs summary.json).
+    #[arg(long)]
+    pub json: bool,
     /// Set from the global `-q/--quiet`.
     #[arg(skip)]
     pub quiet: bool,
@@ -408,6 +412,9 @@ pub struct SimulateArgs {
     /// Check the covariance's health after every observation step.
     #[arg(long)]
     pub check_health: bool,
+    /// Print the written summary.json on stdout instead of the tables.
+    #[arg(long)]
+    pub json: bool,
     /// Set from the global `-q/--quiet`.
     #[arg(skip)]
     pub quiet: bool,
@@ -490,6 +497,9 @@ pub struct StressArgs {
     /// (never the dataset's folder).
     #[arg(long)]
     pub force: bool,
+    /// Print the written summary.json on stdout instead of the tables.
+    #[arg(long)]
+    pub json: bool,
     /// Set from the global `-q/--quiet`.
     #[arg(skip)]
     pub quiet: bool,
@@ -508,6 +518,9 @@ pub struct MergeArgs {
     /// (never the dataset's folder).
     #[arg(long)]
     pub force: bool,
+    /// Print the written summary.json on stdout instead of the tables.
+    #[arg(long)]
+    pub json: bool,
     /// Set from the global `-q/--quiet`.
     #[arg(skip)]
     pub quiet: bool,

@@ -68,7 +68,7 @@ pub(super) fn cmd_compare_runs(a: &CompareArgs, cfg: Config) -> Result<Outcome> 
     }
     let result =
         montecarlo::merge(vec![partial], &[a.out.display().to_string()]).map_err(anyhow::Error::msg)?;
-    write_study(&result, &a.out, a.filter.quiet)
+    write_study(&result, &a.out, a.filter.quiet, a.filter.json)
 }
 
 /// `vpslam merge` of `compare --runs --shard` partial results.
@@ -80,7 +80,7 @@ pub(super) fn cmd_merge_runs(a: &MergeArgs) -> Result<Outcome> {
         names.push(dir.display().to_string());
     }
     let result = montecarlo::merge(partials, &names).map_err(anyhow::Error::msg)?;
-    write_study(&result, &a.out, a.quiet)
+    write_study(&result, &a.out, a.quiet, a.json)
 }
 
 fn read_partial(dir: &Path) -> Result<Partial> {
@@ -96,7 +96,7 @@ fn read_partial(dir: &Path) -> Result<Partial> {
     })
 }
 
-fn write_study(r: &StudyResult, out: &Path, quiet: bool) -> Result<Outcome> {
+fn write_study(r: &StudyResult, out: &Path, quiet: bool, json: bool) -> Result<Outcome> {
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     let tables = montecarlo::tables_markdown(r, &command);
     let mut o = Outputs::new();
@@ -117,7 +117,9 @@ fn write_study(r: &StudyResult, out: &Path, quiet: bool) -> Result<Outcome> {
         o.add(PathBuf::from("plots").join(name), bytes);
     }
     o.commit_replacing(out)?;
-    if !quiet {
+    if json {
+        super::replay::print_file(&out.join("summary.json"))?;
+    } else if !quiet {
         outln!("{tables}");
         outln!("written to {}", out.display());
     }

@@ -286,7 +286,9 @@ pub(super) fn cmd_replay(mut a: ReplayArgs) -> Result<Outcome> {
             .unwrap_or(Path::new("."));
         o.commit(parent)?;
     }
-    if !a.filter.quiet {
+    if a.filter.json {
+        print_file(&out.join(runio::SUMMARY))?;
+    } else if !a.filter.quiet {
         print_summary(&r, &cfg, Some(&out))?;
         if let Some((path, bytes)) = &recording {
             print_recording(path, *bytes)?;
@@ -294,7 +296,7 @@ pub(super) fn cmd_replay(mut a: ReplayArgs) -> Result<Outcome> {
     }
     if a.smooth {
         let s = super::smooth::smooth_written_run(&out, &a.filter.data)?;
-        if !a.filter.quiet {
+        if !a.filter.quiet && !a.filter.json {
             outln!("{}", super::smooth::smoothed_markdown(std::slice::from_ref(&s)));
             outln!("  smoothed run written to {}", out.join("smooth").display());
         }
@@ -354,7 +356,7 @@ pub(super) fn cmd_compare(mut a: CompareArgs) -> Result<Outcome> {
         if let Some(rec) = recorder {
             recordings.push(close_recorder(rec, &r)?);
         }
-        if !a.filter.quiet {
+        if !a.filter.quiet && !a.filter.json {
             print_summary(&r, &cfg, None)?;
         }
         all.add_under(m, runio::outputs(&r, &cfg)?);
@@ -386,7 +388,9 @@ pub(super) fn cmd_compare(mut a: CompareArgs) -> Result<Outcome> {
     for c in recordings {
         written.push(commit_recording(c)?);
     }
-    if !a.filter.quiet {
+    if a.filter.json {
+        print_file(&a.out.join("comparison.json"))?;
+    } else if !a.filter.quiet {
         outln!("{}", crate::analysis::compare::markdown(&rows));
         outln!(
             "comparison, plots and the run folders {} written to {}",
@@ -410,7 +414,7 @@ pub(super) fn cmd_compare(mut a: CompareArgs) -> Result<Outcome> {
             o.add(PathBuf::from("plots").join(name), bytes);
         }
         o.commit(&a.out)?;
-        if !a.filter.quiet {
+        if !a.filter.quiet && !a.filter.json {
             outln!("{md}");
             outln!(
                 "smoothed runs, smoothed.md and plots/smoothed_error.png written to {}",
@@ -420,4 +424,10 @@ pub(super) fn cmd_compare(mut a: CompareArgs) -> Result<Outcome> {
     }
     sat.print_note();
     Ok(Outcome::Success)
+}
+
+/// Prints a file the command wrote (its summary as JSON, for `--json`) on stdout.
+pub(super) fn print_file(path: &Path) -> Result<()> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    super::context::write_data(format_args!("{text}"))
 }

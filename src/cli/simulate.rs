@@ -180,7 +180,9 @@ pub fn cmd_simulate(mut a: SimulateArgs) -> Result<Outcome> {
         o.add(PathBuf::from("plots").join(name), bytes);
     }
     o.commit_replacing(&out)?;
-    if !a.quiet {
+    if a.json {
+        super::replay::print_file(&out.join("summary.json"))?;
+    } else if !a.quiet {
         println!("{}", tables_markdown(&result, &command));
         println!("written to {}", out.display());
     }

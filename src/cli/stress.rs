@@ -31,7 +31,7 @@ pub(super) fn parse_shard(s: &str) -> Result<(usize, usize)> {
     Ok((k, n))
 }
 
-fn write_final(r: &StressResult, command: &str, out: &Path, quiet: bool) -> Result<()> {
+fn write_final(r: &StressResult, command: &str, out: &Path, quiet: bool, json: bool) -> Result<()> {
     let mut o = Outputs::new();
     o.add_json("summary.json", &StressReport::of(r))?;
     let tables = tables_markdown(r, command);
@@ -48,7 +48,9 @@ fn write_final(r: &StressResult, command: &str, out: &Path, quiet: bool) -> Resu
         o.add(PathBuf::from("plots").join(name), bytes);
     }
     o.commit_replacing(out)?;
-    if !quiet {
+    if json {
+        super::replay::print_file(&out.join("summary.json"))?;
+    } else if !quiet {
         println!("{tables}");
         println!("written to {}", out.display());
     }
@@ -131,7 +133,7 @@ pub fn cmd_stress(mut a: StressArgs) -> Result<Outcome> {
     }
     let result = stress::merge(vec![partial], &[out.display().to_string()]).map_err(anyhow::Error::msg)?;
     let command = std::env::args().collect::<Vec<_>>().join(" ");
-    write_final(&result, &command, &out, a.quiet)?;
+    write_final(&result, &command, &out, a.quiet, a.json)?;
     Ok(Outcome::Success)
 }
 
@@ -166,6 +168,6 @@ pub fn cmd_merge(a: MergeArgs) -> Result<Outcome> {
     }
     let result = stress::merge(partials, &names).map_err(anyhow::Error::msg)?;
     let command = std::env::args().collect::<Vec<_>>().join(" ");
-    write_final(&result, &command, &a.out, a.quiet)?;
+    write_final(&result, &command, &a.out, a.quiet, a.json)?;
     Ok(Outcome::Success)
 }
