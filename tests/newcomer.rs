@@ -235,33 +235,36 @@ fn compare_reports_after_writing_and_checks_out_first() {
 #[cfg(target_os = "linux")]
 #[test]
 fn interrupted_compare_says_so_and_writes_nothing() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let out = tmp.path().join("compare");
-    let child = std::process::Command::new(env!("CARGO_BIN_EXE_vpslam"))
-        .args(["compare", "--quiet", "--data"])
-        .arg(victoria_park_dir())
-        .arg("--out")
-        .arg(&out)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("spawn");
-    std::thread::sleep(std::time::Duration::from_millis(1500));
-    let status = std::process::Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .expect("kill");
-    assert!(status.success());
-    let o = child.wait_with_output().expect("wait");
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(130), "stderr: {err}");
-    assert_eq!(
-        err.trim_end().lines().last(),
-        Some("interrupted: nothing written"),
-        "{err}"
-    );
-    assert!(!out.exists());
-    assert!(names(tmp.path()).is_empty(), "{:?}", names(tmp.path()));
+    // Ctrl-C and SIGTERM (what a batch system or `timeout` sends) alike.
+    for (signal, code, says) in [("-INT", 130, "interrupted"), ("-TERM", 143, "terminated")] {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let out = tmp.path().join("compare");
+        let child = std::process::Command::new(env!("CARGO_BIN_EXE_vpslam"))
+            .args(["compare", "--quiet", "--data"])
+            .arg(victoria_park_dir())
+            .arg("--out")
+            .arg(&out)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("spawn");
+        std::thread::sleep(std::time::Duration::from_millis(1500));
+        let status = std::process::Command::new("kill")
+            .args([signal, &child.id().to_string()])
+            .status()
+            .expect("kill");
+        assert!(status.success());
+        let o = child.wait_with_output().expect("wait");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(code), "{signal}: stderr: {err}");
+        assert_eq!(
+            err.trim_end().lines().last(),
+            Some(format!("{says}: nothing written").as_str()),
+            "{err}"
+        );
+        assert!(!out.exists());
+        assert!(names(tmp.path()).is_empty(), "{:?}", names(tmp.path()));
+    }
 }
 
 /// Point 4: method names are trimmed and lower-cased; unknown and repeated ones are
