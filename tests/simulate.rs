@@ -58,6 +58,13 @@ fn simulate_writes_tables_plots_and_is_thread_independent() {
         serde_json::from_str(&fs::read_to_string(a.join("summary.json")).expect("summary")).expect("json");
     let methods = s["methods"].as_array().expect("methods");
     assert_eq!(methods.len(), 3);
+    // Three runs: the claims come with the small-sample caveat.
+    let tables = fs::read_to_string(a.join("tables.md")).expect("tables.md");
+    let claims = tables
+        .split("## The paper's claims")
+        .nth(1)
+        .expect("the claims section");
+    assert!(claims.contains("*A small sample:* 3 runs per method."), "{claims}");
     for m in methods {
         for k in ["tpr", "tnr", "fpr", "fnr", "aa"] {
             let v = m[k].as_f64().expect(k);

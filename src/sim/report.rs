@@ -415,7 +415,24 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
     }
     o.push_str("\n## The paper's claims, checked on this measurement\n\nFor each reading of the paper's method in the study (the joint covariance, Eq. 9's block-diagonal covariance, the local region widened behind the sensor), against JCBB and SCNN.\n\n");
     o.push_str(&claims_markdown(&r.claims));
+    o.push_str(&small_sample_caveat(&r));
     o
+}
+
+/// Fewer runs per method than this and the claims table says how little they show.
+pub const FEW_RUNS: usize = 20;
+
+/// A line under the claims when the study is small: the orderings are this measurement's,
+/// not tested differences.
+fn small_sample_caveat(r: &StudyReport) -> String {
+    let runs = r.methods.iter().map(|m| m.runs).min().unwrap_or(0);
+    if r.claims.is_empty() || runs >= FEW_RUNS {
+        return String::new();
+    }
+    format!(
+        "\n*A small sample:* {runs} run{} per method. \"Holds\" and \"does not hold\" are this measurement's orderings, not tested differences: with so few runs the rates' run-to-run spread can exceed the gaps between methods. Read them after {FEW_RUNS} runs or more (the documented study has 50).\n",
+        if runs == 1 { "" } else { "s" }
+    )
 }
 
 /// The readings of the paper's method a study can judge: the joint covariance (our
