@@ -10,6 +10,7 @@ use crate::clock::MonotonicClock;
 use crate::output::Outputs;
 use crate::plot::chart::{line_plot, HLine, LinePlot, Series};
 use crate::plot::palette;
+use crate::plot::runs::break_gaps;
 use crate::replay::io as runio;
 use crate::replay::{self, ReplayOptions};
 
@@ -201,23 +202,21 @@ fn markdown(r: &DiffReport) -> String {
 
 fn plots(r: &DiffReport, rows: &[CovarianceRow]) -> Result<Vec<(String, Vec<u8>)>> {
     let d = &r.diff;
+    let (na, nb) = short_names(&d.a, &d.b);
     let mut out = Vec::new();
     let mut p = LinePlot::new(
-        format!(
-            "{} against {}: error against GPS and distance between the paths",
-            d.a, d.b
-        ),
+        format!("{na} against {nb}: error against GPS and distance between the paths"),
         "time (s)",
-        "m",
+        "error, distance (m)",
     );
     p.series.push(Series::line(
-        format!("{} GPS error", d.a),
-        d.gps_error_a.clone(),
+        format!("{na}: GPS error"),
+        break_gaps(d.gps_error_a.clone()),
         palette::BLUE,
     ));
     p.series.push(Series::line(
-        format!("{} GPS error", d.b),
-        d.gps_error_b.clone(),
+        format!("{nb}: GPS error"),
+        break_gaps(d.gps_error_b.clone()),
         palette::VERMILION,
     ));
     p.series.push(Series::line(
@@ -238,7 +237,7 @@ fn plots(r: &DiffReport, rows: &[CovarianceRow]) -> Result<Vec<(String, Vec<u8>)
             })
             .collect();
         let mut c = LinePlot::new(
-            format!("{}: pairings only Eq. 9's block-diagonal covariance accepts", d.b),
+            format!("{nb}: pairings only Eq. 9's block-diagonal covariance accepts"),
             "time (s)",
             "pairings (cumulative) / pose σ (m) × 100",
         );
@@ -262,6 +261,28 @@ fn plots(r: &DiffReport, rows: &[CovarianceRow]) -> Result<Vec<(String, Vec<u8>)
         out.push(("diff_covariance.svg".to_string(), f.svg.into_bytes()));
     }
     Ok(out)
+}
+
+/// The two run folders' names as the plots' titles and legends show them: the folders'
+/// own names, with their parents' when those are the same (`a/jcbb`, `b/jcbb`).
+fn short_names(a: &str, b: &str) -> (String, String) {
+    let tail = |p: &str, k: usize| {
+        let parts: Vec<&str> = std::path::Path::new(p)
+            .components()
+            .filter_map(|c| match c {
+                std::path::Component::Normal(s) => s.to_str(),
+                _ => None,
+            })
+            .collect();
+        parts[parts.len().saturating_sub(k)..].join("/")
+    };
+    for k in 1..=3 {
+        let (x, y) = (tail(a, k), tail(b, k));
+        if x != y && !x.is_empty() && !y.is_empty() {
+            return (x, y);
+        }
+    }
+    (a.to_string(), b.to_string())
 }
 
 pub fn cmd_diff(a: DiffArgs) -> Result<Outcome> {
@@ -343,4 +364,26 @@ pub fn cmd_diff(a: DiffArgs) -> Result<Outcome> {
         super::context::write_stdout(format_args!("{md}"))?;
     }
     Ok(Outcome::Success)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::short_names;
+
+    #[test]
+    fn plots_name_runs_by_their_folders() {
+        let n = |a: &str, b: &str| {
+            let (x, y) = short_names(a, b);
+            (x, y)
+        };
+        assert_eq!(
+            n("/tmp/x/runs/compare/ocdjcbb", "/tmp/x/runs/compare/jcbb"),
+            ("ocdjcbb".into(), "jcbb".into())
+        );
+        assert_eq!(
+            n("runs/a/jcbb", "runs/b/jcbb/"),
+            ("a/jcbb".into(), "b/jcbb".into())
+        );
+        assert_eq!(n("same", "same"), ("same".into(), "same".into()));
+    }
 }

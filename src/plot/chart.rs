@@ -444,27 +444,58 @@ fn fmt_decade(v: &f64) -> String {
     }
 }
 
-/// The corner of `x × y` covered by the fewest points (upper right on ties).
-fn emptiest_corner(series: &[Vec<(f64, f64)>], x: (f64, f64), y: (f64, f64)) -> SeriesLabelPosition {
+/// Where the legend covers the fewest points of `series` and no reference line at heights
+/// `hlines`: one of the four corners (upper right on ties, then upper left, lower right,
+/// lower left), or the middle of the right or left side when every corner holds data or a
+/// line (the association-time plot: data below, the budget line above).
+fn emptiest_corner(
+    series: &[Vec<(f64, f64)>],
+    hlines: &[f64],
+    x: (f64, f64),
+    y: (f64, f64),
+) -> SeriesLabelPosition {
     let (fx, fy) = (0.42, 0.38);
     let xl = x.0 + fx * (x.1 - x.0);
     let xr = x.1 - fx * (x.1 - x.0);
     let yb = y.0 + fy * (y.1 - y.0);
     let yt = y.1 - fy * (y.1 - y.0);
-    let mut count = [0usize; 4]; // UR, UL, LR, LL
+    // The middle band: as tall as a corner, centred.
+    let (ym0, ym1) = (y.0 + 0.31 * (y.1 - y.0), y.1 - 0.31 * (y.1 - y.0));
+    let mut count = [0usize; 6]; // UR, UL, LR, LL, MR, ML
     for p in series.iter().flatten() {
         let (right, left, top, bottom) = (p.0 >= xr, p.0 <= xl, p.1 >= yt, p.1 <= yb);
+        let middle = p.1 >= ym0 && p.1 <= ym1;
         count[0] += (right && top) as usize;
         count[1] += (left && top) as usize;
         count[2] += (right && bottom) as usize;
         count[3] += (left && bottom) as usize;
+        count[4] += (right && middle) as usize;
+        count[5] += (left && middle) as usize;
     }
-    let best = (0..4).min_by_key(|&k| (count[k], k)).unwrap_or(0);
+    // A reference line under the legend hides what it is for: worse than any data.
+    let all: usize = series.iter().map(Vec::len).sum::<usize>() + 1;
+    for &h in hlines {
+        let (top, bottom, middle) = (h >= yt, h <= yb, h >= ym0 && h <= ym1);
+        for (k, crossed) in [top, top, bottom, bottom, middle, middle].into_iter().enumerate() {
+            if crossed {
+                count[k] += all;
+            }
+        }
+    }
+    // The sides' middles only when no corner is free of lines and data.
+    let corners_best = (0..4).min_by_key(|&k| (count[k], k)).unwrap_or(0);
+    let best = if count[corners_best] == 0 {
+        corners_best
+    } else {
+        (0..6).min_by_key(|&k| (count[k], k)).unwrap_or(0)
+    };
     [
         SeriesLabelPosition::UpperRight,
         SeriesLabelPosition::UpperLeft,
         SeriesLabelPosition::LowerRight,
         SeriesLabelPosition::LowerLeft,
+        SeriesLabelPosition::MiddleRight,
+        SeriesLabelPosition::MiddleLeft,
     ][best]
         .clone()
 }
@@ -766,15 +797,7 @@ where
             Legend::UpperRight => SeriesLabelPosition::UpperRight,
             Legend::LowerLeft => SeriesLabelPosition::LowerLeft,
             Legend::LowerRight => SeriesLabelPosition::LowerRight,
-            _ => {
-                let mut pts = thin.clone();
-                pts.push(
-                    hl.iter()
-                        .flat_map(|&v| [(x.0, v), ((x.0 + x.1) / 2.0, v), (x.1, v)])
-                        .collect(),
-                );
-                emptiest_corner(&pts, x, y)
-            }
+            _ => emptiest_corner(&thin, &hl, x, y),
         };
         chart
             .configure_series_labels()
@@ -870,8 +893,15 @@ mod tests {
         // Points crowd the upper right: the legend goes to the (empty) upper left.
         let pts = vec![vec![(0.9, 0.9), (0.95, 0.8), (0.1, 0.1), (0.9, 0.1)]];
         assert_eq!(
-            emptiest_corner(&pts, (0.0, 1.0), (0.0, 1.0)),
+            emptiest_corner(&pts, &[], (0.0, 1.0), (0.0, 1.0)),
             SeriesLabelPosition::UpperLeft
+        );
+        // Data below and a reference line across the top (the association time and its
+        // budget): the legend goes to the middle of the right side, over neither.
+        let low: Vec<(f64, f64)> = (0..100).map(|k| (k as f64 / 100.0, 0.1)).collect();
+        assert_eq!(
+            emptiest_corner(&[low], &[0.9], (0.0, 1.0), (0.0, 1.0)),
+            SeriesLabelPosition::MiddleRight
         );
     }
 

@@ -287,7 +287,7 @@ pub fn assoc_time_plot(runs: &[SavedRun], styles: &[RunStyle], opts: &PlotOption
     let mut p = LinePlot::new(
         "Association time per laser frame",
         "laser frame",
-        "association time (ms, log scale)",
+        "association wall time (ms, log scale)",
     );
     p.log_y = true;
     p.y_floor = opts.assoc_floor_ms;
@@ -301,8 +301,16 @@ pub fn assoc_time_plot(runs: &[SavedRun], styles: &[RunStyle], opts: &PlotOption
             let mean = ok.iter().sum::<f64>() / ok.len() as f64;
             let max = ok.iter().copied().fold(0.0, f64::max);
             let bad = t.len() - ok.len();
+            // The line is wall time; the CPU maximum beside it tells the machine's share.
+            let cpu = r
+                .steps
+                .iter()
+                .filter_map(|s| s.assoc_cpu_ms)
+                .filter(|v| v.is_finite())
+                .reduce(f64::max)
+                .map_or_else(String::new, |c| format!(" (CPU {})", sig3(c)));
             format!(
-                "{}: mean {} ms, max {} ms, {over} of {} over budget{}",
+                "{}: mean {} ms, max {} ms wall{cpu}, {over} of {} over budget{}",
                 s.label,
                 sig3(mean),
                 sig3(max),
@@ -382,27 +390,34 @@ pub fn gps_error_plot(runs: &[SavedRun], styles: &[RunStyle]) -> LinePlot {
             Some((rmse, max)) => format!("{}: RMSE {} m, max {} m", s.label, sig3(rmse), sig3(max)),
             None => format!("{}: no GPS evaluation", s.label),
         };
-        let mut dts: Vec<f64> = r
-            .gps
-            .windows(2)
-            .map(|w| w[1].time - w[0].time)
-            .filter(|d| d.is_finite())
-            .collect();
-        dts.sort_by(f64::total_cmp);
-        let gap = dts
-            .get(dts.len() / 2)
-            .map_or(f64::INFINITY, |m| (10.0 * m).max(2.0));
-        let mut pts = Vec::with_capacity(r.gps.len() + 16);
-        for (k, g) in r.gps.iter().enumerate() {
-            if k > 0 && g.time - r.gps[k - 1].time > gap {
-                pts.push((f64::NAN, f64::NAN));
-            }
-            pts.push((g.time - t0, g.error));
-        }
+        let pts = break_gaps(r.gps.iter().map(|g| (g.time - t0, g.error)).collect());
         p.series
             .push(Series::line(name, pts, s.color).with_mark(Mark::Line { width: 1.3 }));
     }
     p
+}
+
+/// The points `(t, v)` of a series sampled at the GPS fixes, with a break (a NaN point)
+/// wherever the fixes stop for longer than ten typical intervals (at least 2 s), so that a
+/// line does not bridge a GPS outage.
+pub fn break_gaps(pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
+    let mut dts: Vec<f64> = pts
+        .windows(2)
+        .map(|w| w[1].0 - w[0].0)
+        .filter(|d| d.is_finite())
+        .collect();
+    dts.sort_by(f64::total_cmp);
+    let gap = dts
+        .get(dts.len() / 2)
+        .map_or(f64::INFINITY, |m| (10.0 * m).max(2.0));
+    let mut out = Vec::with_capacity(pts.len() + 16);
+    for (k, &q) in pts.iter().enumerate() {
+        if k > 0 && q.0 - pts[k - 1].0 > gap {
+            out.push((f64::NAN, f64::NAN));
+        }
+        out.push(q);
+    }
+    out
 }
 
 /// Error against GPS over time, the filter's path (thin) beside the smoothed one (thick),
@@ -478,15 +493,23 @@ fn per_frame(steps: &[StepRow], f: impl Fn(&StepRow) -> f64) -> Vec<(f64, f64)> 
 /// thousands of frames are an unreadable band).
 pub fn map_size_plot(runs: &[SavedRun], styles: &[RunStyle]) -> Stacked {
     let mut top = LinePlot::new("Landmarks in the map", "laser frame", "landmarks");
+    // A whole-map method considers every feature the state holds at its update: its
+    // "considered" line would lie on its map line, so its label says so instead.
+    let whole_map = |r: &SavedRun| r.steps.iter().all(|s| s.local_features == s.update_n);
     for (r, s) in runs.iter().zip(styles) {
+        let label = if whole_map(r) {
+            format!("{}: map (all considered by association)", s.label)
+        } else {
+            format!("{}: map", s.label)
+        };
         top.series.push(Series::line(
-            format!("{}: map", s.label),
+            label,
             per_frame(&r.steps, |s| s.map_features as f64),
             s.color,
         ));
     }
     for (r, s) in runs.iter().zip(styles) {
-        if r.steps.iter().any(|s| s.local_features != s.map_features) {
+        if !whole_map(r) {
             top.series.push(
                 Series::line(
                     format!("{}: considered by association", s.label),
@@ -538,6 +561,18 @@ pub fn map_size_plot(runs: &[SavedRun], styles: &[RunStyle]) -> Stacked {
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+
+    #[test]
+    fn gps_outages_break_the_line() {
+        // Fixes every 0.2 s with a 5 s outage: one break, at the outage.
+        let mut pts: Vec<(f64, f64)> = (0..50).map(|k| (0.2 * k as f64, 1.0)).collect();
+        pts.extend((0..50).map(|k| (15.0 + 0.2 * k as f64, 2.0)));
+        let out = break_gaps(pts.clone());
+        assert_eq!(out.len(), pts.len() + 1);
+        assert!(out[50].0.is_nan() && out[49].0 < 10.0 && out[51].0 >= 15.0);
+        // No outage, no break.
+        assert_eq!(break_gaps(pts[..50].to_vec()), pts[..50].to_vec());
+    }
 
     #[test]
     fn ellipse_is_the_chi2_contour() {
