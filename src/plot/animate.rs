@@ -37,10 +37,11 @@ use crate::eval::gps::GpsResidual;
 use crate::model::{BearingConvention, RangeBearing};
 use crate::replay::{DecisionKind, DecisionRow, LandmarkRow, MapRow, StepRow, TrajectoryRow};
 
-/// Ray colours by decision.
-pub const MATCHED_COLOR: RGBColor = palette::GREEN;
-pub const NEW_COLOR: RGBColor = palette::ORANGE;
-pub const REJECTED_COLOR: RGBColor = palette::VERMILION;
+/// Ray colours by decision: none of them a method's colour (blue, vermilion, green,
+/// purple and the extra ones), so a ray is not read as a method's.
+pub const MATCHED_COLOR: RGBColor = RGBColor(25, 25, 25);
+pub const NEW_COLOR: RGBColor = RGBColor(200, 0, 200);
+pub const REJECTED_COLOR: RGBColor = RGBColor(160, 160, 160);
 const GPS_COLOR: RGBColor = RGBColor(60, 60, 60);
 const GRID: RGBColor = RGBColor(225, 225, 225);
 const POSE: RGBColor = palette::BLACK;
@@ -311,22 +312,45 @@ struct Progress {
     gps: usize,
 }
 
-fn bounds(runs: &[AnimRun]) -> Option<(f64, f64, f64, f64)> {
+/// The box the pictures show: everything the runs hold, or with `span` (the `--from/--to`
+/// stretch) the poses and GPS fixes of that stretch widened by the longest ray measured in
+/// it (so the landmarks it sees are in the picture).
+fn bounds(runs: &[AnimRun], span: Option<(f64, f64)>) -> Option<(f64, f64, f64, f64)> {
     let mut b: Option<(f64, f64, f64, f64)> = None;
-    let pts = runs.iter().flat_map(|r| {
-        r.trajectory
-            .iter()
-            .map(|p| (p.1, p.2))
-            .chain(r.landmarks.iter().map(|l| (l.x, l.y)))
-            .chain(r.gps.iter().map(|g| (g.1, g.2)))
-    });
-    for (x, y) in pts.filter(|p| p.0.is_finite() && p.1.is_finite()) {
-        b = Some(match b {
-            None => (x, x, y, y),
-            Some((a, c, d, e)) => (a.min(x), c.max(x), d.min(y), e.max(y)),
-        });
+    let mut add = |x: f64, y: f64| {
+        if x.is_finite() && y.is_finite() {
+            b = Some(match b {
+                None => (x, x, y, y),
+                Some((a, c, d, e)) => (a.min(x), c.max(x), d.min(y), e.max(y)),
+            });
+        }
+    };
+    match span {
+        None => {
+            for r in runs {
+                r.trajectory.iter().for_each(|p| add(p.1, p.2));
+                r.landmarks.iter().for_each(|l| add(l.x, l.y));
+                r.gps.iter().for_each(|g| add(g.1, g.2));
+            }
+            b
+        }
+        Some((from, to)) => {
+            let inside = |t: f64| t >= from && t <= to;
+            let mut reach = 0.0f64;
+            for r in runs {
+                r.trajectory.iter().filter(|p| inside(p.0)).for_each(|p| add(p.1, p.2));
+                r.gps.iter().filter(|g| inside(g.0)).for_each(|g| add(g.1, g.2));
+                for sc in r.scans.iter().filter(|sc| inside(sc.time)) {
+                    reach = sc.rays.iter().map(|ray| ray.0).filter(|v| v.is_finite()).fold(reach, f64::max);
+                }
+            }
+            match b {
+                Some((x0, x1, y0, y1)) => Some((x0 - reach, x1 + reach, y0 - reach, y1 + reach)),
+                // Nothing inside the stretch (a span between two poses): the whole box.
+                None => bounds(runs, None),
+            }
+        }
     }
-    b
 }
 
 fn style_of(c: RGBColor, width: u32) -> ShapeStyle {
@@ -378,7 +402,8 @@ pub fn animate(runs: &[AnimRun], opts: &AnimOptions) -> Result<Animation> {
     if times.len() > 100_000 {
         bail!("{} pictures: more than 100 000 (raise --every)", times.len());
     }
-    let (bx0, bx1, by0, by1) = bounds(runs).ok_or_else(|| anyhow!("the runs hold no positions"))?;
+    let span = (opts.from.is_some() || opts.to.is_some()).then_some((from, to));
+    let (bx0, bx1, by0, by1) = bounds(runs, span).ok_or_else(|| anyhow!("the runs hold no positions"))?;
     let pad = 0.03 * (bx1 - bx0).max(by1 - by0).max(10.0);
     let (bx0, bx1, by0, by1) = (bx0 - pad, bx1 + pad, by0 - pad, by1 + pad);
 
@@ -1053,5 +1078,43 @@ mod tests {
         assert_eq!(picture_times(1.0, 1.0, 2.0), vec![1.0]);
         assert!(picture_times(2.0, 1.0, 2.0).is_empty());
         assert!(picture_times(0.0, 1.0, 0.0).is_empty());
+    }
+
+    #[test]
+    fn decision_colours_are_no_methods_colours() {
+        let methods: Vec<RGBColor> = ["ocdjcbb", "jcbb", "scnn", "icnn"]
+            .iter()
+            .filter_map(|m| style::method_color(m))
+            .chain(style::EXTRA_COLORS)
+            .collect();
+        for d in [MATCHED_COLOR, NEW_COLOR, REJECTED_COLOR] {
+            assert!(!methods.contains(&d), "{d:?} is a method's colour");
+        }
+    }
+
+    #[test]
+    fn a_stretch_is_drawn_zoomed() {
+        // A straight drive from x = 0 to 1000 m; the stretch 100–200 s covers x 100–200 m
+        // and its rays reach 30 m.
+        let run = AnimRun {
+            label: "A".into(),
+            color: palette::BLUE,
+            trajectory: (0..=1000).map(|k| (k as f64, k as f64, 0.0, 0.0)).collect(),
+            scans: (0..=1000)
+                .map(|k| AnimScan {
+                    time: k as f64,
+                    assoc_ms: 0.0,
+                    map_features: 0,
+                    rays: vec![(30.0, 0.0, RayKind::Matched)],
+                })
+                .collect(),
+            landmarks: Vec::new(),
+            removed: 0,
+            gps: Vec::new(),
+        };
+        let all = bounds(std::slice::from_ref(&run), None).expect("box");
+        assert_eq!((all.0, all.1), (0.0, 1000.0));
+        let part = bounds(std::slice::from_ref(&run), Some((100.0, 200.0))).expect("box");
+        assert_eq!(part, (70.0, 230.0, -30.0, 30.0));
     }
 }
