@@ -777,3 +777,41 @@ fn the_running_commands_print_their_summary_as_json() {
         assert_eq!(printed, read_json(&out.join(file)), "{args:?}");
     }
 }
+
+/// Output paths are checked before the work: `diff --out` and `smooth --out` naming a file
+/// fail at once (exit 2, the flag named) and write nothing.
+#[test]
+fn diff_and_smooth_check_their_out_first() {
+    let data = cut(40.0);
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let run = tmp.path().join("run");
+    vpslam()
+        .args(["replay", "-q", "--no-satellite", "--data"])
+        .arg(data.path())
+        .arg("--out")
+        .arg(&run)
+        .assert()
+        .success();
+    let file = tmp.path().join("a-file");
+    fs::write(&file, "keep").expect("write");
+    for args in [
+        vec![
+            "diff".to_string(),
+            run.display().to_string(),
+            run.display().to_string(),
+        ],
+        vec!["smooth".to_string(), run.display().to_string()],
+    ] {
+        vpslam()
+            .args(&args)
+            .arg("--out")
+            .arg(&file)
+            .assert()
+            .code(2)
+            .stderr(
+                predicate::str::contains("--out").and(predicate::str::contains("is a file, not a folder")),
+            );
+        assert_eq!(fs::read_to_string(&file).expect("read"), "keep");
+    }
+    assert!(!run.join("smooth").exists());
+}

@@ -64,7 +64,10 @@ fn simulate_writes_tables_plots_and_is_thread_independent() {
         .split("## The paper's claims")
         .nth(1)
         .expect("the claims section");
-    assert!(claims.contains("*A small sample:* 3 runs per method."), "{claims}");
+    assert!(
+        claims.contains("*A small sample:* 3 runs per method."),
+        "{claims}"
+    );
     for m in methods {
         for k in ["tpr", "tnr", "fpr", "fnr", "aa"] {
             let v = m[k].as_f64().expect(k);

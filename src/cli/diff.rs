@@ -287,6 +287,9 @@ fn short_names(a: &str, b: &str) -> (String, String) {
 
 pub fn cmd_diff(a: DiffArgs) -> Result<Outcome> {
     let name = |p: &std::path::Path| p.display().to_string();
+    if let Some(out) = &a.out {
+        super::folders::check_out_folder(out, "--out")?;
+    }
     for dir in [&a.a, &a.b] {
         super::folders::check_run_folder(dir)?;
     }

@@ -125,6 +125,18 @@ pub(super) enum OutKind {
     Pictures,
 }
 
+/// Checks, before any work, that a folder the command will write files into can be one
+/// (`diff --out`, `smooth --out`): not an empty path, not an existing file.
+pub(super) fn check_out_folder(out: &Path, flag: &str) -> Result<()> {
+    if out.as_os_str().is_empty() {
+        bail!("{flag}: the path is empty");
+    }
+    if out.exists() && !out.is_dir() {
+        bail!("{flag} {}: is a file, not a folder", out.display());
+    }
+    Ok(())
+}
+
 /// Checks an output folder before any work: `flag` names it in the messages.
 ///
 /// - a regular file there is an error;

@@ -224,6 +224,9 @@ pub fn cmd_smooth(a: SmoothArgs) -> Result<Outcome> {
     }
     let opts = options(&a)?;
     let dirs = out_dirs(&a)?;
+    for d in &dirs {
+        super::folders::check_out_folder(d, "--out")?;
+    }
     if a.export_graph.is_some() && a.runs.len() != 1 {
         bail!("--export-graph writes one graph: give one run");
     }

@@ -338,10 +338,18 @@ fn bounds(runs: &[AnimRun], span: Option<(f64, f64)>) -> Option<(f64, f64, f64, 
             let inside = |t: f64| t >= from && t <= to;
             let mut reach = 0.0f64;
             for r in runs {
-                r.trajectory.iter().filter(|p| inside(p.0)).for_each(|p| add(p.1, p.2));
+                r.trajectory
+                    .iter()
+                    .filter(|p| inside(p.0))
+                    .for_each(|p| add(p.1, p.2));
                 r.gps.iter().filter(|g| inside(g.0)).for_each(|g| add(g.1, g.2));
                 for sc in r.scans.iter().filter(|sc| inside(sc.time)) {
-                    reach = sc.rays.iter().map(|ray| ray.0).filter(|v| v.is_finite()).fold(reach, f64::max);
+                    reach = sc
+                        .rays
+                        .iter()
+                        .map(|ray| ray.0)
+                        .filter(|v| v.is_finite())
+                        .fold(reach, f64::max);
                 }
             }
             match b {
