@@ -23,6 +23,31 @@ fn associate(name: &str, bound: Bound, s: &synthetic::Scene) -> Association {
         .expect("association succeeds")
 }
 
+/// JCBB and OCDJCBB on `s` with either bound: the same decisions, pairings and joint NIS
+/// (bit for bit), and no more nodes with the matching.
+fn same_answer_no_more_nodes(s: &synthetic::Scene) -> Result<(), TestCaseError> {
+    for name in ["jcbb", "ocdjcbb"] {
+        let count = associate(name, Bound::Count, s);
+        let matching = associate(name, Bound::Matching, s);
+        prop_assert_eq!(&matching.decisions, &count.decisions, "{}", name);
+        prop_assert_eq!(
+            matching.diag.joint_nis.to_bits(),
+            count.diag.joint_nis.to_bits(),
+            "{}",
+            name
+        );
+        prop_assert_eq!(matching.diag.pairings, count.diag.pairings);
+        prop_assert!(
+            matching.diag.nodes <= count.diag.nodes,
+            "{}: {} nodes with the matching, {} with the count",
+            name,
+            matching.diag.nodes,
+            count.diag.nodes
+        );
+    }
+    Ok(())
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(48))]
     /// Dense maps (a landmark every 1.5–4 m, several candidates per measurement): both
@@ -34,16 +59,7 @@ proptest! {
         extent in 8.0..20.0f64,
         seed in 0u64..10_000,
     ) {
-        let s = synthetic::scene(n, m, extent, seed);
-        for name in ["jcbb", "ocdjcbb"] {
-            let count = associate(name, Bound::Count, &s);
-            let matching = associate(name, Bound::Matching, &s);
-            prop_assert_eq!(&matching.decisions, &count.decisions, "{}", name);
-            prop_assert_eq!(matching.diag.joint_nis.to_bits(), count.diag.joint_nis.to_bits(), "{}", name);
-            prop_assert_eq!(matching.diag.pairings, count.diag.pairings);
-            prop_assert!(matching.diag.nodes <= count.diag.nodes,
-                "{}: {} nodes with the matching, {} with the count", name, matching.diag.nodes, count.diag.nodes);
-        }
+        same_answer_no_more_nodes(&synthetic::scene(n, m, extent, seed))?;
     }
 
     /// Clustered maps with measurements competing for a cluster's features: the same.
@@ -54,14 +70,7 @@ proptest! {
         clutter in 0usize..7,
         seed in 0u64..10_000,
     ) {
-        let s = synthetic::clustered(clusters, copies, clutter, seed);
-        for name in ["jcbb", "ocdjcbb"] {
-            let count = associate(name, Bound::Count, &s);
-            let matching = associate(name, Bound::Matching, &s);
-            prop_assert_eq!(&matching.decisions, &count.decisions, "{}", name);
-            prop_assert_eq!(matching.diag.joint_nis.to_bits(), count.diag.joint_nis.to_bits(), "{}", name);
-            prop_assert!(matching.diag.nodes <= count.diag.nodes);
-        }
+        same_answer_no_more_nodes(&synthetic::clustered(clusters, copies, clutter, seed))?;
     }
 }
 

@@ -21,6 +21,18 @@ fn compare(data: &Path, methods: &str, out: &Path) {
         .success();
 }
 
+/// `replay` of `data` into `out` (quiet), with `extra` flags.
+fn replay(data: &Path, out: &Path, extra: &[&str]) {
+    vpslam()
+        .args(["replay", "--quiet", "--data"])
+        .arg(data)
+        .args(extra)
+        .arg("--out")
+        .arg(out)
+        .assert()
+        .success();
+}
+
 fn entries(dir: &Path) -> Vec<PathBuf> {
     let mut v: Vec<PathBuf> = fs::read_dir(dir)
         .expect("read_dir")
@@ -419,16 +431,8 @@ fn diff_names_different_spans_and_study_folders() {
     let data = cut(60.0);
     let tmp = tempfile::tempdir().expect("tempdir");
     let (full, short) = (tmp.path().join("full"), tmp.path().join("short"));
-    for (out, extra) in [(&full, &[][..]), (&short, &["--max-frames", "40"][..])] {
-        vpslam()
-            .args(["replay", "--quiet", "--data"])
-            .arg(data.path())
-            .args(extra)
-            .arg("--out")
-            .arg(out)
-            .assert()
-            .success();
-    }
+    replay(data.path(), &full, &[]);
+    replay(data.path(), &short, &["--max-frames", "40"]);
     let a = vpslam().arg("diff").arg(&full).arg(&short).assert().success();
     let out = stdout_of(&a);
     assert!(out.contains("The runs cover different spans"), "{out}");
@@ -467,13 +471,7 @@ fn run_folders_explain_themselves() {
     let data = cut(20.0);
     let tmp = tempfile::tempdir().expect("tempdir");
     let run = tmp.path().join("run");
-    vpslam()
-        .args(["replay", "--quiet", "--data"])
-        .arg(data.path())
-        .arg("--out")
-        .arg(&run)
-        .assert()
-        .success();
+    replay(data.path(), &run, &[]);
     let readme = fs::read_to_string(run.join("README.md")).expect("README.md");
     for name in names(&run) {
         assert!(
@@ -509,13 +507,7 @@ fn plot_and_canopy_use_the_runs_own_data_folder() {
     .expect("copy the satellite image");
     let tmp = tempfile::tempdir().expect("tempdir");
     let run = tmp.path().join("run");
-    vpslam()
-        .args(["replay", "--quiet", "--assoc", "scnn", "--data"])
-        .arg(data.path())
-        .arg("--out")
-        .arg(&run)
-        .assert()
-        .success();
+    replay(data.path(), &run, &["--assoc", "scnn"]);
     // From a folder without data/victoria-park: the image is found all the same.
     let elsewhere = tempfile::tempdir().expect("tempdir");
     let a = vpslam()
@@ -619,13 +611,7 @@ fn one_flag_vocabulary_across_subcommands() {
 
     // --pd is --detection-probability (the run's configuration records the same value).
     for (flag, dir) in [("--pd", "pd"), ("--detection-probability", "dp")] {
-        vpslam()
-            .args(["replay", "-q", "--seed", "4", flag, "0.8", "--data"])
-            .arg(data.path())
-            .arg("--out")
-            .arg(tmp.path().join(dir))
-            .assert()
-            .success();
+        replay(data.path(), &tmp.path().join(dir), &["--seed", "4", flag, "0.8"]);
     }
     assert_eq!(
         fs::read(tmp.path().join("pd/decisions.csv")).expect("pd"),
@@ -785,13 +771,7 @@ fn diff_and_smooth_check_their_out_first() {
     let data = cut(40.0);
     let tmp = tempfile::tempdir().expect("tempdir");
     let run = tmp.path().join("run");
-    vpslam()
-        .args(["replay", "-q", "--no-satellite", "--data"])
-        .arg(data.path())
-        .arg("--out")
-        .arg(&run)
-        .assert()
-        .success();
+    replay(data.path(), &run, &["--no-satellite"]);
     let file = tmp.path().join("a-file");
     fs::write(&file, "keep").expect("write");
     for args in [

@@ -55,6 +55,12 @@ pub(super) fn write_json<T: serde::Serialize>(value: &T) -> Result<()> {
     write_data(format_args!("{}\n", serde_json::to_string_pretty(value)?))
 }
 
+/// Prints a file the command wrote (its summary as JSON, for `--json`) on stdout.
+pub(super) fn print_file(path: &std::path::Path) -> Result<()> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    write_data(format_args!("{text}"))
+}
+
 /// Writes data the command was asked for (not a report) to stdout, `-q` or not.
 pub(super) fn write_data(args: std::fmt::Arguments<'_>) -> Result<()> {
     use std::io::Write;

@@ -375,10 +375,7 @@ mod tests {
 
     #[test]
     fn plots_name_runs_by_their_folders() {
-        let n = |a: &str, b: &str| {
-            let (x, y) = short_names(a, b);
-            (x, y)
-        };
+        let n = short_names;
         assert_eq!(
             n("/tmp/x/runs/compare/ocdjcbb", "/tmp/x/runs/compare/jcbb"),
             ("ocdjcbb".into(), "jcbb".into())

@@ -155,13 +155,8 @@ pub(super) fn check_out_dir(
     kind: OutKind,
     data: Option<&Path>,
 ) -> Result<()> {
+    check_out_folder(out, flag)?;
     let shown = out.display();
-    if out.as_os_str().is_empty() {
-        bail!("{flag}: the path is empty");
-    }
-    if out.exists() && !out.is_dir() {
-        bail!("{flag} {shown}: is a file, not a folder");
-    }
     let abs = absolute(out);
     for dir in abs.ancestors() {
         if let Some(file) = dataset_file(dir) {

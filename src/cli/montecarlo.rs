@@ -118,7 +118,7 @@ fn write_study(r: &StudyResult, out: &Path, quiet: bool, json: bool) -> Result<O
     }
     o.commit_replacing(out)?;
     if json {
-        super::replay::print_file(&out.join("summary.json"))?;
+        super::context::print_file(&out.join("summary.json"))?;
     } else if !quiet {
         outln!("{tables}");
         outln!("written to {}", out.display());

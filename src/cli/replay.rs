@@ -287,7 +287,7 @@ pub(super) fn cmd_replay(mut a: ReplayArgs) -> Result<Outcome> {
         o.commit(parent)?;
     }
     if a.filter.json {
-        print_file(&out.join(runio::SUMMARY))?;
+        super::context::print_file(&out.join(runio::SUMMARY))?;
     } else if !a.filter.quiet {
         print_summary(&r, &cfg, Some(&out))?;
         if let Some((path, bytes)) = &recording {
@@ -389,7 +389,7 @@ pub(super) fn cmd_compare(mut a: CompareArgs) -> Result<Outcome> {
         written.push(commit_recording(c)?);
     }
     if a.filter.json {
-        print_file(&a.out.join("comparison.json"))?;
+        super::context::print_file(&a.out.join("comparison.json"))?;
     } else if !a.filter.quiet {
         outln!("{}", crate::analysis::compare::markdown(&rows));
         outln!(
@@ -424,10 +424,4 @@ pub(super) fn cmd_compare(mut a: CompareArgs) -> Result<Outcome> {
     }
     sat.print_note();
     Ok(Outcome::Success)
-}
-
-/// Prints a file the command wrote (its summary as JSON, for `--json`) on stdout.
-pub(super) fn print_file(path: &Path) -> Result<()> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    super::context::write_data(format_args!("{text}"))
 }

@@ -181,7 +181,7 @@ pub fn cmd_simulate(mut a: SimulateArgs) -> Result<Outcome> {
     }
     o.commit_replacing(&out)?;
     if a.json {
-        super::replay::print_file(&out.join("summary.json"))?;
+        super::context::print_file(&out.join("summary.json"))?;
     } else if !a.quiet {
         println!("{}", tables_markdown(&result, &command));
         println!("written to {}", out.display());

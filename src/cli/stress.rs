@@ -49,7 +49,7 @@ fn write_final(r: &StressResult, command: &str, out: &Path, quiet: bool, json: b
     }
     o.commit_replacing(out)?;
     if json {
-        super::replay::print_file(&out.join("summary.json"))?;
+        super::context::print_file(&out.join("summary.json"))?;
     } else if !quiet {
         println!("{tables}");
         println!("written to {}", out.display());
