@@ -7,8 +7,33 @@ use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
 use serde::Serialize;
+
+/// Why outputs could not be serialised or written: the path and what was being done.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    #[error("serializing JSON")]
+    Json(#[source] serde_json::Error),
+    #[error("serializing CSV")]
+    Csv(#[source] csv::Error),
+    /// An I/O step that failed: `what` says which (e.g. "creating /runs/x").
+    #[error("{what}")]
+    Io {
+        what: String,
+        #[source]
+        source: std::io::Error,
+    },
+    /// A path that cannot take the output (a file where a folder must go, or the reverse).
+    #[error("{0}")]
+    Path(String),
+}
+
+type Result<T> = std::result::Result<T, OutputError>;
+
+/// The I/O step `what` failed with `source`.
+fn io(what: String) -> impl FnOnce(std::io::Error) -> OutputError {
+    move |source| OutputError::Io { what, source }
+}
 
 /// A set of files to be written together.
 #[derive(Debug, Default)]
@@ -31,7 +56,7 @@ impl Outputs {
 
     /// Adds pretty-printed JSON with a trailing newline.
     pub fn add_json<T: Serialize>(&mut self, rel: impl Into<PathBuf>, value: &T) -> Result<()> {
-        let mut bytes = serde_json::to_vec_pretty(value).context("serializing JSON")?;
+        let mut bytes = serde_json::to_vec_pretty(value).map_err(OutputError::Json)?;
         bytes.push(b'\n');
         self.add(rel, bytes);
         Ok(())
@@ -41,9 +66,9 @@ impl Outputs {
     pub fn add_csv<T: Serialize>(&mut self, rel: impl Into<PathBuf>, rows: &[T]) -> Result<()> {
         let mut w = csv::Writer::from_writer(Vec::new());
         for r in rows {
-            w.serialize(r).context("serializing CSV")?;
+            w.serialize(r).map_err(OutputError::Csv)?;
         }
-        let bytes = w.into_inner().context("finishing CSV")?;
+        let bytes = w.into_inner().map_err(|e| io("finishing CSV".into())(e.into_error()))?;
         self.add(rel, bytes);
         Ok(())
     }
@@ -79,24 +104,24 @@ impl Outputs {
     fn replace_dir(&self, dir: &Path) -> Result<()> {
         let is_link = dir.symlink_metadata().is_ok_and(|m| m.file_type().is_symlink());
         let target = if is_link {
-            fs::canonicalize(dir).with_context(|| format!("resolving {}", dir.display()))?
+            fs::canonicalize(dir).map_err(io(format!("resolving {}", dir.display())))?
         } else {
             dir.to_path_buf()
         };
         let Some(name) = target.file_name().map(|n| n.to_string_lossy().into_owned()) else {
-            anyhow::bail!("{}: cannot be replaced (name a folder)", dir.display());
+            return Err(OutputError::Path(format!("{}: cannot be replaced (name a folder)", dir.display())));
         };
         let parent = target
             .parent()
             .filter(|p| !p.as_os_str().is_empty())
             .unwrap_or(Path::new("."))
             .to_path_buf();
-        fs::create_dir_all(&parent).with_context(|| format!("creating {}", parent.display()))?;
+        fs::create_dir_all(&parent).map_err(io(format!("creating {}", parent.display())))?;
         let pid = std::process::id();
         let fresh = parent.join(format!(".{name}.new.{pid}.tmp"));
         let old = parent.join(format!(".{name}.old.{pid}.tmp"));
         let _ = fs::remove_dir_all(&fresh);
-        fs::create_dir_all(&fresh).with_context(|| format!("creating {}", fresh.display()))?;
+        fs::create_dir_all(&fresh).map_err(io(format!("creating {}", fresh.display())))?;
         if let Err(e) = self.commit_files(&fresh) {
             let _ = fs::remove_dir_all(&fresh);
             return Err(e);
@@ -104,29 +129,27 @@ impl Outputs {
         if !target.exists() {
             return fs::rename(&fresh, &target).map_err(|e| {
                 let _ = fs::remove_dir_all(&fresh);
-                anyhow::Error::new(e).context(format!("renaming {} to {}", fresh.display(), target.display()))
+                io(format!("renaming {} to {}", fresh.display(), target.display()))(e)
             });
         }
         if !target.is_dir() {
             let _ = fs::remove_dir_all(&fresh);
-            anyhow::bail!("{}: is a file, not a folder", target.display());
+            return Err(OutputError::Path(format!("{}: is a file, not a folder", target.display())));
         }
         if let Err(e) = fs::rename(&target, &old) {
             let _ = fs::remove_dir_all(&fresh);
-            return Err(e).with_context(|| format!("moving {} aside", target.display()));
+            return Err(io(format!("moving {} aside", target.display()))(e));
         }
         if let Err(e) = fs::rename(&fresh, &target) {
             let _ = fs::rename(&old, &target);
             let _ = fs::remove_dir_all(&fresh);
-            return Err(e).with_context(|| format!("renaming {} to {}", fresh.display(), target.display()));
+            return Err(io(format!("renaming {} to {}", fresh.display(), target.display()))(e));
         }
-        fs::remove_dir_all(&old).with_context(|| {
-            format!(
-                "removing the previous contents of {} (left in {})",
-                target.display(),
-                old.display()
-            )
-        })
+        fs::remove_dir_all(&old).map_err(io(format!(
+            "removing the previous contents of {} (left in {})",
+            target.display(),
+            old.display()
+        )))
     }
 
     fn commit_files(&self, dir: &Path) -> Result<()> {
@@ -135,7 +158,7 @@ impl Outputs {
             for (rel, bytes) in &self.files {
                 let target = dir.join(rel);
                 let parent = target.parent().unwrap_or(dir).to_path_buf();
-                fs::create_dir_all(&parent).with_context(|| format!("creating {}", parent.display()))?;
+                fs::create_dir_all(&parent).map_err(io(format!("creating {}", parent.display())))?;
                 let name = target
                     .file_name()
                     .map(|n| n.to_string_lossy().into_owned())
@@ -143,11 +166,11 @@ impl Outputs {
                 let tmp = parent.join(format!(".{name}.{}.tmp", std::process::id()));
                 temps.push((tmp.clone(), target.clone()));
                 if target.is_dir() {
-                    anyhow::bail!("{} is a directory, cannot write a file there", target.display());
+                    return Err(OutputError::Path(format!("{} is a directory, cannot write a file there", target.display())));
                 }
-                let mut f = fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+                let mut f = fs::File::create(&tmp).map_err(io(format!("creating {}", tmp.display())))?;
                 f.write_all(bytes)
-                    .with_context(|| format!("writing {}", tmp.display()))?;
+                    .map_err(io(format!("writing {}", tmp.display())))?;
                 f.sync_all().ok();
             }
             Ok(())
@@ -163,7 +186,7 @@ impl Outputs {
                 for (t, _) in &temps[i..] {
                     let _ = fs::remove_file(t);
                 }
-                return Err(e).with_context(|| format!("renaming {} to {}", tmp.display(), target.display()));
+                return Err(io(format!("renaming {} to {}", tmp.display(), target.display()))(e));
             }
         }
         Ok(())

@@ -16,24 +16,31 @@ use std::sync::OnceLock;
 use serde_json::Value;
 use vpslam::eval::gps::fit_rigid;
 
-/// One full replay (default method, OCDJCBB) shared by the tests of this file.
+/// A full replay (default method, OCDJCBB) into a fresh folder, with `extra` arguments.
+fn replay_into(dir: &Path, extra: &[&str]) {
+    let out = Command::new(assert_cmd::cargo::cargo_bin("vpslam"))
+        .args(["replay", "--quiet", "--data"])
+        .arg(common::victoria_park_dir())
+        .arg("--out")
+        .arg(dir)
+        .args(extra)
+        .output()
+        .expect("runs vpslam");
+    assert!(
+        out.status.success(),
+        "replay failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// One full replay (default method, OCDJCBB, default `--trajectory laser`) shared by the
+/// tests of this file.
 fn run_folder() -> &'static Path {
     static RUN: OnceLock<(tempfile::TempDir, PathBuf)> = OnceLock::new();
     let (_, dir) = RUN.get_or_init(|| {
         let tmp = tempfile::tempdir().expect("tempdir");
         let dir = tmp.path().join("ocdjcbb");
-        let out = Command::new(assert_cmd::cargo::cargo_bin("vpslam"))
-            .args(["replay", "--quiet", "--data"])
-            .arg(common::victoria_park_dir())
-            .arg("--out")
-            .arg(&dir)
-            .output()
-            .expect("runs vpslam");
-        assert!(
-            out.status.success(),
-            "replay failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        replay_into(&dir, &[]);
         (tmp, dir)
     });
     dir
@@ -102,6 +109,52 @@ fn assert_planar(p: &[f64; 8], what: &str) {
     );
 }
 
+/// `--trajectory laser` (the default) writes the start and the pose after each laser
+/// frame's update; `--trajectory odometry` also every odometry sample (the two rows of a
+/// frame sharing a sample's time, before and after the update). Which is written changes
+/// nothing else: the GPS evaluation, its TUM pairs and every other file are the same.
+#[test]
+fn the_trajectory_rate_changes_only_the_trajectory_files() {
+    let laser = run_folder();
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let odo = tmp.path().join("ocdjcbb");
+    replay_into(&odo, &["--trajectory", "odometry"]);
+    let (sl, so) = (summary_value(laser), summary_value(&odo));
+    assert_eq!(sl["trajectory_rate"], "laser");
+    assert_eq!(so["trajectory_rate"], "odometry");
+    for key in ["gps_error_m", "evaluations", "landmarks", "matched", "new", "rejected"] {
+        assert_eq!(sl[key], so[key], "summary.json {key}");
+    }
+    for f in ["gps.csv", "gps.tum", "trajectory_at_gps.tum", "decisions.csv", "map.csv", "landmarks.csv"] {
+        assert!(
+            fs::read(laser.join(f)).expect(f) == fs::read(odo.join(f)).expect(f),
+            "{f} differs between the rates"
+        );
+    }
+    let steps = read_csv(&laser.join("steps.csv"));
+    let (tl, to) = (read_csv(&laser.join("trajectory.csv")), read_csv(&odo.join("trajectory.csv")));
+    let odometry = sl["odometry"].as_u64().expect("odometry") as usize;
+    assert_eq!(to.len(), odometry + steps.len(), "every sample and every frame");
+    assert!(to.windows(2).any(|w| w[0]["time"] == w[1]["time"]), "the full log has shared times");
+    // The laser rows: the start (unless the first frame shares its time), then per frame
+    // the last row at its time.
+    let frames = if to[0]["time"] < steps[0]["time"] {
+        assert_eq!(tl[0], to[0], "the start");
+        &tl[1..]
+    } else {
+        &tl[..]
+    };
+    assert_eq!(frames.len(), steps.len());
+    for (k, (row, step)) in frames.iter().zip(&steps).enumerate() {
+        let last = to
+            .iter()
+            .rposition(|r| r["time"] == step["time"])
+            .unwrap_or_else(|| panic!("frame {k}: no odometry-rate row at its time"));
+        assert_eq!(row, &to[last], "frame {k}");
+    }
+    assert!(fs::metadata(odo.join("trajectory.csv")).expect("size").len() > 5 * fs::metadata(laser.join("trajectory.csv")).expect("size").len());
+}
+
 #[test]
 fn tum_files_hold_the_estimate_and_the_gps_evaluation_pairs() {
     let run = run_folder();
@@ -117,7 +170,7 @@ fn tum_files_hold_the_estimate_and_the_gps_evaluation_pairs() {
             _ => last_of_time.push(row),
         }
     }
-    assert!(last_of_time.len() < traj.len(), "the full log has repeated times");
+    assert_eq!(last_of_time.len(), traj.len(), "at the laser frames no time repeats");
     assert_eq!(tum.len(), last_of_time.len());
     for (k, (p, row)) in tum.iter().zip(&last_of_time).enumerate() {
         let what = format!("trajectory.tum:{}", k + 1);

@@ -108,6 +108,11 @@ pub struct FilterArgs {
     /// Process only the first N laser frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
+    /// The poses trajectory.csv and trajectory.tum hold: laser (the start and each laser
+    /// frame after its update) or odometry (also every odometry sample, ten times the
+    /// rows). The GPS evaluation uses every odometry sample either way.
+    #[arg(long, value_enum, default_value_t = crate::replay::TrajectoryRate::Laser, value_name = "RATE")]
+    pub trajectory: crate::replay::TrajectoryRate,
     /// Print the written summary on stdout as JSON instead of the text one (`replay`:
     /// summary.json; `compare`: comparison.json, with --runs summary.json).
     #[arg(long)]

@@ -30,7 +30,7 @@ pub(super) fn cmd_plot(a: PlotArgs) -> Result<Outcome> {
     let runs = dirs
         .iter()
         .map(|d| runio::read_run(d))
-        .collect::<Result<Vec<_>>>()?;
+        .collect::<Result<Vec<_>, _>>()?;
     let data = data_dir(&a.data, runs.first().and_then(|r| r.summary.data_dir.as_deref()));
     let sat = load_satellite(&a.satellite, &cfg.plot.satellite, &data)?;
     let opts = PlotOptions {

@@ -135,6 +135,7 @@ fn run_replay(
         check_health: f.check_health,
         dump_problems: dump,
         max_frames: f.max_frames,
+        trajectory: f.trajectory,
     };
     let pb = progress_bar(f.quiet, assoc);
     let clock = MonotonicClock::new();

@@ -2,14 +2,15 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
 use serde::de::DeserializeOwned;
 
-use super::{DecisionRow, LandmarkRow, MapRow, ReplayResult, StepRow, Summary, TrajectoryRow};
+use super::{DecisionRow, ReplayError, LandmarkRow, MapRow, ReplayResult, StepRow, Summary, TrajectoryRow};
 use crate::config::Config;
-use crate::eval::gps::{self, GpsResidual};
+use crate::eval::gps::GpsResidual;
 use crate::eval::tum::{self, PlanarPose};
 use crate::output::Outputs;
+
+type Result<T> = std::result::Result<T, ReplayError>;
 
 /// The files of a run folder.
 pub const SUMMARY: &str = "summary.json";
@@ -91,7 +92,7 @@ pub const RUN_FILES: &[FileDoc] = &[
     },
     FileDoc {
         name: TRAJECTORY,
-        what: "the estimated laser pose and its covariance at every odometry sample and laser frame (where both share a time, two rows: before and after the update), in the map frame",
+        what: "the estimated laser pose and its covariance, in the map frame: at the start and after each laser frame's update (`--trajectory laser`, the default), or also at every odometry sample (`--trajectory odometry`; where a sample and a frame share a time, two rows: before and after the update); summary.json's `trajectory_rate` says which",
         columns: &[
             ("time", "log time (s)"),
             ("x", "position (m)"),
@@ -224,7 +225,7 @@ pub fn outputs(result: &ReplayResult, cfg: &Config) -> Result<Outputs> {
     o.add(CONFIG, cfg.to_toml().into_bytes());
     o.add(README, readme().into_bytes());
     for (name, poses) in tum_exports(result) {
-        let text = tum::format(&poses).with_context(|| format!("writing {name}"))?;
+        let text = tum::format(&poses).map_err(|source| ReplayError::Tum { name, source })?;
         o.add(name, text.into_bytes());
     }
     Ok(o)
@@ -264,12 +265,12 @@ fn tum_exports(result: &ReplayResult) -> [(&'static str, Vec<PlanarPose>); 3] {
     let at_fixes = result
         .gps_residuals
         .iter()
-        .map(|r| PlanarPose {
+        .zip(&result.gps_headings)
+        .map(|(r, &yaw)| PlanarPose {
             time: r.time,
             x: r.est_x,
             y: r.est_y,
-            // Every residual's time lies inside the trajectory's span.
-            yaw: gps::interpolate_pose(&traj, r.time).map_or(f64::NAN, |p| p[2]),
+            yaw,
         })
         .collect();
     [
@@ -292,12 +293,12 @@ pub struct SavedRun {
 
 /// Reads a CSV file of records; errors name the file and line.
 pub fn read_csv<T: DeserializeOwned>(path: &Path) -> Result<Vec<T>> {
-    let mut r = csv::Reader::from_path(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let mut r = csv::Reader::from_path(path).map_err(|e| ReplayError::read(path, e))?;
     let mut rows = Vec::new();
     for (k, rec) in r.deserialize().enumerate() {
         let row: T = rec.map_err(|e| {
             let line = e.position().map(|p| p.line()).unwrap_or(k as u64 + 2);
-            anyhow::anyhow!("{}:{line}: {e}", path.display())
+            ReplayError::invalid(path, Some(line), e.to_string())
         })?;
         rows.push(row);
     }
@@ -344,37 +345,36 @@ pub fn read_steps(dir: &Path) -> Result<Vec<StepRow>> {
 pub fn read_steps_file(dir: &Path) -> Result<StepsFile> {
     let path = dir.join(STEPS);
     if !path.exists() {
-        anyhow::bail!(
-            "{}: no such file: is {} a run folder (written by `vpslam replay`)?",
-            path.display(),
-            dir.display()
-        );
+        return Err(ReplayError::invalid(
+            &path,
+            None,
+            format!("no such file: is {} a run folder (written by `vpslam replay`)?", dir.display()),
+        ));
     }
     let header: Vec<String> = csv::Reader::from_path(&path)
         .and_then(|mut r| r.headers().map(|h| h.iter().map(str::to_string).collect()))
-        .with_context(|| format!("{}: cannot read", path.display()))?;
+        .map_err(|e| ReplayError::read(&path, e))?;
     let has = |c: &str| header.iter().any(|h| h == c);
     let steps: Vec<StepRow> = read_csv(&path)?;
     for (k, s) in steps.iter().enumerate() {
         for (field, v) in [("time", s.time), ("assoc_ms", s.assoc_ms), ("step_ms", s.step_ms)] {
             if !v.is_finite() || (field != "time" && v < 0.0) {
-                anyhow::bail!(
-                    "{}:{}: {field}: expected a finite non-negative number, found {v}",
-                    path.display(),
-                    k + 2
-                );
+                return Err(ReplayError::invalid(
+                    &path,
+                    Some(k as u64 + 2),
+                    format!("{field}: expected a finite non-negative number, found {v}"),
+                ));
             }
         }
     }
     for (k, s) in steps.iter().enumerate() {
         for (field, v) in [("assoc_cpu_ms", s.assoc_cpu_ms), ("step_cpu_ms", s.step_cpu_ms)] {
             if v.is_some_and(|v| !v.is_finite() || v < 0.0) {
-                anyhow::bail!(
-                    "{}:{}: {field}: expected a finite non-negative number, found {}",
-                    path.display(),
-                    k + 2,
-                    v.unwrap_or_default()
-                );
+                return Err(ReplayError::invalid(
+                    &path,
+                    Some(k as u64 + 2),
+                    format!("{field}: expected a finite non-negative number, found {}", v.unwrap_or_default()),
+                ));
             }
         }
     }
@@ -396,10 +396,11 @@ pub fn read_steps_file(dir: &Path) -> Result<StepsFile> {
 pub fn read_decisions(dir: &Path) -> Result<Vec<DecisionRow>> {
     let path = dir.join(DECISIONS);
     if !path.exists() {
-        anyhow::bail!(
-            "{}: no such file: the run folder was written before vpslam kept per-measurement decisions; replay it again",
-            path.display()
-        );
+        return Err(ReplayError::invalid(
+            &path,
+            None,
+            "no such file: the run folder was written before vpslam kept per-measurement decisions; replay it again",
+        ));
     }
     read_csv(&path)
 }
@@ -416,7 +417,7 @@ pub fn read_landmarks(dir: &Path) -> Result<Option<Vec<LandmarkRow>>> {
             .iter()
             .all(|v| v.is_finite())
         {
-            anyhow::bail!("{}:{}: expected finite numbers", path.display(), k + 2);
+            return Err(ReplayError::invalid(&path, Some(k as u64 + 2), "expected finite numbers"));
         }
     }
     Ok(Some(rows))
@@ -425,9 +426,9 @@ pub fn read_landmarks(dir: &Path) -> Result<Option<Vec<LandmarkRow>>> {
 /// Reads `summary.json` of a run folder.
 pub fn read_summary(dir: &Path) -> Result<Summary> {
     let sp = dir.join(SUMMARY);
-    let text = std::fs::read_to_string(&sp).with_context(|| format!("{}: cannot read", sp.display()))?;
+    let text = std::fs::read_to_string(&sp).map_err(|e| ReplayError::read(&sp, e))?;
     serde_json::from_str(&text)
-        .map_err(|e| anyhow::anyhow!("{}:{}:{}: {e}", sp.display(), e.line(), e.column()))
+        .map_err(|e| ReplayError::invalid(&sp, Some(e.line() as u64), e.to_string()))
 }
 
 /// Reads a whole run folder.

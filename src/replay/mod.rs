@@ -9,6 +9,7 @@
 //! (a method written outside this crate) and an [`Observer`] that sees every frame: the
 //! predicted state before the association, and the outcome after the update.
 
+mod error;
 pub mod io;
 pub mod montecarlo;
 #[cfg(feature = "rerun")]
@@ -18,12 +19,13 @@ mod rows;
 
 pub use rows::{
     CounterStats, DecisionCounts, DecisionKind, DecisionRow, DivergenceSummary, GpsSummary, LandmarkRow,
-    MapRow, PerturbationSummary, StepRow, Summary, TrajectoryRow, WorkSummary,
+    MapRow, PerturbationSummary, StepRow, Summary, TrajectoryRate, TrajectoryRow, WorkSummary,
 };
+
+pub use error::ReplayError;
 
 use std::convert::Infallible;
 
-use anyhow::{anyhow, Result};
 use nalgebra::{Matrix3, Vector2, Vector3};
 
 use crate::assoc::{self, Association, Associator, Decision, Frame, Never};
@@ -49,6 +51,8 @@ pub struct ReplayOptions {
     pub dump_problems: bool,
     /// Stop after this many laser frames (`None`: the whole log).
     pub max_frames: Option<usize>,
+    /// Which poses the result's trajectory keeps (the GPS evaluation uses every one).
+    pub trajectory: TrajectoryRate,
 }
 
 impl Default for ReplayOptions {
@@ -58,6 +62,7 @@ impl Default for ReplayOptions {
             check_health: false,
             dump_problems: false,
             max_frames: None,
+            trajectory: TrajectoryRate::default(),
         }
     }
 }
@@ -77,6 +82,9 @@ pub struct ReplayResult {
     /// The GPS fixes the evaluation used, as read (GPS frame), one per row of
     /// `gps_residuals`: outliers and fixes outside the trajectory's span removed.
     pub gps_fixes: Vec<GpsFix>,
+    /// Per row of `gps_residuals`, the estimate's heading at the fix's time (rad),
+    /// interpolated between odometry samples along the shorter arc as the positions are.
+    pub gps_headings: Vec<f64>,
     /// One JSON problem per laser frame with measurements, when asked for.
     pub problems: Vec<String>,
 }
@@ -211,7 +219,7 @@ pub fn replay(
     opts: &ReplayOptions,
     clock: &dyn Clock,
     progress: &mut dyn FnMut(usize, usize),
-) -> Result<ReplayResult> {
+) -> Result<ReplayResult, ReplayError> {
     let associator = assoc::build(method, &cfg.assoc)?;
     let mut observer = Progress(progress);
     replay_with(data, cfg, associator.as_ref(), opts, clock, &mut observer)
@@ -230,7 +238,7 @@ pub fn replay_with(
     opts: &ReplayOptions,
     clock: &dyn Clock,
     observer: &mut dyn Observer,
-) -> Result<ReplayResult> {
+) -> Result<ReplayResult, ReplayError> {
     let (perturbed, perturb_counts) = perturb::perturb(data, &cfg.perturb);
     let data = &perturbed;
     let total_frames = data
@@ -350,6 +358,8 @@ struct Run<'a> {
     control: Vector2<f64>,
     steps: Vec<StepRow>,
     trajectory: Vec<TrajectoryRow>,
+    /// The rows of `trajectory` after a laser frame's update.
+    laser_rows: Vec<usize>,
     /// `(time, x, y)` after each laser frame's update.
     frame_poses: Vec<(f64, f64, f64)>,
     fixes: Vec<GpsFix>,
@@ -369,6 +379,7 @@ impl<'a> Run<'a> {
             control: Vector2::zeros(),
             steps: Vec::with_capacity(total_frames),
             trajectory: Vec::new(),
+            laser_rows: Vec::with_capacity(total_frames),
             frame_poses: Vec::with_capacity(total_frames),
             fixes: Vec::new(),
             counts: DecisionCounts::default(),
@@ -419,7 +430,7 @@ impl<'a> Run<'a> {
         clock: &dyn Clock,
         step_start: &Reading,
         observer: &mut dyn Observer,
-    ) -> Result<usize> {
+    ) -> Result<usize, ReplayError> {
         let k = self.steps.len();
         let t = frame.time;
         self.predict_to(t);
@@ -434,16 +445,26 @@ impl<'a> Run<'a> {
             .slam
             .step(&z, associator, clock, &Never, &mut hooks)
             .map_err(|e| match e {
-                StepError::Assoc(e) => {
-                    anyhow!(e).context(format!("association failed at laser frame {k} (t = {t:.3} s)"))
-                }
-                StepError::Answer(m) => {
-                    anyhow!(m).context(format!("associator `{}` at laser frame {k}", associator.name()))
-                }
-                StepError::Ekf(e) => {
-                    anyhow!(e).context(format!("update failed at laser frame {k} (t = {t:.3} s)"))
-                }
-                StepError::Health(e) => anyhow!("health check failed at laser frame {k} (t = {t:.3} s): {e}"),
+                StepError::Assoc(source) => ReplayError::Assoc {
+                    frame: k,
+                    time: t,
+                    source,
+                },
+                StepError::Answer(message) => ReplayError::Answer {
+                    name: associator.name().to_string(),
+                    frame: k,
+                    message,
+                },
+                StepError::Ekf(source) => ReplayError::Update {
+                    frame: k,
+                    time: t,
+                    source,
+                },
+                StepError::Health(source) => ReplayError::Health {
+                    frame: k,
+                    time: t,
+                    source,
+                },
                 StepError::Hook(never) => match never {},
             })?;
         let a = &out.association;
@@ -478,6 +499,7 @@ impl<'a> Run<'a> {
         self.steps.push(row);
         let pose = self.slam.ekf().pose();
         self.frame_poses.push((t, pose.x, pose.y));
+        self.laser_rows.push(self.trajectory.len());
         self.trajectory.push(trajectory_row(self.slam.ekf(), t));
         Ok(k)
     }
@@ -501,6 +523,15 @@ impl<'a> Run<'a> {
                 Ok(e) => (Some(e.errors), e.residuals, e.fixes),
                 Err(_) => (None, Vec::new(), Vec::new()),
             };
+        let gps_headings = {
+            let traj: Vec<(f64, f64, f64, f64)> =
+                self.trajectory.iter().map(|r| (r.time, r.x, r.y, r.phi)).collect();
+            // Every residual's time lies inside the trajectory's span.
+            gps_residuals
+                .iter()
+                .map(|r| gps::interpolate_pose(&traj, r.time).map_or(f64::NAN, |p| p[2]))
+                .collect()
+        };
         let path = protocol::Path {
             trajectory: &traj_xy,
             frames: &self.frame_poses,
@@ -569,19 +600,45 @@ impl<'a> Run<'a> {
             over_budget_steps_step: step_ms.iter().filter(|t| **t > budget_ms).count(),
             wall_s,
             version: env!("CARGO_PKG_VERSION").to_string(),
+            trajectory_rate: self.opts.trajectory,
             // Filled in from the final map by the caller that has the satellite image.
             canopy_share: None,
             canopy_share_random: None,
         };
+        let trajectory = match self.opts.trajectory {
+            TrajectoryRate::Odometry => self.trajectory,
+            TrajectoryRate::Laser => {
+                let mut keep = vec![false; self.trajectory.len()];
+                if let Some(first) = keep.first_mut() {
+                    *first = true;
+                }
+                for &r in &self.laser_rows {
+                    keep[r] = true;
+                }
+                let mut rows = self.trajectory;
+                let mut k = keep.iter();
+                rows.retain(|_| *k.next().expect("one flag per row"));
+                // The start row and the first frame's row may share a time.
+                rows.dedup_by(|later, earlier| {
+                    let same = later.time == earlier.time;
+                    if same {
+                        std::mem::swap(later, earlier);
+                    }
+                    same
+                });
+                rows
+            }
+        };
         ReplayResult {
             summary,
             steps: self.steps,
-            trajectory: self.trajectory,
+            trajectory,
             map,
             gps_residuals,
             decisions,
             landmarks,
             gps_fixes,
+            gps_headings,
             problems: dump.map(|d| d.problems).unwrap_or_default(),
         }
     }

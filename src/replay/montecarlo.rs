@@ -15,7 +15,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::{replay_with, Progress, ReplayOptions, ReplayResult};
+use super::{replay_with, Progress, ReplayError, ReplayOptions, ReplayResult};
 use crate::assoc;
 use crate::clock::Clock;
 use crate::config::Config;
@@ -182,19 +182,19 @@ pub fn run_shard(
     threads: usize,
     clock: &dyn Clock,
     progress: &(dyn Fn(usize, usize) + Sync),
-) -> anyhow::Result<Partial> {
-    study.check().map_err(anyhow::Error::msg)?;
+) -> Result<Partial, ReplayError> {
+    study.check().map_err(ReplayError::Study)?;
     let (k, n) = shard;
     if n == 0 || k == 0 || k > n {
-        anyhow::bail!("shard {k}/{n}: K must be in 1..=N");
+        return Err(ReplayError::Study(format!("shard {k}/{n}: K must be in 1..=N")));
     }
     let mine: Vec<(usize, usize)> = study.jobs().into_iter().skip(k - 1).step_by(n).collect();
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
-        .map_err(|e| anyhow::anyhow!("thread pool: {e}"))?;
+        .map_err(|e| ReplayError::Study(format!("thread pool: {e}")))?;
     let done = AtomicUsize::new(0);
-    let rows: anyhow::Result<Vec<RunRow>> = pool.install(|| {
+    let rows: Result<Vec<RunRow>, ReplayError> = pool.install(|| {
         mine.par_iter()
             .map(|&(run, m)| {
                 let method = &study.methods[m];
@@ -213,7 +213,12 @@ pub fn run_shard(
                     clock,
                     &mut Progress(|_, _| {}),
                 )
-                .map_err(|e| e.context(format!("{method}, run {run} (seed {})", cfg.perturb.seed)))?;
+                .map_err(|e| ReplayError::Run {
+                    method: method.clone(),
+                    run,
+                    seed: cfg.perturb.seed,
+                    source: Box::new(e),
+                })?;
                 progress(done.fetch_add(1, Ordering::Relaxed) + 1, mine.len());
                 Ok(RunRow::of(method, run, cfg.perturb.seed, &r, study.period_ms))
             })

@@ -7,11 +7,10 @@
 //! [`capture`] does that; [`retime`] solves captured frames again and again to tell a
 //! frame that is expensive from one that was interrupted.
 
-use anyhow::{bail, Result};
 use nalgebra::{DMatrix, DVector, Vector2};
 use serde::Serialize;
 
-use super::{replay_with, FrameOutcome, Observer, ReplayOptions, StepRow};
+use super::{replay_with, FrameOutcome, Observer, ReplayError, ReplayOptions, StepRow};
 use crate::assoc::{Association, Associator, Frame};
 use crate::clock::{timed, Clock};
 use crate::config::Config;
@@ -96,7 +95,7 @@ pub fn capture(
     associator: &dyn Associator,
     wanted: &[usize],
     clock: &dyn Clock,
-) -> Result<Vec<CapturedFrame>> {
+) -> Result<Vec<CapturedFrame>, ReplayError> {
     let mut w = wanted.to_vec();
     w.sort_unstable();
     w.dedup();
@@ -114,10 +113,10 @@ pub fn capture(
     };
     let r = replay_with(data, cfg, associator, &opts, clock, &mut obs)?;
     if r.steps.len() <= last {
-        bail!(
+        return Err(ReplayError::Frame(format!(
             "the data holds {} laser frames; frame {last} is past the last (frames are numbered from 0)",
             r.steps.len()
-        );
+        )));
     }
     Ok(obs.frames)
 }
@@ -156,18 +155,25 @@ pub fn retime(
     with_work: bool,
     repeat: usize,
     clock: &dyn Clock,
-) -> Result<Vec<Retimed>> {
+) -> Result<Vec<Retimed>, ReplayError> {
     let repeat = repeat.max(1);
     let mut out = Vec::with_capacity(frames.len());
     for f in frames {
         let Some(rec) = recorded.get(f.index) else {
-            bail!("frame {} is not in the saved run's steps.csv", f.index);
+            return Err(ReplayError::Frame(format!(
+                "frame {} is not in the saved run's steps.csv",
+                f.index
+            )));
         };
         let problem = f.frame();
         let (mut wall, mut cpu) = (Vec::with_capacity(repeat), Vec::with_capacity(repeat));
         for _ in 0..repeat {
             let (a, span) = timed(clock, || associator.associate(&problem));
-            std::hint::black_box(a?);
+            std::hint::black_box(a.map_err(|source| ReplayError::Assoc {
+                frame: f.index,
+                time: f.time,
+                source,
+            })?);
             wall.push(span.wall_ms());
             if let Some(c) = span.cpu_ms() {
                 cpu.push(c);

@@ -332,6 +332,24 @@ impl WorkSummary {
     }
 }
 
+/// Which poses a run's `trajectory.csv` (and `trajectory.tum`) holds. The GPS evaluation
+/// uses the filter's pose at every odometry sample whichever is written.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum TrajectoryRate {
+    /// The start and the pose after each laser frame's update (about one row in ten).
+    #[default]
+    Laser,
+    /// Every odometry sample, and before and after each laser frame's update.
+    Odometry,
+}
+
+impl TrajectoryRate {
+    fn odometry() -> TrajectoryRate {
+        TrajectoryRate::Odometry
+    }
+}
+
 /// `summary.json` of a run.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
@@ -400,6 +418,10 @@ pub struct Summary {
     pub over_budget_steps_step: usize,
     pub wall_s: f64,
     pub version: String,
+    /// Which poses `trajectory.csv` holds; a run folder written before vpslam chose
+    /// (0.2.0 and earlier) holds every odometry sample.
+    #[serde(default = "TrajectoryRate::odometry")]
+    pub trajectory_rate: TrajectoryRate,
     /// Share of the final map's landmarks on tree canopy in the satellite image
     /// (`vpslam::data::satellite`); absent when the run was made without the image.
     #[serde(default, skip_serializing_if = "Option::is_none")]
