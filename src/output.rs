@@ -68,7 +68,9 @@ impl Outputs {
         for r in rows {
             w.serialize(r).map_err(OutputError::Csv)?;
         }
-        let bytes = w.into_inner().map_err(|e| io("finishing CSV".into())(e.into_error()))?;
+        let bytes = w
+            .into_inner()
+            .map_err(|e| io("finishing CSV".into())(e.into_error()))?;
         self.add(rel, bytes);
         Ok(())
     }
@@ -109,7 +111,10 @@ impl Outputs {
             dir.to_path_buf()
         };
         let Some(name) = target.file_name().map(|n| n.to_string_lossy().into_owned()) else {
-            return Err(OutputError::Path(format!("{}: cannot be replaced (name a folder)", dir.display())));
+            return Err(OutputError::Path(format!(
+                "{}: cannot be replaced (name a folder)",
+                dir.display()
+            )));
         };
         let parent = target
             .parent()
@@ -134,7 +139,10 @@ impl Outputs {
         }
         if !target.is_dir() {
             let _ = fs::remove_dir_all(&fresh);
-            return Err(OutputError::Path(format!("{}: is a file, not a folder", target.display())));
+            return Err(OutputError::Path(format!(
+                "{}: is a file, not a folder",
+                target.display()
+            )));
         }
         if let Err(e) = fs::rename(&target, &old) {
             let _ = fs::remove_dir_all(&fresh);
@@ -143,7 +151,11 @@ impl Outputs {
         if let Err(e) = fs::rename(&fresh, &target) {
             let _ = fs::rename(&old, &target);
             let _ = fs::remove_dir_all(&fresh);
-            return Err(io(format!("renaming {} to {}", fresh.display(), target.display()))(e));
+            return Err(io(format!(
+                "renaming {} to {}",
+                fresh.display(),
+                target.display()
+            ))(e));
         }
         fs::remove_dir_all(&old).map_err(io(format!(
             "removing the previous contents of {} (left in {})",
@@ -166,7 +178,10 @@ impl Outputs {
                 let tmp = parent.join(format!(".{name}.{}.tmp", std::process::id()));
                 temps.push((tmp.clone(), target.clone()));
                 if target.is_dir() {
-                    return Err(OutputError::Path(format!("{} is a directory, cannot write a file there", target.display())));
+                    return Err(OutputError::Path(format!(
+                        "{} is a directory, cannot write a file there",
+                        target.display()
+                    )));
                 }
                 let mut f = fs::File::create(&tmp).map_err(io(format!("creating {}", tmp.display())))?;
                 f.write_all(bytes)
@@ -186,7 +201,9 @@ impl Outputs {
                 for (t, _) in &temps[i..] {
                     let _ = fs::remove_file(t);
                 }
-                return Err(io(format!("renaming {} to {}", tmp.display(), target.display()))(e));
+                return Err(io(format!("renaming {} to {}", tmp.display(), target.display()))(
+                    e,
+                ));
             }
         }
         Ok(())

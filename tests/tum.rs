@@ -122,20 +122,40 @@ fn the_trajectory_rate_changes_only_the_trajectory_files() {
     let (sl, so) = (summary_value(laser), summary_value(&odo));
     assert_eq!(sl["trajectory_rate"], "laser");
     assert_eq!(so["trajectory_rate"], "odometry");
-    for key in ["gps_error_m", "evaluations", "landmarks", "matched", "new", "rejected"] {
+    for key in [
+        "gps_error_m",
+        "evaluations",
+        "landmarks",
+        "matched",
+        "new",
+        "rejected",
+    ] {
         assert_eq!(sl[key], so[key], "summary.json {key}");
     }
-    for f in ["gps.csv", "gps.tum", "trajectory_at_gps.tum", "decisions.csv", "map.csv", "landmarks.csv"] {
+    for f in [
+        "gps.csv",
+        "gps.tum",
+        "trajectory_at_gps.tum",
+        "decisions.csv",
+        "map.csv",
+        "landmarks.csv",
+    ] {
         assert!(
             fs::read(laser.join(f)).expect(f) == fs::read(odo.join(f)).expect(f),
             "{f} differs between the rates"
         );
     }
     let steps = read_csv(&laser.join("steps.csv"));
-    let (tl, to) = (read_csv(&laser.join("trajectory.csv")), read_csv(&odo.join("trajectory.csv")));
+    let (tl, to) = (
+        read_csv(&laser.join("trajectory.csv")),
+        read_csv(&odo.join("trajectory.csv")),
+    );
     let odometry = sl["odometry"].as_u64().expect("odometry") as usize;
     assert_eq!(to.len(), odometry + steps.len(), "every sample and every frame");
-    assert!(to.windows(2).any(|w| w[0]["time"] == w[1]["time"]), "the full log has shared times");
+    assert!(
+        to.windows(2).any(|w| w[0]["time"] == w[1]["time"]),
+        "the full log has shared times"
+    );
     // The laser rows: the start (unless the first frame shares its time), then per frame
     // the last row at its time.
     let frames = if to[0]["time"] < steps[0]["time"] {
@@ -152,7 +172,10 @@ fn the_trajectory_rate_changes_only_the_trajectory_files() {
             .unwrap_or_else(|| panic!("frame {k}: no odometry-rate row at its time"));
         assert_eq!(row, &to[last], "frame {k}");
     }
-    assert!(fs::metadata(odo.join("trajectory.csv")).expect("size").len() > 5 * fs::metadata(laser.join("trajectory.csv")).expect("size").len());
+    assert!(
+        fs::metadata(odo.join("trajectory.csv")).expect("size").len()
+            > 5 * fs::metadata(laser.join("trajectory.csv")).expect("size").len()
+    );
 }
 
 #[test]
@@ -170,7 +193,11 @@ fn tum_files_hold_the_estimate_and_the_gps_evaluation_pairs() {
             _ => last_of_time.push(row),
         }
     }
-    assert_eq!(last_of_time.len(), traj.len(), "at the laser frames no time repeats");
+    assert_eq!(
+        last_of_time.len(),
+        traj.len(),
+        "at the laser frames no time repeats"
+    );
     assert_eq!(tum.len(), last_of_time.len());
     for (k, (p, row)) in tum.iter().zip(&last_of_time).enumerate() {
         let what = format!("trajectory.tum:{}", k + 1);

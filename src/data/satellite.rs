@@ -11,7 +11,8 @@
 //! the map is one affine transform.
 //!
 //! **Sampling.** [`Satellite::fill_rgb`] samples the georeferenced image (bilinear, over
-//! white, faded by `fade`) for the bitmap of a plot; [`Satellite::svg_element`] places the
+//! white, faded by `fade`) for the bitmap of a plot, over the upright rectangle the turned
+//! image covers ([`Georef::drawn`]: no empty corner wedges); [`Satellite::svg_element`] places the
 //! original PNG in an SVG with the same affine transform, clipped to the canvas and the
 //! plotting area, at opacity `1 − fade`. The canopy check of a map against the image is
 //! [`crate::analysis::canopy`].
@@ -183,6 +184,41 @@ impl Georef {
         (u >= 0.0 && v >= 0.0 && u <= w && v <= h).then_some((u, v))
     }
 
+    /// The upright rectangle `[x_min, x_max, y_min, y_max]` (m) the plots draw the image
+    /// over: of the rectangles centred on the canvas that the rotated image covers
+    /// everywhere, the largest. Drawn there, the image ends in straight edges along the
+    /// axes, not in the empty (white) wedges the rotation uncovers at the canvas corners;
+    /// the canopy check still reads all of the image ([`Georef::visible`]).
+    pub fn drawn(&self) -> [f64; 4] {
+        let [x0, x1, y0, y1] = self.extent;
+        let (w, h) = (f64::from(self.size.0), f64::from(self.size.1));
+        let (sx, sy) = ((x1 - x0) / w, (y1 - y0) / h);
+        // m = [sx c, sx s, ...]: the rotation's cosine and sine.
+        let (c, s) = ((self.m[0] / sx).abs(), (self.m[1] / sx).abs());
+        let (half_w, half_h) = (w / 2.0, h / 2.0);
+        // Half sizes (a, b) in canvas pixels: the corners (±a, ±b) inside the turned
+        // image (a c + b s ≤ w/2, a s + b c ≤ h/2) and inside the canvas.
+        let b_of = |a: f64| {
+            let mut b = half_h.min((half_h - a * s) / c);
+            if s > 0.0 {
+                b = b.min((half_w - a * c) / s);
+            }
+            b.max(0.0)
+        };
+        const STEPS: usize = 4096;
+        let (a, b) = (0..=STEPS)
+            .map(|k| half_w * k as f64 / STEPS as f64)
+            .map(|a| (a, b_of(a)))
+            .fold(
+                (0.0, 0.0),
+                |best, q| if q.0 * q.1 > best.0 * best.1 { q } else { best },
+            );
+        // A millionth in, so that rounding never puts a corner just outside the image.
+        let (a, b) = (a * (1.0 - 1e-6), b * (1.0 - 1e-6));
+        let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+        [cx - a * sx, cx + a * sx, cy - b * sy, cy + b * sy]
+    }
+
     /// Metres per pixel along u and v.
     pub fn pixel_size(&self) -> (f64, f64) {
         (self.m[0].hypot(self.m[2]), self.m[1].hypot(self.m[3]))
@@ -311,9 +347,13 @@ impl Satellite {
         let (w, h) = (size.0 as usize, size.1 as usize);
         let mut out = vec![255u8; w * h * 3];
         let keep = 1.0 - self.fade;
+        let [dx0, dx1, dy0, dy1] = self.georef.drawn();
         for j in 0..h {
             for i in 0..w {
                 let (x, y) = to_world(i as f64 + 0.5, j as f64 + 0.5);
+                if !(x >= dx0 && x <= dx1 && y >= dy0 && y <= dy1) {
+                    continue;
+                }
                 if let Some(c) = self.sample(x, y) {
                     let k = (j * w + i) * 3;
                     for ch in 0..3 {
@@ -335,7 +375,7 @@ impl Satellite {
         // Pixel → world → SVG: X = ox + kx (m0 u + m1 v + t0), Y = oy − ky (m2 u + m3 v + t1).
         let (a, c, e) = (kx * g.m[0], kx * g.m[1], ox + kx * g.t[0]);
         let (b, d, f) = (-ky * g.m[2], -ky * g.m[3], oy - ky * g.t[1]);
-        let [x0, x1, y0, y1] = g.extent;
+        let [x0, x1, y0, y1] = g.drawn();
         let left = clip.0.max(ox + kx * x0);
         let right = clip.2.min(ox + kx * x1);
         let top = clip.1.max(oy - ky * y1);
@@ -425,6 +465,63 @@ pub(crate) mod tests {
         let (u, v) = g.to_pixel(12.0, -34.0);
         let (x, y) = g.to_world(u, v);
         assert!((x - 12.0).abs() < 1e-9 && (y + 34.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn plots_draw_the_image_over_an_upright_rectangle_it_covers() {
+        for rotation_deg in [-7.0, 0.0, 12.0, -30.0] {
+            let c = SatelliteConfig {
+                rotation_deg,
+                ..cfg()
+            };
+            let g = Georef::new(&c, 580, 446);
+            let [x0, x1, y0, y1] = g.drawn();
+            let [e0, e1, f0, f1] = c.extent;
+            assert!(
+                x0 >= e0 && x1 <= e1 && y0 >= f0 && y1 <= f1,
+                "{rotation_deg}°: inside the canvas"
+            );
+            // Every point of it shows image: no wedge inside.
+            for i in 0..=50 {
+                for j in 0..=50 {
+                    let x = x0 + (x1 - x0) * f64::from(i) / 50.0;
+                    let y = y0 + (y1 - y0) * f64::from(j) / 50.0;
+                    assert!(
+                        g.visible(x, y).is_some(),
+                        "{rotation_deg}°: ({x}, {y}) shows no image"
+                    );
+                }
+            }
+            // And it is the largest such: 1 % wider or taller leaves the image.
+            let grow = |k: f64| {
+                let (cx, cy, hx, hy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0, (x1 - x0) / 2.0, (y1 - y0) / 2.0);
+                [
+                    (cx - k * hx, cy - hy),
+                    (cx + k * hx, cy + hy),
+                    (cx - hx, cy - k * hy),
+                    (cx + hx, cy + k * hy),
+                ]
+            };
+            let corners = |pts: [(f64, f64); 4]| {
+                pts.iter()
+                    .flat_map(|&(x, y)| [(x, y), (x, 2.0 * ((y0 + y1) / 2.0) - y)])
+                    .all(|(x, y)| g.visible(x, y).is_some())
+            };
+            if rotation_deg == 0.0 {
+                let d = [x0 - e0, x1 - e1, y0 - f0, y1 - f1];
+                assert!(
+                    d.iter().all(|d| d.abs() < 1e-3),
+                    "unturned: the whole canvas, {d:?}"
+                );
+            } else {
+                assert!(!corners(grow(1.01)), "{rotation_deg}°: not the largest");
+            }
+        }
+        // The default −7° keeps 93 % of the canvas's width and 86 % of its height.
+        let g = Georef::new(&cfg(), 580, 446);
+        let [x0, x1, y0, y1] = g.drawn();
+        assert!(((x1 - x0) / 475.0 - 0.926).abs() < 0.005, "{}", (x1 - x0) / 475.0);
+        assert!(((y1 - y0) / 375.0 - 0.860).abs() < 0.005, "{}", (y1 - y0) / 375.0);
     }
 
     #[test]

@@ -2,7 +2,9 @@
 
 use anyhow::Result;
 
-use super::chart::{line_plot, stacked_plot, xy_plot, HLine, LinePlot, Mark, Series, Stacked, XyPlot};
+use super::chart::{
+    line_plot, stacked_plot, xy_plot, HLine, Legend, LinePlot, Mark, Series, Stacked, XyPlot,
+};
 use super::style::{display_name, method_color, palette, EXTRA_COLORS};
 use crate::sim::montecarlo::StudyResult;
 
@@ -45,29 +47,7 @@ pub fn study(s: &StudyResult) -> Result<Vec<(String, Vec<u8>)>> {
     });
     push(&mut out, "fig5_assoc_time", line_plot(&fig5)?);
 
-    let mut panels = Vec::new();
-    for m in &s.methods {
-        let mut p = LinePlot::new(
-            display_name(&m.method),
-            "observation step",
-            "share of the step's decisions",
-        );
-        p.y_range = Some((0.0, 1.0));
-        let rate = |f: fn(&crate::eval::metrics::Rates) -> f64| {
-            m.per_step
-                .iter()
-                .map(|p| (p.index as f64, f(&p.rates)))
-                .collect::<Vec<_>>()
-        };
-        p.series.push(Series::line("TPR", rate(|r| r.tpr), palette::BLUE));
-        p.series
-            .push(Series::line("TNR", rate(|r| r.tnr), palette::GREEN));
-        p.series
-            .push(Series::line("FPR", rate(|r| r.fpr), palette::VERMILION));
-        p.series
-            .push(Series::line("FNR", rate(|r| r.fnr), palette::ORANGE));
-        panels.push(p);
-    }
+    let panels = fig6_panels(s);
     let h = 300 * panels.len() as u32 + 80;
     let fig6 = Stacked {
         title: format!("Association performance per step (mean of {runs} runs)"),
@@ -149,4 +129,89 @@ pub fn study(s: &StudyResult) -> Result<Vec<(String, Vec<u8>)>> {
     };
     push(&mut out, "fig8_pose_error", stacked_plot(&fig8)?);
     Ok(out)
+}
+
+/// Fig. 6's panels, one per method: the per-step rates, the legend in the same corner of
+/// every panel, right of the last step.
+fn fig6_panels(s: &StudyResult) -> Vec<LinePlot> {
+    let mut panels = Vec::new();
+    for m in &s.methods {
+        let mut p = LinePlot::new(
+            display_name(&m.method),
+            "observation step",
+            "share of the step's decisions",
+        );
+        p.y_range = Some((0.0, 1.0));
+        // Room right of the last step for the legend, in the same corner of every panel:
+        // the rates fill [0, 1] over all steps, so inside the data it would cover some.
+        let last = m.per_step.iter().map(|q| q.index as f64).fold(0.0, f64::max);
+        p.x_range = Some((0.0, (last * 1.18).max(1.0)));
+        p.legend = Legend::UpperRight;
+        let rate = |f: fn(&crate::eval::metrics::Rates) -> f64| {
+            m.per_step
+                .iter()
+                .map(|p| (p.index as f64, f(&p.rates)))
+                .collect::<Vec<_>>()
+        };
+        p.series.push(Series::line("TPR", rate(|r| r.tpr), palette::BLUE));
+        p.series
+            .push(Series::line("TNR", rate(|r| r.tnr), palette::GREEN));
+        p.series
+            .push(Series::line("FPR", rate(|r| r.fpr), palette::VERMILION));
+        p.series
+            .push(Series::line("FNR", rate(|r| r.fnr), palette::ORANGE));
+        panels.push(p);
+    }
+    panels
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::assoc::AssocConfig;
+    use crate::clock::FakeClock;
+    use crate::sim::map::{generate_dense_map, EmbeddedMapSpec};
+    use crate::sim::montecarlo::{monte_carlo, StudyConfig};
+    use crate::sim::SimConfig;
+
+    #[test]
+    fn fig6_keeps_its_legend_in_one_corner_clear_of_the_rates() {
+        let map = generate_dense_map(&EmbeddedMapSpec {
+            n_waypoints: 8,
+            semi_axes: (35.0, 25.0),
+            n_landmarks: 40,
+            ..EmbeddedMapSpec::default()
+        })
+        .expect("map");
+        let cfg = StudyConfig {
+            sim: SimConfig {
+                loops: 1,
+                ..SimConfig::default()
+            },
+            runs: 1,
+            threads: 1,
+            ..StudyConfig::default()
+        };
+        let clock = FakeClock::new(std::time::Duration::from_micros(3));
+        let methods = [("jcbb", AssocConfig::default()), ("scnn", AssocConfig::default())];
+        let r = monte_carlo(&map, &cfg, &methods, &clock, &|_| {}).expect("study");
+        let panels = fig6_panels(&r);
+        assert_eq!(panels.len(), 2);
+        for p in &panels {
+            assert_eq!(p.legend, Legend::UpperRight, "{}", p.title);
+            let last = p
+                .series
+                .iter()
+                .flat_map(|s| s.points.iter().map(|q| q.0))
+                .fold(f64::MIN, f64::max);
+            let (x0, x1) = p.x_range.expect("a fixed x range");
+            assert_eq!(x0, 0.0);
+            // The legend box (about an eighth of the width) fits right of the last step.
+            assert!(
+                x1 >= last * 1.15,
+                "{}: x range {x1} for the last step {last}",
+                p.title
+            );
+        }
+    }
 }

@@ -25,7 +25,11 @@ pub enum ReplayError {
     /// The associator's answer does not fit the frame (an associator written outside the
     /// crate, or a bug).
     #[error("associator `{name}` at laser frame {frame}: {message}")]
-    Answer { name: String, frame: usize, message: String },
+    Answer {
+        name: String,
+        frame: usize,
+        message: String,
+    },
     #[error("update failed at laser frame {frame} (t = {time:.3} s)")]
     Update {
         frame: usize,
@@ -131,6 +135,9 @@ mod tests {
         };
         assert_eq!(e.to_string(), "jcbb, run 4 (seed 11)");
         let cause = std::error::Error::source(&e).unwrap().to_string();
-        assert_eq!(cause, "associator `mine` at laser frame 3: 2 decisions for 3 measurements");
+        assert_eq!(
+            cause,
+            "associator `mine` at laser frame 3: 2 decisions for 3 measurements"
+        );
     }
 }

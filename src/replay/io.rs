@@ -4,7 +4,7 @@ use std::path::Path;
 
 use serde::de::DeserializeOwned;
 
-use super::{DecisionRow, ReplayError, LandmarkRow, MapRow, ReplayResult, StepRow, Summary, TrajectoryRow};
+use super::{DecisionRow, LandmarkRow, MapRow, ReplayError, ReplayResult, StepRow, Summary, TrajectoryRow};
 use crate::config::Config;
 use crate::eval::gps::GpsResidual;
 use crate::eval::tum::{self, PlanarPose};
@@ -348,7 +348,10 @@ pub fn read_steps_file(dir: &Path) -> Result<StepsFile> {
         return Err(ReplayError::invalid(
             &path,
             None,
-            format!("no such file: is {} a run folder (written by `vpslam replay`)?", dir.display()),
+            format!(
+                "no such file: is {} a run folder (written by `vpslam replay`)?",
+                dir.display()
+            ),
         ));
     }
     let header: Vec<String> = csv::Reader::from_path(&path)
@@ -373,7 +376,10 @@ pub fn read_steps_file(dir: &Path) -> Result<StepsFile> {
                 return Err(ReplayError::invalid(
                     &path,
                     Some(k as u64 + 2),
-                    format!("{field}: expected a finite non-negative number, found {}", v.unwrap_or_default()),
+                    format!(
+                        "{field}: expected a finite non-negative number, found {}",
+                        v.unwrap_or_default()
+                    ),
                 ));
             }
         }
@@ -417,7 +423,11 @@ pub fn read_landmarks(dir: &Path) -> Result<Option<Vec<LandmarkRow>>> {
             .iter()
             .all(|v| v.is_finite())
         {
-            return Err(ReplayError::invalid(&path, Some(k as u64 + 2), "expected finite numbers"));
+            return Err(ReplayError::invalid(
+                &path,
+                Some(k as u64 + 2),
+                "expected finite numbers",
+            ));
         }
     }
     Ok(Some(rows))
@@ -427,8 +437,7 @@ pub fn read_landmarks(dir: &Path) -> Result<Option<Vec<LandmarkRow>>> {
 pub fn read_summary(dir: &Path) -> Result<Summary> {
     let sp = dir.join(SUMMARY);
     let text = std::fs::read_to_string(&sp).map_err(|e| ReplayError::read(&sp, e))?;
-    serde_json::from_str(&text)
-        .map_err(|e| ReplayError::invalid(&sp, Some(e.line() as u64), e.to_string()))
+    serde_json::from_str(&text).map_err(|e| ReplayError::invalid(&sp, Some(e.line() as u64), e.to_string()))
 }
 
 /// Reads a whole run folder.

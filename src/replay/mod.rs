@@ -524,8 +524,11 @@ impl<'a> Run<'a> {
                 Err(_) => (None, Vec::new(), Vec::new()),
             };
         let gps_headings = {
-            let traj: Vec<(f64, f64, f64, f64)> =
-                self.trajectory.iter().map(|r| (r.time, r.x, r.y, r.phi)).collect();
+            let traj: Vec<(f64, f64, f64, f64)> = self
+                .trajectory
+                .iter()
+                .map(|r| (r.time, r.x, r.y, r.phi))
+                .collect();
             // Every residual's time lies inside the trajectory's span.
             gps_residuals
                 .iter()
