@@ -216,13 +216,13 @@ fn main() -> anyhow::Result<()> {
     };
     let jcbb_budget = cfg
         .assoc
-        .time_budget_ms
+        .time_limit_ms
         .map(|ms| Duration::from_secs_f64(ms / 1e3));
     let methods = [
         Method::new(&gnn),
         Method::new(icnn.as_ref()),
         Method {
-            time_budget: jcbb_budget,
+            time_limit: jcbb_budget,
             ..Method::new(jcbb.as_ref())
         },
     ];

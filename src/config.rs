@@ -348,6 +348,34 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
 
+    /// The anytime limit is written `time_limit_ms`, named apart from the real-time budget;
+    /// a run folder's config.toml from before still reads, and a steps.csv or summary.json
+    /// with the old `budget_hit` names too.
+    #[test]
+    fn the_anytime_limit_reads_under_its_old_name() {
+        let cfg = Config::from_toml_str("[assoc]\ntime_budget_ms = 5.0\n", "old.toml").expect("old name");
+        assert_eq!(cfg.assoc.time_limit_ms, Some(5.0));
+        assert!(cfg.to_toml().contains("time_limit_ms = 5.0"));
+        assert!(
+            !cfg.to_toml().contains("budget"),
+            "no budget in [assoc]: {}",
+            cfg.to_toml()
+        );
+        let csv = "time,measurements,map_features,local_features,groups,matched,new,rejected,assoc_ms,step_ms,budget_hit\n1.5,3,10,4,1,2,1,0,0.1,0.2,true\n";
+        let rows: Vec<crate::replay::StepRow> = csv::Reader::from_reader(csv.as_bytes())
+            .deserialize()
+            .collect::<Result<_, _>>()
+            .expect("old steps.csv");
+        assert!(rows[0].search_stopped);
+        let mut json = serde_json::to_value(crate::replay::Summary::default()).expect("json");
+        let m = json.as_object_mut().expect("object");
+        let n = m.remove("search_stopped_steps").expect("new name written");
+        m.insert("budget_hit_steps".into(), serde_json::json!(7));
+        assert_eq!(n, serde_json::json!(0));
+        let back: crate::replay::Summary = serde_json::from_value(json).expect("old summary.json");
+        assert_eq!(back.search_stopped_steps, 7);
+    }
+
     #[test]
     fn default_round_trips_through_toml() {
         let cfg = Config::default();

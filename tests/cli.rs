@@ -55,7 +55,7 @@ fn replay_writes_a_consistent_run_folder() {
         "version",
         "data_dir",
         "work",
-        "budget_hit_steps",
+        "search_stopped_steps",
     ] {
         assert!(s.get(key).is_some(), "summary.json lacks {key}: {s}");
     }
@@ -112,7 +112,7 @@ fn replay_writes_a_consistent_run_folder() {
             "ctx_switches",
             "assoc_preempted",
             "preempted",
-            "budget_hit",
+            "search_stopped",
             "gating_tests",
             "nodes",
             "tree_nodes",
@@ -208,13 +208,13 @@ fn two_replays_are_byte_identical() {
         strip(out.path().join("a/steps.csv")),
         strip(out.path().join("b/steps.csv"))
     );
-    // The work counters are deterministic too (everything from `budget_hit` on).
+    // The work counters are deterministic too (everything from `search_stopped` on).
     let work = |p: PathBuf| -> Vec<String> {
         let (h, rows) = csv_rows(&p);
         let k = h
             .iter()
-            .position(|c| c == "budget_hit")
-            .expect("budget_hit column");
+            .position(|c| c == "search_stopped")
+            .expect("search_stopped column");
         rows.into_iter().map(|r| r[k..].join(",")).collect()
     };
     assert_eq!(

@@ -1307,7 +1307,7 @@ fn wide_variant_keeps_a_feature_just_behind_the_sensor() {
 }
 
 #[test]
-fn the_anytime_budget_stops_the_searches_and_says_so() {
+fn the_anytime_limit_stops_the_searches_and_says_so() {
     use vpslam::slam::synthetic;
     // A crowded frame: 40 measurements among 400 landmarks within 20 m, with a loose
     // individual gate, so the interpretation tree is large.
@@ -1327,7 +1327,7 @@ fn the_anytime_budget_stops_the_searches_and_says_so() {
         let a = vpslam::assoc::build(name, &cfg).expect("method");
         let free = a.associate(&frame).expect("exhaustive");
         assert!(
-            !free.diag.budget_hit,
+            !free.diag.search_stopped,
             "{name}: an exhaustive search is not stopped"
         );
         assert!(
@@ -1338,7 +1338,7 @@ fn the_anytime_budget_stops_the_searches_and_says_so() {
         // A budget that is already spent: the search stops at its first check (every 64
         // joint tests) with the best hypothesis so far.
         let stopped = a.associate_until(&frame, &|| true).expect("stopped");
-        assert!(stopped.diag.budget_hit, "{name}");
+        assert!(stopped.diag.search_stopped, "{name}");
         assert!(
             stopped.diag.nodes <= 64 * stopped.diag.groups.max(1) as u64,
             "{name}: {}",
@@ -1349,6 +1349,6 @@ fn the_anytime_budget_stops_the_searches_and_says_so() {
         // A budget never spent changes nothing.
         let never = a.associate_until(&frame, &|| false).expect("full");
         assert_eq!(never.decisions, free.decisions);
-        assert!(!never.diag.budget_hit);
+        assert!(!never.diag.search_stopped);
     }
 }

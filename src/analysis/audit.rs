@@ -402,7 +402,7 @@ mod tests {
             ctx_switches: Some(0),
             assoc_preempted: Some(false),
             preempted: Some(false),
-            budget_hit: false,
+            search_stopped: false,
             divergence_alarm: false,
             gating_tests: 30,
             nodes: 2,

@@ -66,11 +66,11 @@ pub struct Explanation {
     /// Map features the association considered.
     pub local_features: usize,
     /// Interpretation-tree nodes tested, pairings, joint NIS (sum over groups), and
-    /// whether a budget or node cap stopped a search (the association's diagnostics).
+    /// whether a time limit or node cap stopped a search (the association's diagnostics).
     pub nodes: u64,
     pub pairings: usize,
     pub joint_nis: f64,
-    pub budget_hit: bool,
+    pub search_stopped: bool,
     pub matched: usize,
     pub new: usize,
     pub rejected: usize,
@@ -298,7 +298,7 @@ pub fn explain_answer(
         nodes: association.diag.nodes,
         pairings: association.diag.pairings,
         joint_nis: association.diag.joint_nis,
-        budget_hit: association.diag.budget_hit,
+        search_stopped: association.diag.search_stopped,
         matched: 0,
         new: 0,
         rejected: 0,

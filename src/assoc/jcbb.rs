@@ -143,7 +143,7 @@ pub const STOP_CHECK_EVERY: u64 = 64;
 
 /// Whether a search that has made `nodes` extensions must stop: the node cap is reached,
 /// or `stop` (asked once every [`STOP_CHECK_EVERY`] extensions) says so.
-pub(crate) fn out_of_budget(nodes: u64, max_nodes: u64, stop: &dyn Stop) -> bool {
+pub(crate) fn out_of_limits(nodes: u64, max_nodes: u64, stop: &dyn Stop) -> bool {
     nodes >= max_nodes || (nodes % STOP_CHECK_EVERY == STOP_CHECK_EVERY - 1 && stop.stop())
 }
 
@@ -368,7 +368,7 @@ impl Search<'_> {
                 if self.used[cand.j] {
                     continue;
                 }
-                self.stopped = self.stopped || out_of_budget(self.nodes, self.max_nodes, self.stop);
+                self.stopped = self.stopped || out_of_limits(self.nodes, self.max_nodes, self.stop);
                 if self.stopped {
                     return Ok(());
                 }
@@ -527,7 +527,7 @@ pub fn whole_frame_association(
                 tree_nodes: h.tree_nodes,
                 ..Work::default()
             },
-            budget_hit: h.stopped,
+            search_stopped: h.stopped,
         },
     }
 }

@@ -37,7 +37,7 @@ use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
 use super::gating::{self, CachedQuantile, Chi2Table, Compat};
-use super::jcbb::{check_compat, out_of_budget, table_for, whole_frame_association, Hypothesis, CACHED_DOF};
+use super::jcbb::{check_compat, out_of_limits, table_for, whole_frame_association, Hypothesis, CACHED_DOF};
 use super::linear::{EkfModel, JointNis};
 use super::{AssocConfig, AssocError, Association, Associator, Frame, JointModel, Never, Stop};
 
@@ -266,7 +266,7 @@ impl LrSearch<'_> {
             if score + w + rest <= self.best_score {
                 break;
             }
-            self.stopped = self.stopped || out_of_budget(self.nodes, self.max_nodes, self.stop);
+            self.stopped = self.stopped || out_of_limits(self.nodes, self.max_nodes, self.stop);
             if self.stopped {
                 return Ok(());
             }

@@ -67,9 +67,9 @@ pub struct Diagnostics {
     pub local_features: usize,
     /// Deterministic counts of the work done (the same on any machine).
     pub work: Work,
-    /// The search was stopped by a time budget or a node cap before it was exhaustive;
+    /// The search was stopped by a time limit or a node cap before it was exhaustive;
     /// the answer is the best hypothesis found until then.
-    pub budget_hit: bool,
+    pub search_stopped: bool,
 }
 
 /// Deterministic work counters of one association: the same on any machine, so methods
@@ -198,9 +198,9 @@ pub trait Associator: Send + Sync {
     /// Associates the frame's measurements with the map.
     fn associate(&self, frame: &Frame<'_>) -> Result<Association, AssocError>;
 
-    /// [`Associator::associate`] with an anytime budget: a method with a search (JCBB,
+    /// [`Associator::associate`] with an anytime limit: a method with a search (JCBB,
     /// OCDJCBB) asks `stop` now and then and, when it says so, returns the best hypothesis
-    /// found so far with [`Diagnostics::budget_hit`] set. Methods without a search ignore
+    /// found so far with [`Diagnostics::search_stopped`] set. Methods without a search ignore
     /// it (the default).
     fn associate_until(&self, frame: &Frame<'_>, stop: &dyn Stop) -> Result<Association, AssocError> {
         let _ = stop;
@@ -303,11 +303,14 @@ pub struct AssocConfig {
     /// The order JCBB's search (and each OCDJCBB group search) takes the measurements in
     /// ([`jcbb::Order`]). Default: as given, the paper's.
     pub jcbb_order: jcbb::Order,
-    /// Anytime budget of one frame's association (ms): JCBB's search and OCDJCBB's group
+    /// Anytime limit of one frame's association (ms): JCBB's search and OCDJCBB's group
     /// searches return the best hypothesis found so far when it runs out, and the step
-    /// records that the budget was hit. `None` (the default): no time limit. Measured on
-    /// the caller's clock, so a result with a budget depends on the machine.
-    pub time_budget_ms: Option<f64>,
+    /// records that the search was stopped. `None` (the default): no time limit. Measured
+    /// on the caller's clock, so a result with a limit depends on the machine. (Named apart
+    /// from the real-time budget a step is audited against, 214 ms; its earlier name
+    /// `time_budget_ms` is still read.)
+    #[serde(alias = "time_budget_ms")]
+    pub time_limit_ms: Option<f64>,
     /// OCDJCBB's own parameters.
     pub ocdjcbb: ocdjcbb::OcdjcbbConfig,
     /// The scene `jcbb-lr` and `gnn-lr` assume when the landmark policy does not estimate
@@ -325,7 +328,7 @@ impl Default for AssocConfig {
             jcbb_max_nodes: None,
             jcbb_bound: jcbb::Bound::default(),
             jcbb_order: jcbb::Order::default(),
-            time_budget_ms: None,
+            time_limit_ms: None,
             ocdjcbb: ocdjcbb::OcdjcbbConfig::default(),
             lr: lr::LrConfig::default(),
         }
@@ -356,10 +359,10 @@ impl AssocConfig {
                 "must be at least 1 (omit it for an exhaustive search)".to_string(),
             ));
         }
-        if let Some(t) = self.time_budget_ms {
+        if let Some(t) = self.time_limit_ms {
             if !(t.is_finite() && t > 0.0) {
                 return Err((
-                    "time_budget_ms",
+                    "time_limit_ms",
                     format!("must be a positive number of milliseconds, found {t}"),
                 ));
             }

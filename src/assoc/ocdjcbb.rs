@@ -660,7 +660,7 @@ impl Ocdjcbb {
                     stop,
                 };
                 let h = self.search(frame, &sc.feats, &sc.zg, &tests, &mut sc.group, &mut diag.work)?;
-                diag.budget_hit |= h.stopped;
+                diag.search_stopped |= h.stopped;
                 for (k, p) in h.pairs.iter().enumerate() {
                     if let Some(j) = *p {
                         sc.used[cands[j]] = true;

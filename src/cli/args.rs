@@ -488,7 +488,7 @@ pub struct StressArgs {
     /// budget (--cap-ms).
     #[arg(long, default_value_t = 120.0)]
     pub point_timeout: f64,
-    /// The anytime budget (ms) of a capped run's associations (default: --budget-ms).
+    /// The anytime limit (ms) of a capped run's associations (default: --budget-ms).
     #[arg(long)]
     pub cap_ms: Option<f64>,
     /// Run only the K-th of N disjoint slices of the (point, method, run) jobs and write a

@@ -187,7 +187,7 @@ pub(super) fn cmd_frame(a: FrameArgs) -> Result<Outcome> {
         z: &state.z,
         sensor: &state.sensor,
     };
-    check_decisions(&state, &rows, dir, frame, cfg.assoc.time_budget_ms.is_some())?;
+    check_decisions(&state, &rows, dir, frame, cfg.assoc.time_limit_ms.is_some())?;
     let ex = explain::explain_answer(
         &problem,
         &summary.assoc,
@@ -365,7 +365,7 @@ fn check_decisions(
     let what = if state.source.starts_with("from") {
         format!("the problems file ({}) is of another run", state.source)
     } else if budget {
-        "the run had an association time budget (assoc.time_budget_ms), so its searches depended on the machine's speed and cannot be rebuilt exactly".to_string()
+        "the run had an association time limit (assoc.time_limit_ms), so its searches depended on the machine's speed and cannot be rebuilt exactly".to_string()
     } else {
         "the data folder, the configuration or vpslam changed since the run".to_string()
     };

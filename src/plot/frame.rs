@@ -437,7 +437,7 @@ fn frame_plot(ex: &Explanation, info: &FrameInfo, backdrop: Option<Arc<Satellite
     if let Some(eps) = ex.grouping_eps {
         search.push_str(&format!(", OPTICS ε = {} m", trim(eps)));
     }
-    if ex.budget_hit {
+    if ex.search_stopped {
         search.push_str(", search stopped by the budget");
     }
     notes.push(search);

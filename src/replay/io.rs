@@ -78,7 +78,7 @@ pub const RUN_FILES: &[FileDoc] = &[
             ("ctx_switches", "involuntary context switches during the step"),
             ("assoc_preempted", "the association was switched out or waited (true/false)"),
             ("preempted", "the step was switched out or waited (true/false)"),
-            ("budget_hit", "the anytime budget or node cap stopped the search (true/false)"),
+            ("search_stopped", "the anytime limit or node cap stopped the search (true/false)"),
             ("gating_tests", "individual NIS tests"),
             ("nodes", "interpretation-tree nodes tested for joint compatibility"),
             ("tree_nodes", "interpretation-tree nodes visited, unpaired branches included"),

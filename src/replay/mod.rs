@@ -228,7 +228,7 @@ pub fn replay(
 /// Replays `data` with `associator` (any [`Associator`], e.g. one written outside this
 /// crate): at every odometry sample, predict; at every laser frame, predict to the frame's
 /// time → select the measurements → one [`Slam::step`] (associate, timed, with
-/// `cfg.assoc.time_budget_ms` as an anytime budget → update → add new landmarks → manage
+/// `cfg.assoc.time_limit_ms` as an anytime limit → update → add new landmarks → manage
 /// landmarks). `observer` sees every frame; the run's decisions, landmarks and problem
 /// dumps are observers of the same kind. The run is named after [`Associator::name`].
 pub fn replay_with(
@@ -330,16 +330,16 @@ fn perturbation_summary(
 
 /// The filter's parameters from a replay configuration: the Victoria Park vehicle model,
 /// the configured noise and sensor, an exactly known start (the map frame is the start
-/// pose), the configured anytime budget and landmark management.
+/// pose), the configured anytime limit and landmark management.
 pub fn slam_params(cfg: &Config, check_health: bool) -> Params<VictoriaPark> {
     Params {
         model: cfg.vehicle,
         Q: cfg.noise.Q(),
         sensor: cfg.sensor_model(),
         P0: Matrix3::zeros(),
-        time_budget: cfg
+        time_limit: cfg
             .assoc
-            .time_budget_ms
+            .time_limit_ms
             .map(|ms| std::time::Duration::from_secs_f64(ms / 1e3)),
         landmarks: cfg.landmarks.clone(),
         min_range: cfg.sensor.min_range,
@@ -596,7 +596,7 @@ impl<'a> Run<'a> {
             step_cpu_ms: cpu_stats(|s| s.step_cpu_ms),
             preempted_steps: count_flag(|s| s.preempted),
             assoc_preempted_steps: count_flag(|s| s.assoc_preempted),
-            budget_hit_steps: steps.iter().filter(|s| s.budget_hit).count(),
+            search_stopped_steps: steps.iter().filter(|s| s.search_stopped).count(),
             work: WorkSummary::of(steps),
             budget_ms,
             over_budget_steps: assoc_ms.iter().filter(|t| **t > budget_ms).count(),
@@ -795,7 +795,7 @@ fn step_row(
         ctx_switches: step.switches,
         assoc_preempted: assoc.cpu.map(|_| assoc.preempted()),
         preempted: step.cpu.map(|_| step.preempted()),
-        budget_hit: a.diag.budget_hit,
+        search_stopped: a.diag.search_stopped,
         gating_tests: w.gating_tests,
         nodes: a.diag.nodes,
         tree_nodes: w.tree_nodes,

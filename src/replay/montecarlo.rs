@@ -110,7 +110,8 @@ pub struct RunRow {
     /// Wall time of the steps, largest (ms), and steps over the period.
     pub step_max_ms: f64,
     pub over_period_steps: usize,
-    pub budget_hit_steps: usize,
+    #[serde(alias = "budget_hit_steps")]
+    pub search_stopped_steps: usize,
     /// Wall time of the whole replay (s).
     pub wall_s: f64,
 }
@@ -151,7 +152,7 @@ impl RunRow {
             assoc_cpu_max_ms: s.assoc_cpu_ms.map(|t| t.max),
             step_max_ms: s.step_ms.max,
             over_period_steps: r.steps.iter().filter(|x| x.step_ms > period_ms).count(),
-            budget_hit_steps: s.budget_hit_steps,
+            search_stopped_steps: s.search_stopped_steps,
             wall_s: s.wall_s,
         }
     }
@@ -540,7 +541,7 @@ mod tests {
             assoc_cpu_max_ms: Some(0.5),
             step_max_ms: 1.0,
             over_period_steps: 0,
-            budget_hit_steps: 0,
+            search_stopped_steps: 0,
             wall_s: 1.0,
         }
     }

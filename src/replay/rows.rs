@@ -45,10 +45,11 @@ pub struct StepRow {
     pub assoc_preempted: Option<bool>,
     #[serde(default)]
     pub preempted: Option<bool>,
-    /// The association's anytime budget (`assoc.time_budget_ms`) or node cap stopped the
+    /// The association's anytime limit (`assoc.time_limit_ms`) or node cap stopped the
     /// search: its answer is the best hypothesis found until then.
     #[serde(default)]
-    pub budget_hit: bool,
+    #[serde(alias = "budget_hit")]
+    pub search_stopped: bool,
     #[serde(default)]
     pub gating_tests: u64,
     /// Interpretation-tree nodes tested for joint compatibility (joint-NIS extensions).
@@ -405,9 +406,10 @@ pub struct Summary {
     /// Association calls that were switched out or waited.
     #[serde(default)]
     pub assoc_preempted_steps: Option<usize>,
-    /// Steps whose search the time budget or node cap stopped.
+    /// Steps whose search the time limit or node cap stopped.
     #[serde(default)]
-    pub budget_hit_steps: usize,
+    #[serde(alias = "budget_hit_steps")]
+    pub search_stopped_steps: usize,
     /// Deterministic work counters.
     #[serde(default)]
     pub work: WorkSummary,

@@ -119,8 +119,8 @@ pub struct MethodTiming {
     pub step_cpu_ms: Option<TimeStats>,
     /// Observation steps that were switched out or waited.
     pub preempted_steps: Option<u64>,
-    /// Observation steps whose search the time budget or node cap stopped.
-    pub budget_hit_steps: u64,
+    /// Observation steps whose search the time limit or node cap stopped.
+    pub search_stopped_steps: u64,
     /// The most interpretation-tree nodes tested in one step.
     pub max_nodes: u64,
 }
@@ -298,25 +298,25 @@ pub struct StudyResult {
 }
 
 /// One method of a study: any [`Associator`] (one of this crate's, from [`assoc::build`],
-/// or one written outside it) and the anytime budget of its associations.
+/// or one written outside it) and the anytime limit of its associations.
 #[derive(Clone, Copy)]
 pub struct Method<'a> {
     /// The method's name in the results ([`MethodSummary::method`], [`RunRow::method`],
     /// [`Progress::method`]).
     pub name: &'a str,
     pub associator: &'a dyn Associator,
-    /// Anytime budget of each association, on the study's clock (`None`: no limit; see
-    /// [`AssocConfig::time_budget_ms`]).
-    pub time_budget: Option<Duration>,
+    /// Anytime limit of each association, on the study's clock (`None`: no limit; see
+    /// [`AssocConfig::time_limit_ms`]).
+    pub time_limit: Option<Duration>,
 }
 
 impl<'a> Method<'a> {
-    /// `associator` under its own [`Associator::name`], without a time budget.
+    /// `associator` under its own [`Associator::name`], without a time limit.
     pub fn new(associator: &'a dyn Associator) -> Self {
         Method {
             name: associator.name(),
             associator,
-            time_budget: None,
+            time_limit: None,
         }
     }
 }
@@ -355,7 +355,7 @@ pub fn monte_carlo(
         .map(|((name, c), a)| Method {
             name,
             associator: a.as_ref(),
-            time_budget: c.time_budget_ms.map(|ms| Duration::from_secs_f64(ms / 1e3)),
+            time_limit: c.time_limit_ms.map(|ms| Duration::from_secs_f64(ms / 1e3)),
         })
         .collect();
     monte_carlo_with(map, cfg, &with, clock, progress)
@@ -379,7 +379,7 @@ pub fn monte_carlo_with(
     let slam: Vec<SlamParams> = methods
         .iter()
         .map(|m| SlamParams {
-            time_budget: m.time_budget,
+            time_limit: m.time_limit,
             landmarks: cfg.landmarks.clone(),
             ..SlamParams::from_sim(&cfg.sim)
         })
@@ -546,7 +546,7 @@ pub fn timing(runs: &[RunResult]) -> MethodTiming {
         assoc_cpu_ms: step_cpu_stats(|s| s.assoc_cpu),
         step_cpu_ms: step_cpu_stats(|s| s.step_cpu),
         preempted_steps: cpu_known.then(|| all_steps().filter(|s| s.preempted == Some(true)).count() as u64),
-        budget_hit_steps: all_steps().filter(|s| s.budget_hit).count() as u64,
+        search_stopped_steps: all_steps().filter(|s| s.search_stopped).count() as u64,
         max_nodes: all_steps().map(|s| s.nodes).max().unwrap_or(0),
     }
 }

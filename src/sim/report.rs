@@ -123,8 +123,8 @@ pub struct MethodReport {
     pub step_cpu_ms: Option<TimeStats>,
     /// Observation steps that were switched out or waited.
     pub preempted_steps: Option<u64>,
-    /// Observation steps whose search a time budget or node cap stopped.
-    pub budget_hit_steps: u64,
+    /// Observation steps whose search a time limit or node cap stopped.
+    pub search_stopped_steps: u64,
     /// The most interpretation-tree nodes tested in one step.
     pub max_nodes: u64,
     pub nees: NeesSummary,
@@ -182,7 +182,7 @@ impl MethodReport {
             assoc_cpu_ms: m.timing.assoc_cpu_ms,
             step_cpu_ms: m.timing.step_cpu_ms,
             preempted_steps: m.timing.preempted_steps,
-            budget_hit_steps: m.timing.budget_hit_steps,
+            search_stopped_steps: m.timing.search_stopped_steps,
             max_nodes: m.timing.max_nodes,
             nees: m.nees,
             jc_calibration: m
@@ -267,7 +267,7 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
             p.map_or("–".into(), |p| f(p.cpu_assoc_s, 3))
         ));
     }
-    o.push_str("\nPer-step association time (ms, ours): wall time, and CPU time where measured; steps switched out (preempted), steps whose search a budget stopped, and the most interpretation-tree nodes tested in one step.\n\n| algorithm | wall mean | wall p50 | wall p99 | wall max | CPU mean | CPU p99 | CPU max | preempted steps | budget hit | max nodes |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    o.push_str("\nPer-step association time (ms, ours): wall time, and CPU time where measured; steps switched out (preempted), steps whose search a time limit stopped, and the most interpretation-tree nodes tested in one step.\n\n| algorithm | wall mean | wall p50 | wall p99 | wall max | CPU mean | CPU p99 | CPU max | preempted steps | search stopped | max nodes |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for m in &r.methods {
         let t = &m.assoc_ms;
         let c = m.assoc_cpu_ms.as_ref();
@@ -283,7 +283,7 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
             cf(|c| c.p99, 4),
             cf(|c| c.max, 3),
             m.preempted_steps.map_or("–".into(), |p| p.to_string()),
-            m.budget_hit_steps,
+            m.search_stopped_steps,
             m.max_nodes
         ));
     }

@@ -47,7 +47,7 @@ impl Params<Bicycle> {
                 cfg.max_range,
             ),
             P0: Matrix3::zeros(),
-            time_budget: None,
+            time_limit: None,
             landmarks: LandmarkConfig::paper(),
             min_range: 0.0,
             check_health: false,
@@ -103,8 +103,8 @@ pub struct StepRecord {
     pub step_cpu: Option<Duration>,
     /// The step was switched out or waited ([`Span::preempted`]); `None` without CPU time.
     pub preempted: Option<bool>,
-    /// The association's time budget or node cap stopped its search.
-    pub budget_hit: bool,
+    /// The association's time limit or node cap stopped its search.
+    pub search_stopped: bool,
     /// Interpretation-tree nodes tested for joint compatibility.
     pub nodes: u64,
     /// The association's other work counters.
@@ -301,7 +301,7 @@ pub fn run_once_until(
             step_time: step_time.wall,
             step_cpu: step_time.cpu,
             preempted: step_time.cpu.map(|_| step_time.preempted()),
-            budget_hit: d.budget_hit,
+            search_stopped: d.search_stopped,
             nodes: d.nodes,
             work: d.work,
             counts: score.step_counts,

@@ -13,8 +13,8 @@
 //! - `control_noise=s`: the control noise σV, σG scaled by s.
 //!
 //! **Bounded worst cases.** Every run first goes uncapped; a run that has not finished
-//! within `point_timeout_s` (wall time) is stopped and run again with the anytime budget
-//! `assoc.time_budget_ms = cap_ms` (JCBB's and OCDJCBB's searches return their best
+//! within `point_timeout_s` (wall time) is stopped and run again with the anytime limit
+//! `assoc.time_limit_ms = cap_ms` (JCBB's and OCDJCBB's searches return their best
 //! hypothesis so far when it runs out). Such a run is *capped*: its times and decisions
 //! depend on the machine; every result says how many of its runs were capped. A capped
 //! run still going after another `point_timeout_s` (what is slow is then the filter
@@ -169,7 +169,7 @@ pub struct StressConfig {
     pub budget_ms: f64,
     /// Wall time (s) after which an uncapped run is stopped and run again capped.
     pub point_timeout_s: f64,
-    /// The anytime budget of a capped run's associations (ms). Default: `budget_ms`.
+    /// The anytime limit of a capped run's associations (ms). Default: `budget_ms`.
     pub cap_ms: f64,
     /// The density axis's copies lie within ± this (m) of their original. Default 6.
     pub density_jitter: f64,
@@ -367,7 +367,7 @@ pub struct RunSummary {
     pub point: usize,
     pub method: usize,
     pub run: usize,
-    /// Stopped at the point timeout and run again with the anytime budget.
+    /// Stopped at the point timeout and run again with the anytime limit.
     pub capped: bool,
     /// The capped run too was stopped at the point timeout, at this control step: the
     /// figures cover the steps before it.
@@ -391,7 +391,8 @@ pub struct RunSummary {
     /// Steps whose whole step (wall) time exceeded the budget, and those whose association did.
     pub over_budget_steps: u64,
     pub over_budget_assoc_steps: u64,
-    pub budget_hit_steps: u64,
+    #[serde(alias = "budget_hit_steps")]
+    pub search_stopped_steps: u64,
     pub max_nodes: u64,
     /// Wall time of the run (s), the uncapped attempt included.
     pub wall_s: f64,
@@ -447,7 +448,7 @@ impl RunSummary {
             step_cpu_ms: cpu_known.then(|| TimeSeries::of(r.steps.iter().filter_map(|s| s.step_cpu).map(ms))),
             over_budget_steps: r.steps.iter().filter(|s| ms(s.step_time) > budget_ms).count() as u64,
             over_budget_assoc_steps: r.steps.iter().filter(|s| ms(s.assoc_time) > budget_ms).count() as u64,
-            budget_hit_steps: r.steps.iter().filter(|s| s.budget_hit).count() as u64,
+            search_stopped_steps: r.steps.iter().filter(|s| s.search_stopped).count() as u64,
             max_nodes: r.steps.iter().map(|s| s.nodes).max().unwrap_or(0),
             wall_s,
         }
@@ -499,7 +500,7 @@ pub fn run_shard(
             .iter()
             .map(|m| {
                 let c = AssocConfig {
-                    time_budget_ms: budget.or(cfg.assoc.time_budget_ms),
+                    time_limit_ms: budget.or(cfg.assoc.time_limit_ms),
                     ..cfg.assoc.clone()
                 };
                 assoc::build(m, &c).map_err(|e| SimError::InvalidConfig(e.to_string()))
@@ -529,7 +530,7 @@ pub fn run_shard(
                     run: r as u64,
                 };
                 let slam = |budget: Option<f64>| SlamParams {
-                    time_budget: budget.map(|ms| Duration::from_secs_f64(ms / 1e3)),
+                    time_limit: budget.map(|ms| Duration::from_secs_f64(ms / 1e3)),
                     landmarks: cfg.landmarks.clone(),
                     ..SlamParams::from_sim(sim)
                 };
@@ -538,7 +539,7 @@ pub fn run_shard(
                 let first = run_once_until(
                     world,
                     sim,
-                    &slam(cfg.assoc.time_budget_ms),
+                    &slam(cfg.assoc.time_limit_ms),
                     &eval,
                     free[m].as_ref(),
                     seed,
@@ -546,7 +547,7 @@ pub fn run_shard(
                     &abort,
                 )?;
                 let out = if first.aborted_at.is_some() {
-                    // Again with the anytime budget, under the same time limit.
+                    // Again with the anytime limit, under the same time limit.
                     let t1 = clock.now();
                     let abort = || clock.now().saturating_sub(t1) > timeout;
                     let res = run_once_until(
@@ -646,7 +647,7 @@ pub struct PointResult {
     pub axes: BTreeMap<String, f64>,
     pub method: String,
     pub runs: usize,
-    /// Runs stopped at the point timeout and run again with the anytime budget.
+    /// Runs stopped at the point timeout and run again with the anytime limit.
     pub capped_runs: usize,
     /// Of those, runs stopped at the timeout again (the filter itself too slow, e.g. the
     /// update of a huge map): their figures cover the steps done.
@@ -675,8 +676,8 @@ pub struct PointResult {
     /// Steps whose whole step exceeded the budget, and steps whose association did.
     pub over_budget_steps: u64,
     pub over_budget_assoc_steps: u64,
-    /// Steps whose search the anytime budget stopped.
-    pub budget_hit_steps: u64,
+    /// Steps whose search the anytime limit stopped.
+    pub search_stopped_steps: u64,
     /// The most interpretation-tree nodes tested in one frame.
     pub max_nodes: u64,
     pub fn_causes: crate::eval::metrics::FnCauses,
@@ -689,7 +690,7 @@ impl PointResult {
     /// The step is over the real-time budget: the uncapped worst step exceeds it, or the
     /// point was capped and the budget stopped a search.
     pub fn exceeds(&self, budget_ms: f64) -> bool {
-        self.step_ms.max > budget_ms || (self.capped_runs > 0 && self.budget_hit_steps > 0)
+        self.step_ms.max > budget_ms || (self.capped_runs > 0 && self.search_stopped_steps > 0)
     }
 }
 
@@ -850,7 +851,7 @@ fn point_result(cfg: &StressConfig, values: &[f64], method: &str, rs: &[&RunSumm
         step_cpu_ms: cpu.then(|| merged_stats(rs.iter().filter_map(|r| r.step_cpu_ms.as_ref()))),
         over_budget_steps: rs.iter().map(|r| r.over_budget_steps).sum(),
         over_budget_assoc_steps: rs.iter().map(|r| r.over_budget_assoc_steps).sum(),
-        budget_hit_steps: rs.iter().map(|r| r.budget_hit_steps).sum(),
+        search_stopped_steps: rs.iter().map(|r| r.search_stopped_steps).sum(),
         max_nodes: rs.iter().map(|r| r.max_nodes).max().unwrap_or(0),
         fn_causes: explained.fn_causes,
         fp_causes: explained.fp_causes,

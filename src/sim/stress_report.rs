@@ -84,7 +84,7 @@ fn opt_ms(s: Option<&TimeStats>, g: fn(&TimeStats) -> f64) -> String {
 pub fn tables_markdown(r: &StressResult, command: &str) -> String {
     let cfg = &r.fingerprint.config;
     let mut o = format!(
-        "# Stress study: map `{}`, {} runs per point and method, seed {}, landmark management `{}`\n\nProduced by `{command}` (vpslam {}). Times per observation step: wall time (what a real-time system sees) and the thread's CPU time; p99 from per-run histograms (3 significant digits), mean and max exact. Budget {} ms; a run still going after {} s is run again with the anytime budget `assoc.time_budget_ms = {}` (capped).\n",
+        "# Stress study: map `{}`, {} runs per point and method, seed {}, landmark management `{}`\n\nProduced by `{command}` (vpslam {}). Times per observation step: wall time (what a real-time system sees) and the thread's CPU time; p99 from per-run histograms (3 significant digits), mean and max exact. Budget {} ms; a run still going after {} s is run again with the anytime limit `assoc.time_limit_ms = {}` (capped).\n",
         r.fingerprint.map,
         cfg.runs,
         cfg.seed,
@@ -103,7 +103,7 @@ pub fn tables_markdown(r: &StressResult, command: &str) -> String {
             .map(|(_, b)| format!("{} = {}", b.kind.name(), b.values[0]))
             .collect();
         o.push_str(&format!(
-            "\n## Along {}{}\n\n| {} | method | AA | TPR | FPR | FNR | map | landmarks seen | duplicates | pose error x, y (m) | NEES | assoc mean (ms) | assoc p99 | assoc max | assoc CPU max | step p99 | step max | step CPU max | steps over budget | budget hit | most nodes | capped / abandoned runs |\n|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+            "\n## Along {}{}\n\n| {} | method | AA | TPR | FPR | FNR | map | landmarks seen | duplicates | pose error x, y (m) | NEES | assoc mean (ms) | assoc p99 | assoc max | assoc CPU max | step p99 | step max | step CPU max | steps over budget | search stopped | most nodes | capped / abandoned runs |\n|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
             a.kind.name(),
             if others.is_empty() { String::new() } else { format!(" ({})", others.join(", ")) },
             a.kind.name()
@@ -133,7 +133,7 @@ pub fn tables_markdown(r: &StressResult, command: &str) -> String {
                     ms(p.step_ms.max),
                     opt_ms(p.step_cpu_ms.as_ref(), |s| s.max),
                     p.over_budget_steps,
-                    p.budget_hit_steps,
+                    p.search_stopped_steps,
                     p.max_nodes,
                     p.capped_runs,
                     p.abandoned_runs,
@@ -210,7 +210,7 @@ pub fn points_csv(r: &StressResult) -> Result<String, SimError> {
             "step_cpu_ms_max",
             "over_budget_steps",
             "over_budget_assoc_steps",
-            "budget_hit_steps",
+            "search_stopped_steps",
             "max_nodes",
             "run_wall_s",
         ]
@@ -259,7 +259,7 @@ pub fn points_csv(r: &StressResult) -> Result<String, SimError> {
             opt(p.step_cpu_ms.as_ref(), |s| s.max),
             p.over_budget_steps.to_string(),
             p.over_budget_assoc_steps.to_string(),
-            p.budget_hit_steps.to_string(),
+            p.search_stopped_steps.to_string(),
             p.max_nodes.to_string(),
             p.run_wall_s.to_string(),
         ]);
@@ -294,7 +294,7 @@ pub fn runs_csv(r: &StressResult) -> Result<String, SimError> {
             "assoc_ms_max",
             "step_ms_max",
             "over_budget_steps",
-            "budget_hit_steps",
+            "search_stopped_steps",
             "max_nodes",
             "wall_s",
         ]
@@ -320,7 +320,7 @@ pub fn runs_csv(r: &StressResult) -> Result<String, SimError> {
             s.assoc_ms.max_ms.to_string(),
             s.step_ms.max_ms.to_string(),
             s.over_budget_steps.to_string(),
-            s.budget_hit_steps.to_string(),
+            s.search_stopped_steps.to_string(),
             s.max_nodes.to_string(),
             s.wall_s.to_string(),
         ]);

@@ -4,7 +4,7 @@
 //! ([`Slam::predict`]), then [`Slam::step`]:
 //!
 //! 1. **associate** the scan's measurements with the predicted map (timed; under the
-//!    anytime budget [`Params::time_budget`] and the driver's own [`Stop`]);
+//!    anytime limit [`Params::time_limit`] and the driver's own [`Stop`]);
 //! 2. **check** the answer fits the frame (one decision per measurement, every match to an
 //!    existing feature, no feature twice: a method written outside this crate may get
 //!    this wrong, and the filter must not be corrupted by it);
@@ -47,8 +47,8 @@ pub struct Params<M> {
     pub sensor: RangeBearing,
     /// Initial pose covariance.
     pub P0: Matrix3<f64>,
-    /// Anytime budget of each association, on the step's clock. `None`: no limit.
-    pub time_budget: Option<Duration>,
+    /// Anytime limit of each association, on the step's clock. `None`: no limit.
+    pub time_limit: Option<Duration>,
     /// Landmark management.
     pub landmarks: LandmarkConfig,
     /// Measurements closer than this (m) are not used, so a feature predicted closer is
@@ -178,7 +178,7 @@ impl<M: MotionModel> Slam<M> {
     }
 
     /// One step with the scan's measurements `z` (`[range, bearing]`): associate (timed,
-    /// stopped by the anytime budget or by `abort`), check the answer, update and augment,
+    /// stopped by the anytime limit or by `abort`), check the answer, update and augment,
     /// manage the landmarks, check the health.
     pub fn step<H: Hooks>(
         &mut self,
@@ -197,7 +197,7 @@ impl<M: MotionModel> Slam<M> {
             associator,
             scene.as_ref(),
             clock,
-            self.params.time_budget,
+            self.params.time_limit,
             abort,
         );
         let mut association = association.map_err(StepError::Assoc)?;
