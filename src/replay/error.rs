@@ -117,7 +117,7 @@ mod tests {
         let io = std::io::Error::new(std::io::ErrorKind::NotFound, "gone");
         let e = ReplayError::read(Path::new("run/summary.json"), io);
         assert_eq!(e.to_string(), "run/summary.json: cannot read");
-        assert_eq!(std::error::Error::source(&e).unwrap().to_string(), "gone");
+        assert_eq!(std::error::Error::source(&e).expect("a source").to_string(), "gone");
     }
 
     #[test]
@@ -134,7 +134,7 @@ mod tests {
             source: Box::new(step),
         };
         assert_eq!(e.to_string(), "jcbb, run 4 (seed 11)");
-        let cause = std::error::Error::source(&e).unwrap().to_string();
+        let cause = std::error::Error::source(&e).expect("a source").to_string();
         assert_eq!(
             cause,
             "associator `mine` at laser frame 3: 2 decisions for 3 measurements"
