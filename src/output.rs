@@ -35,6 +35,75 @@ fn io(what: String) -> impl FnOnce(std::io::Error) -> OutputError {
     move |source| OutputError::Io { what, source }
 }
 
+/// CSV of serde records after leading columns their type does not know (a study's axes)
+/// and before trailing ones (one pair per model): the header is `lead`, the field names of
+/// `T` and `trail`; each row is its lead values, its record as serde writes it (numbers as
+/// in every other CSV of a run folder) and its trail values. The lead and trail values of
+/// every row must match the header in number.
+pub fn csv_with_columns<T: Serialize + Default>(
+    lead: &[String],
+    trail: &[String],
+    rows: impl IntoIterator<Item = (Vec<String>, T, Vec<String>)>,
+) -> Result<Vec<u8>> {
+    let fields = {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        w.serialize(T::default()).map_err(OutputError::Csv)?;
+        let bytes = w
+            .into_inner()
+            .map_err(|e| io("finishing CSV".into())(e.into_error()))?;
+        let mut r = csv::Reader::from_reader(bytes.as_slice());
+        r.headers().map_err(OutputError::Csv)?.clone()
+    };
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(
+        lead.iter()
+            .map(String::as_str)
+            .chain(&fields)
+            .chain(trail.iter().map(String::as_str)),
+    )
+    .map_err(OutputError::Csv)?;
+    for (before, row, after) in rows {
+        let record = {
+            let mut one = csv::WriterBuilder::new()
+                .has_headers(false)
+                .from_writer(Vec::new());
+            one.serialize(&row).map_err(OutputError::Csv)?;
+            let bytes = one
+                .into_inner()
+                .map_err(|e| io("finishing CSV".into())(e.into_error()))?;
+            let mut r = csv::ReaderBuilder::new()
+                .has_headers(false)
+                .from_reader(bytes.as_slice());
+            r.records()
+                .next()
+                .transpose()
+                .map_err(OutputError::Csv)?
+                .unwrap_or_default()
+        };
+        if before.len() != lead.len() || after.len() != trail.len() || record.len() != fields.len() {
+            return Err(OutputError::Path(format!(
+                "a CSV row of {} + {} + {} fields under a header of {} + {} + {}",
+                before.len(),
+                record.len(),
+                after.len(),
+                lead.len(),
+                fields.len(),
+                trail.len()
+            )));
+        }
+        w.write_record(
+            before
+                .iter()
+                .map(String::as_str)
+                .chain(&record)
+                .chain(after.iter().map(String::as_str)),
+        )
+        .map_err(OutputError::Csv)?;
+    }
+    w.into_inner()
+        .map_err(|e| io("finishing CSV".into())(e.into_error()))
+}
+
 /// A set of files to be written together.
 #[derive(Debug, Default)]
 pub struct Outputs {
@@ -213,6 +282,49 @@ impl Outputs {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[derive(Serialize, Default)]
+    struct Row<'a> {
+        name: &'a str,
+        x: f64,
+        n: Option<u32>,
+    }
+
+    #[test]
+    fn csv_columns_around_serde_records() {
+        let rows = vec![
+            (
+                vec!["1".to_string()],
+                Row {
+                    name: "a, b",
+                    x: 0.5,
+                    n: Some(3),
+                },
+                vec!["t".to_string()],
+            ),
+            (
+                vec!["2".to_string()],
+                Row {
+                    name: "c",
+                    x: 2.0,
+                    n: None,
+                },
+                vec!["u".to_string()],
+            ),
+        ];
+        let bytes = csv_with_columns(&["axis".to_string()], &["model".to_string()], rows).expect("csv");
+        assert_eq!(
+            String::from_utf8(bytes).expect("utf-8"),
+            "axis,name,x,n,model\n1,\"a, b\",0.5,3,t\n2,c,2.0,,u\n"
+        );
+        let empty = csv_with_columns::<Row>(&["axis".to_string()], &[], Vec::new()).expect("csv");
+        assert_eq!(empty, b"axis,name,x,n\n");
+        let short = vec![(Vec::new(), Row::default(), Vec::new())];
+        assert!(
+            csv_with_columns(&["axis".to_string()], &[], short).is_err(),
+            "a row without its axis"
+        );
+    }
 
     #[test]
     fn commit_writes_all_files_and_no_temporaries() {

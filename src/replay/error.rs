@@ -117,7 +117,10 @@ mod tests {
         let io = std::io::Error::new(std::io::ErrorKind::NotFound, "gone");
         let e = ReplayError::read(Path::new("run/summary.json"), io);
         assert_eq!(e.to_string(), "run/summary.json: cannot read");
-        assert_eq!(std::error::Error::source(&e).expect("a source").to_string(), "gone");
+        assert_eq!(
+            std::error::Error::source(&e).expect("a source").to_string(),
+            "gone"
+        );
     }
 
     #[test]

@@ -26,6 +26,7 @@ use crate::assoc::{self, AssocConfig, Associator};
 use crate::eval::metrics::{Counts, Explained, JcModel, JcSummary, NeesBands, NeesSummary, Rates, Removed};
 use crate::eval::stats::TimeStats;
 use crate::geometry::wrap_angle;
+use crate::output::csv_with_columns;
 
 /// Parameters of a study.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -645,168 +646,168 @@ fn summarise(
     }
 }
 
-/// An optional number as a CSV field (empty when absent).
-fn opt(v: Option<f64>) -> String {
-    v.map(|v| v.to_string()).unwrap_or_default()
+/// A row of the study's `runs.csv` before its per-model JC columns.
+#[derive(Serialize, Default)]
+struct RunCsvRow<'a> {
+    method: &'a str,
+    run: usize,
+    control_steps: usize,
+    observation_steps: usize,
+    tp: u64,
+    tn: u64,
+    fp: u64,
+    #[serde(rename = "fn")]
+    fn_: u64,
+    tpr: f64,
+    tnr: f64,
+    fpr: f64,
+    fnr: f64,
+    aa: f64,
+    duplicates: usize,
+    clutter_features: usize,
+    map_size: usize,
+    landmarks_seen: usize,
+    removed_clutter: u64,
+    removed_duplicate: u64,
+    removed_landmark: u64,
+    pose_err_x: f64,
+    pose_err_y: f64,
+    pose_err_heading: f64,
+    nees_mean: f64,
+    nees_share_two_sided_95: f64,
+    nees_share_below_95: f64,
+    diverged_at_step: Option<usize>,
+    alarm_at_step: Option<usize>,
+    max_miss_share: f64,
+    slam_wall_s: f64,
+    assoc_wall_s: f64,
+    slam_cpu_s: Option<f64>,
+    assoc_cpu_s: Option<f64>,
+    assoc_ms_max: f64,
+    assoc_cpu_ms_max: Option<f64>,
+}
+
+impl<'a> RunCsvRow<'a> {
+    fn of(r: &'a RunRow) -> Self {
+        RunCsvRow {
+            method: &r.method,
+            run: r.run,
+            control_steps: r.control_steps,
+            observation_steps: r.observation_steps,
+            tp: r.counts.tp,
+            tn: r.counts.tn,
+            fp: r.counts.fp,
+            fn_: r.counts.fn_,
+            tpr: r.rates.tpr,
+            tnr: r.rates.tnr,
+            fpr: r.rates.fpr,
+            fnr: r.rates.fnr,
+            aa: r.rates.aa,
+            duplicates: r.duplicates,
+            clutter_features: r.clutter_features,
+            map_size: r.map_size,
+            landmarks_seen: r.landmarks_seen,
+            removed_clutter: r.removed.clutter,
+            removed_duplicate: r.removed.duplicate,
+            removed_landmark: r.removed.landmark,
+            pose_err_x: r.pose_error.x,
+            pose_err_y: r.pose_error.y,
+            pose_err_heading: r.pose_error.heading,
+            nees_mean: r.nees.mean,
+            nees_share_two_sided_95: r.nees.share_two_sided_95,
+            nees_share_below_95: r.nees.share_below_95,
+            diverged_at_step: r.diverged_at,
+            alarm_at_step: r.alarm_at,
+            max_miss_share: r.max_miss_share,
+            slam_wall_s: r.slam_wall_s,
+            assoc_wall_s: r.assoc_wall_s,
+            slam_cpu_s: r.slam_cpu_s,
+            assoc_cpu_s: r.assoc_cpu_s,
+            assoc_ms_max: r.assoc_ms_max,
+            assoc_cpu_ms_max: r.assoc_cpu_ms_max,
+        }
+    }
+}
+
+/// A row of the study's `steps.csv`: one method at one observation step.
+#[derive(Serialize, Default)]
+struct StepCsvRow<'a> {
+    method: &'a str,
+    index: usize,
+    control_step: usize,
+    runs: usize,
+    tp: u64,
+    tn: u64,
+    fp: u64,
+    #[serde(rename = "fn")]
+    fn_: u64,
+    tpr: f64,
+    tnr: f64,
+    fpr: f64,
+    fnr: f64,
+    pose_err_x: f64,
+    pose_err_y: f64,
+    pose_err_heading: f64,
+    map_size: f64,
+    nees: f64,
+    assoc_ms: f64,
 }
 
 impl StudyResult {
-    /// The per-run rows as CSV (one row per method and run; JC columns per model).
+    /// The per-run rows as CSV (one row per method and run; the JC columns per model
+    /// last).
     pub fn runs_csv(&self) -> Result<String, SimError> {
-        let mut w = csv::Writer::from_writer(Vec::new());
-        let mut header: Vec<String> = [
-            "method",
-            "run",
-            "control_steps",
-            "observation_steps",
-            "tp",
-            "tn",
-            "fp",
-            "fn",
-            "tpr",
-            "tnr",
-            "fpr",
-            "fnr",
-            "aa",
-            "duplicates",
-            "clutter_features",
-            "map_size",
-            "landmarks_seen",
-            "removed_clutter",
-            "removed_duplicate",
-            "removed_landmark",
-            "pose_err_x",
-            "pose_err_y",
-            "pose_err_heading",
-            "nees_mean",
-            "nees_share_two_sided_95",
-            "nees_share_below_95",
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-        for m in &self.config.eval.jc_models {
-            header.push(format!("jc_{}_tested", m.name()));
-            header.push(format!("jc_{}_share", m.name()));
-        }
-        header.extend(
-            [
-                "diverged_at_step",
-                "alarm_at_step",
-                "max_miss_share",
-                "slam_wall_s",
-                "assoc_wall_s",
-                "slam_cpu_s",
-                "assoc_cpu_s",
-                "assoc_ms_max",
-                "assoc_cpu_ms_max",
-            ]
-            .map(String::from),
-        );
-        let err = |e: csv::Error| SimError::Export(e.to_string());
-        w.write_record(&header).map_err(err)?;
-        for r in &self.rows {
-            let mut rec: Vec<String> = vec![
-                r.method.clone(),
-                r.run.to_string(),
-                r.control_steps.to_string(),
-                r.observation_steps.to_string(),
-                r.counts.tp.to_string(),
-                r.counts.tn.to_string(),
-                r.counts.fp.to_string(),
-                r.counts.fn_.to_string(),
-                r.rates.tpr.to_string(),
-                r.rates.tnr.to_string(),
-                r.rates.fpr.to_string(),
-                r.rates.fnr.to_string(),
-                r.rates.aa.to_string(),
-                r.duplicates.to_string(),
-                r.clutter_features.to_string(),
-                r.map_size.to_string(),
-                r.landmarks_seen.to_string(),
-                r.removed.clutter.to_string(),
-                r.removed.duplicate.to_string(),
-                r.removed.landmark.to_string(),
-                r.pose_error.x.to_string(),
-                r.pose_error.y.to_string(),
-                r.pose_error.heading.to_string(),
-                r.nees.mean.to_string(),
-                r.nees.share_two_sided_95.to_string(),
-                r.nees.share_below_95.to_string(),
-            ];
-            for j in &r.jc {
-                rec.push(j.tested.to_string());
-                rec.push(j.share.to_string());
-            }
-            let step = |v: Option<usize>| v.map(|v| v.to_string()).unwrap_or_default();
-            rec.extend([
-                step(r.diverged_at),
-                step(r.alarm_at),
-                r.max_miss_share.to_string(),
-                r.slam_wall_s.to_string(),
-                r.assoc_wall_s.to_string(),
-                opt(r.slam_cpu_s),
-                opt(r.assoc_cpu_s),
-                r.assoc_ms_max.to_string(),
-                opt(r.assoc_cpu_ms_max),
-            ]);
-            w.write_record(&rec).map_err(err)?;
-        }
-        let bytes = w.into_inner().map_err(|e| SimError::Export(e.to_string()))?;
+        let jc_columns: Vec<String> = self
+            .config
+            .eval
+            .jc_models
+            .iter()
+            .flat_map(|m| {
+                [
+                    format!("jc_{}_tested", m.name()),
+                    format!("jc_{}_share", m.name()),
+                ]
+            })
+            .collect();
+        let rows = self.rows.iter().map(|r| {
+            let jc =
+                r.jc.iter()
+                    .flat_map(|j| [j.tested.to_string(), j.share.to_string()])
+                    .collect();
+            (Vec::new(), RunCsvRow::of(r), jc)
+        });
+        let bytes = csv_with_columns(&[], &jc_columns, rows).map_err(|e| SimError::Export(e.to_string()))?;
         String::from_utf8(bytes).map_err(|e| SimError::Export(e.to_string()))
     }
 
     /// The per-step averages of every method as CSV (Figs. 5, 6 and 8).
     pub fn steps_csv(&self) -> Result<String, SimError> {
-        let mut w = csv::Writer::from_writer(Vec::new());
-        let err = |e: csv::Error| SimError::Export(e.to_string());
-        w.write_record([
-            "method",
-            "index",
-            "control_step",
-            "runs",
-            "tp",
-            "tn",
-            "fp",
-            "fn",
-            "tpr",
-            "tnr",
-            "fpr",
-            "fnr",
-            "pose_err_x",
-            "pose_err_y",
-            "pose_err_heading",
-            "map_size",
-            "nees",
-            "assoc_ms",
-        ])
-        .map_err(err)?;
-        for m in &self.methods {
-            for s in &m.per_step {
-                w.write_record([
-                    m.method.clone(),
-                    s.index.to_string(),
-                    s.control_step.to_string(),
-                    s.runs.to_string(),
-                    s.counts.tp.to_string(),
-                    s.counts.tn.to_string(),
-                    s.counts.fp.to_string(),
-                    s.counts.fn_.to_string(),
-                    s.rates.tpr.to_string(),
-                    s.rates.tnr.to_string(),
-                    s.rates.fpr.to_string(),
-                    s.rates.fnr.to_string(),
-                    s.pose_error.x.to_string(),
-                    s.pose_error.y.to_string(),
-                    s.pose_error.heading.to_string(),
-                    s.map_size.to_string(),
-                    s.nees.to_string(),
-                    s.assoc_ms.to_string(),
-                ])
-                .map_err(err)?;
-            }
-        }
-        let bytes = w.into_inner().map_err(|e| SimError::Export(e.to_string()))?;
+        let rows = self.methods.iter().flat_map(|m| {
+            m.per_step.iter().map(move |s| {
+                let row = StepCsvRow {
+                    method: &m.method,
+                    index: s.index,
+                    control_step: s.control_step,
+                    runs: s.runs,
+                    tp: s.counts.tp,
+                    tn: s.counts.tn,
+                    fp: s.counts.fp,
+                    fn_: s.counts.fn_,
+                    tpr: s.rates.tpr,
+                    tnr: s.rates.tnr,
+                    fpr: s.rates.fpr,
+                    fnr: s.rates.fnr,
+                    pose_err_x: s.pose_error.x,
+                    pose_err_y: s.pose_error.y,
+                    pose_err_heading: s.pose_error.heading,
+                    map_size: s.map_size,
+                    nees: s.nees,
+                    assoc_ms: s.assoc_ms,
+                };
+                (Vec::new(), row, Vec::new())
+            })
+        });
+        let bytes = csv_with_columns(&[], &[], rows).map_err(|e| SimError::Export(e.to_string()))?;
         String::from_utf8(bytes).map_err(|e| SimError::Export(e.to_string()))
     }
 }

@@ -5,6 +5,7 @@ use serde::Serialize;
 use super::stress::{FrontierRow, PointResult, StressResult};
 use super::SimError;
 use crate::eval::stats::TimeStats;
+use crate::output::csv_with_columns;
 
 /// One axis as `summary.json` lists it.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -169,103 +170,138 @@ pub fn tables_markdown(r: &StressResult, command: &str) -> String {
     o
 }
 
+/// A row of `points.csv` after its axis columns.
+#[derive(Serialize, Default)]
+struct PointRow<'a> {
+    method: &'a str,
+    runs: usize,
+    capped_runs: usize,
+    abandoned_runs: usize,
+    tp: u64,
+    tn: u64,
+    fp: u64,
+    #[serde(rename = "fn")]
+    fn_: u64,
+    aa: f64,
+    tpr: f64,
+    fpr: f64,
+    fnr: f64,
+    map_size: f64,
+    landmarks_seen: f64,
+    duplicates: f64,
+    clutter_features: f64,
+    removed: f64,
+    pose_err_x: f64,
+    pose_err_y: f64,
+    pose_err_heading: f64,
+    nees: f64,
+    assoc_ms_mean: f64,
+    assoc_ms_p99: f64,
+    assoc_ms_max: f64,
+    assoc_cpu_ms_p99: Option<f64>,
+    assoc_cpu_ms_max: Option<f64>,
+    step_ms_mean: f64,
+    step_ms_p99: f64,
+    step_ms_max: f64,
+    step_cpu_ms_p99: Option<f64>,
+    step_cpu_ms_max: Option<f64>,
+    over_budget_steps: u64,
+    over_budget_assoc_steps: u64,
+    search_stopped_steps: u64,
+    max_nodes: u64,
+    run_wall_s: f64,
+}
+
+impl<'a> PointRow<'a> {
+    fn of(p: &'a PointResult) -> Self {
+        PointRow {
+            method: &p.method,
+            runs: p.runs,
+            capped_runs: p.capped_runs,
+            abandoned_runs: p.abandoned_runs,
+            tp: p.counts.tp,
+            tn: p.counts.tn,
+            fp: p.counts.fp,
+            fn_: p.counts.fn_,
+            aa: p.aa,
+            tpr: p.tpr,
+            fpr: p.fpr,
+            fnr: p.fnr,
+            map_size: p.map_size,
+            landmarks_seen: p.landmarks_seen,
+            duplicates: p.duplicates,
+            clutter_features: p.clutter_features,
+            removed: p.removed,
+            pose_err_x: p.pose_error[0],
+            pose_err_y: p.pose_error[1],
+            pose_err_heading: p.pose_error[2],
+            nees: p.nees,
+            assoc_ms_mean: p.assoc_ms.mean,
+            assoc_ms_p99: p.assoc_ms.p99,
+            assoc_ms_max: p.assoc_ms.max,
+            assoc_cpu_ms_p99: p.assoc_cpu_ms.as_ref().map(|s| s.p99),
+            assoc_cpu_ms_max: p.assoc_cpu_ms.as_ref().map(|s| s.max),
+            step_ms_mean: p.step_ms.mean,
+            step_ms_p99: p.step_ms.p99,
+            step_ms_max: p.step_ms.max,
+            step_cpu_ms_p99: p.step_cpu_ms.as_ref().map(|s| s.p99),
+            step_cpu_ms_max: p.step_cpu_ms.as_ref().map(|s| s.max),
+            over_budget_steps: p.over_budget_steps,
+            over_budget_assoc_steps: p.over_budget_assoc_steps,
+            search_stopped_steps: p.search_stopped_steps,
+            max_nodes: p.max_nodes,
+            run_wall_s: p.run_wall_s,
+        }
+    }
+}
+
+/// A row of `runs.csv` after its axis columns.
+#[derive(Serialize, Default)]
+struct RunCsvRow<'a> {
+    method: &'a str,
+    run: usize,
+    capped: bool,
+    abandoned_at: Option<usize>,
+    tp: u64,
+    tn: u64,
+    fp: u64,
+    #[serde(rename = "fn")]
+    fn_: u64,
+    map_size: usize,
+    landmarks_seen: usize,
+    duplicates: usize,
+    clutter_features: usize,
+    observation_steps: u64,
+    assoc_ms_max: f64,
+    step_ms_max: f64,
+    over_budget_steps: u64,
+    search_stopped_steps: u64,
+    max_nodes: u64,
+    wall_s: f64,
+}
+
+/// The study's axis names: the leading columns of both CSV files.
+fn axis_columns(r: &StressResult) -> Vec<String> {
+    r.fingerprint
+        .config
+        .axes
+        .iter()
+        .map(|a| a.kind.name().to_string())
+        .collect()
+}
+
 /// `points.csv`: one row per point and method.
 pub fn points_csv(r: &StressResult) -> Result<String, SimError> {
     let cfg = &r.fingerprint.config;
-    let err = |e: csv::Error| SimError::Export(e.to_string());
-    let mut w = csv::Writer::from_writer(Vec::new());
-    let mut header: Vec<String> = cfg.axes.iter().map(|a| a.kind.name().to_string()).collect();
-    header.extend(
-        [
-            "method",
-            "runs",
-            "capped_runs",
-            "abandoned_runs",
-            "tp",
-            "tn",
-            "fp",
-            "fn",
-            "aa",
-            "tpr",
-            "fpr",
-            "fnr",
-            "map_size",
-            "landmarks_seen",
-            "duplicates",
-            "clutter_features",
-            "removed",
-            "pose_err_x",
-            "pose_err_y",
-            "pose_err_heading",
-            "nees",
-            "assoc_ms_mean",
-            "assoc_ms_p99",
-            "assoc_ms_max",
-            "assoc_cpu_ms_p99",
-            "assoc_cpu_ms_max",
-            "step_ms_mean",
-            "step_ms_p99",
-            "step_ms_max",
-            "step_cpu_ms_p99",
-            "step_cpu_ms_max",
-            "over_budget_steps",
-            "over_budget_assoc_steps",
-            "search_stopped_steps",
-            "max_nodes",
-            "run_wall_s",
-        ]
-        .map(String::from),
-    );
-    w.write_record(&header).map_err(err)?;
-    let opt =
-        |s: Option<&TimeStats>, g: fn(&TimeStats) -> f64| s.map(|s| g(s).to_string()).unwrap_or_default();
-    for p in &r.points {
-        let mut rec: Vec<String> = cfg
+    let rows = r.points.iter().map(|p| {
+        let axes = cfg
             .axes
             .iter()
             .map(|a| p.axes.get(a.kind.name()).map(f64::to_string).unwrap_or_default())
             .collect();
-        rec.extend([
-            p.method.clone(),
-            p.runs.to_string(),
-            p.capped_runs.to_string(),
-            p.abandoned_runs.to_string(),
-            p.counts.tp.to_string(),
-            p.counts.tn.to_string(),
-            p.counts.fp.to_string(),
-            p.counts.fn_.to_string(),
-            p.aa.to_string(),
-            p.tpr.to_string(),
-            p.fpr.to_string(),
-            p.fnr.to_string(),
-            p.map_size.to_string(),
-            p.landmarks_seen.to_string(),
-            p.duplicates.to_string(),
-            p.clutter_features.to_string(),
-            p.removed.to_string(),
-            p.pose_error[0].to_string(),
-            p.pose_error[1].to_string(),
-            p.pose_error[2].to_string(),
-            p.nees.to_string(),
-            p.assoc_ms.mean.to_string(),
-            p.assoc_ms.p99.to_string(),
-            p.assoc_ms.max.to_string(),
-            opt(p.assoc_cpu_ms.as_ref(), |s| s.p99),
-            opt(p.assoc_cpu_ms.as_ref(), |s| s.max),
-            p.step_ms.mean.to_string(),
-            p.step_ms.p99.to_string(),
-            p.step_ms.max.to_string(),
-            opt(p.step_cpu_ms.as_ref(), |s| s.p99),
-            opt(p.step_cpu_ms.as_ref(), |s| s.max),
-            p.over_budget_steps.to_string(),
-            p.over_budget_assoc_steps.to_string(),
-            p.search_stopped_steps.to_string(),
-            p.max_nodes.to_string(),
-            p.run_wall_s.to_string(),
-        ]);
-        w.write_record(&rec).map_err(err)?;
-    }
-    let bytes = w.into_inner().map_err(|e| SimError::Export(e.to_string()))?;
+        (axes, PointRow::of(p), Vec::new())
+    });
+    let bytes = csv_with_columns(&axis_columns(r), &[], rows).map_err(|e| SimError::Export(e.to_string()))?;
     String::from_utf8(bytes).map_err(|e| SimError::Export(e.to_string()))
 }
 
@@ -273,59 +309,31 @@ pub fn points_csv(r: &StressResult) -> Result<String, SimError> {
 pub fn runs_csv(r: &StressResult) -> Result<String, SimError> {
     let cfg = &r.fingerprint.config;
     let points = cfg.points();
-    let err = |e: csv::Error| SimError::Export(e.to_string());
-    let mut w = csv::Writer::from_writer(Vec::new());
-    let mut header: Vec<String> = cfg.axes.iter().map(|a| a.kind.name().to_string()).collect();
-    header.extend(
-        [
-            "method",
-            "run",
-            "capped",
-            "abandoned_at",
-            "tp",
-            "tn",
-            "fp",
-            "fn",
-            "map_size",
-            "landmarks_seen",
-            "duplicates",
-            "clutter_features",
-            "observation_steps",
-            "assoc_ms_max",
-            "step_ms_max",
-            "over_budget_steps",
-            "search_stopped_steps",
-            "max_nodes",
-            "wall_s",
-        ]
-        .map(String::from),
-    );
-    w.write_record(&header).map_err(err)?;
-    for s in &r.runs {
-        let mut rec: Vec<String> = points[s.point].iter().map(f64::to_string).collect();
-        rec.extend([
-            cfg.methods[s.method].clone(),
-            s.run.to_string(),
-            s.capped.to_string(),
-            s.abandoned_at.map(|v| v.to_string()).unwrap_or_default(),
-            s.counts.tp.to_string(),
-            s.counts.tn.to_string(),
-            s.counts.fp.to_string(),
-            s.counts.fn_.to_string(),
-            s.map_size.to_string(),
-            s.landmarks_seen.to_string(),
-            s.duplicates.to_string(),
-            s.clutter_features.to_string(),
-            s.observation_steps.to_string(),
-            s.assoc_ms.max_ms.to_string(),
-            s.step_ms.max_ms.to_string(),
-            s.over_budget_steps.to_string(),
-            s.search_stopped_steps.to_string(),
-            s.max_nodes.to_string(),
-            s.wall_s.to_string(),
-        ]);
-        w.write_record(&rec).map_err(err)?;
-    }
-    let bytes = w.into_inner().map_err(|e| SimError::Export(e.to_string()))?;
+    let rows = r.runs.iter().map(|s| {
+        let axes = points[s.point].iter().map(f64::to_string).collect();
+        let row = RunCsvRow {
+            method: &cfg.methods[s.method],
+            run: s.run,
+            capped: s.capped,
+            abandoned_at: s.abandoned_at,
+            tp: s.counts.tp,
+            tn: s.counts.tn,
+            fp: s.counts.fp,
+            fn_: s.counts.fn_,
+            map_size: s.map_size,
+            landmarks_seen: s.landmarks_seen,
+            duplicates: s.duplicates,
+            clutter_features: s.clutter_features,
+            observation_steps: s.observation_steps,
+            assoc_ms_max: s.assoc_ms.max_ms,
+            step_ms_max: s.step_ms.max_ms,
+            over_budget_steps: s.over_budget_steps,
+            search_stopped_steps: s.search_stopped_steps,
+            max_nodes: s.max_nodes,
+            wall_s: s.wall_s,
+        };
+        (axes, row, Vec::new())
+    });
+    let bytes = csv_with_columns(&axis_columns(r), &[], rows).map_err(|e| SimError::Export(e.to_string()))?;
     String::from_utf8(bytes).map_err(|e| SimError::Export(e.to_string()))
 }
