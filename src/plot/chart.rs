@@ -338,15 +338,18 @@ impl<DB: DrawingBackend> Drawable<DB> for Bitmap<'_> {
     }
 }
 
+/// The chart plotters builds on an area: data coordinates in `f64` on both axes.
+pub(crate) type Chart<'a, DB> = ChartContext<
+    'a,
+    DB,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
 /// Draws `sat` under the plotting area of `chart` (data ranges `x`, `y`): blitted into a
 /// bitmap, or as an `<image>` collected for the SVG.
 fn draw_backdrop<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
-    chart: &ChartContext<
-        '_,
-        DB,
-        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
-    >,
+    chart: &Chart<'_, DB>,
     (x, y): ((f64, f64), (f64, f64)),
     sat: &Satellite,
     px: Px,
@@ -508,38 +511,46 @@ fn shape(color: RGBColor, width: u32, filled: bool) -> ShapeStyle {
     }
 }
 
-/// Draws one chart (axes, grid, series, reference lines, legend) filling `area`.
-pub(crate) fn draw_axes<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, px: Px, ax: &Axes) -> Result<()>
-where
-    DB::ErrorType: 'static,
-{
-    // Data in plotting coordinates (log10 on a log axis).
-    let floor = if ax.y_floor.is_finite() && ax.y_floor > 0.0 {
-        ax.y_floor
-    } else {
-        1e-3
-    };
-    let mut clamped = false;
-    let mut ty = |y: f64| -> f64 {
-        if !ax.log_y || !y.is_finite() {
+/// The y transform of a chart: `log10` on a log axis, values below the floor drawn at it
+/// (and remembered, for the axis label).
+struct YScale {
+    log: bool,
+    floor: f64,
+    /// Some value was below the floor.
+    clamped: bool,
+}
+
+impl YScale {
+    fn of(ax: &Axes) -> Self {
+        let floor = if ax.y_floor.is_finite() && ax.y_floor > 0.0 {
+            ax.y_floor
+        } else {
+            1e-3
+        };
+        YScale {
+            log: ax.log_y,
+            floor,
+            clamped: false,
+        }
+    }
+
+    /// `y` in plotting coordinates.
+    fn apply(&mut self, y: f64) -> f64 {
+        if !self.log || !y.is_finite() {
             return y;
         }
-        if y < floor {
-            clamped = true;
+        if y < self.floor {
+            self.clamped = true;
         }
-        y.max(floor).log10()
-    };
-    let data: Vec<Vec<(f64, f64)>> = ax
-        .series
-        .iter()
-        .map(|s| s.points.iter().map(|&(x, y)| (x, ty(y))).collect())
-        .collect();
-    let hl: Vec<f64> = ax.hlines.iter().map(|h| ty(h.y)).collect();
+        y.max(self.floor).log10()
+    }
+}
 
-    // Ranges.
+/// The x range: the user's when valid, else fitted to the data (padded on an
+/// equal-aspect chart).
+fn x_range(ax: &Axes, data: &[Vec<(f64, f64)>]) -> (f64, f64) {
     let xs = span(data.iter().flatten().map(|p| p.0));
-    let ys = span(data.iter().flatten().map(|p| p.1).chain(hl.iter().copied()));
-    let mut x = match ax.x_range {
+    match ax.x_range {
         Some(r) if r.0.is_finite() && r.1.is_finite() && r.1 > r.0 => r,
         _ => {
             let r = widen(xs.unwrap_or((0.0, 1.0)));
@@ -549,12 +560,24 @@ where
                 r
             }
         }
-    };
+    }
+}
+
+/// The y range in plotting coordinates: the user's when valid, else whole decades on a
+/// log axis, else fitted to the data and the reference lines (from zero when asked).
+fn y_range(ax: &Axes, data: &[Vec<(f64, f64)>], hl: &[f64], ty: &mut YScale) -> (f64, f64) {
+    let ys = span(data.iter().flatten().map(|p| p.1).chain(hl.iter().copied()));
     let user_y = ax
         .y_range
-        .map(|r| if ax.log_y { (ty(r.0), ty(r.1)) } else { r })
+        .map(|r| {
+            if ax.log_y {
+                (ty.apply(r.0), ty.apply(r.1))
+            } else {
+                r
+            }
+        })
         .filter(|r| r.0.is_finite() && r.1.is_finite() && r.1 > r.0);
-    let mut y = match user_y {
+    match user_y {
         Some(r) => r,
         None if ax.log_y => {
             let r = ys.unwrap_or((0.0, 1.0));
@@ -573,31 +596,26 @@ where
             let hi = if ax.y_from_zero && r.1 == 0.0 { 0.0 } else { p.1 };
             (lo, hi)
         }
-    };
-
-    // Plotting area in backend pixels, as the chart builder will lay it out.
-    let (aw, ah) = area.dim_in_pixel();
-    let pw = (aw as f64 - px.f(MARGIN + MARGIN_RIGHT + Y_LABEL_AREA)).max(10.0);
-    let ph = (ah as f64 - px.f(2.0 * MARGIN + X_LABEL_AREA)).max(10.0);
-    if ax.equal_aspect {
-        // One metre per the same number of pixels on both axes.
-        let m = ((x.1 - x.0) / pw).max((y.1 - y.0) / ph);
-        let (cx, cy) = ((x.0 + x.1) / 2.0, (y.0 + y.1) / 2.0);
-        x = (cx - m * pw / 2.0, cx + m * pw / 2.0);
-        y = (cy - m * ph / 2.0, cy + m * ph / 2.0);
     }
-    let to_px = ToPx {
-        x0: x.0,
-        sx: pw / px.scale / (x.1 - x.0),
-        y0: y.0,
-        sy: ph / px.scale / (y.1 - y.0),
-    };
+}
 
-    // Thinned series.
-    let thin: Vec<Vec<(f64, f64)>> = ax
-        .series
+/// The ranges widened about their centres so that a metre is as many pixels on both axes
+/// in a plotting area of `pw` × `ph` pixels.
+fn equal_aspect(x: (f64, f64), y: (f64, f64), pw: f64, ph: f64) -> ((f64, f64), (f64, f64)) {
+    let m = ((x.1 - x.0) / pw).max((y.1 - y.0) / ph);
+    let (cx, cy) = ((x.0 + x.1) / 2.0, (y.0 + y.1) / 2.0);
+    (
+        (cx - m * pw / 2.0, cx + m * pw / 2.0),
+        (cy - m * ph / 2.0, cy + m * ph / 2.0),
+    )
+}
+
+/// Each series thinned to what shows at the chart's resolution: lines simplified within
+/// half a pixel (their breaks kept), markers merged within a pixel.
+fn thin_series(series: &[Series], data: &[Vec<(f64, f64)>], to_px: &ToPx) -> Vec<Vec<(f64, f64)>> {
+    series
         .iter()
-        .zip(&data)
+        .zip(data)
         .map(|(s, d)| match s.mark {
             Mark::Line { .. } | Mark::Dashed { .. } => {
                 let mut out = Vec::new();
@@ -605,32 +623,34 @@ where
                     if !out.is_empty() {
                         out.push((f64::NAN, f64::NAN));
                     }
-                    out.extend(decimate::thin_line(seg, &to_px, 0.5));
+                    out.extend(decimate::thin_line(seg, to_px, 0.5));
                 }
                 out
             }
-            _ => decimate::thin_markers(d, &to_px, 1.0),
+            _ => decimate::thin_markers(d, to_px, 1.0),
         })
-        .collect();
+        .collect()
+}
 
-    let mut chart = ChartBuilder::on(area)
-        .margin_top(px.i(MARGIN))
-        .margin_bottom(px.i(MARGIN))
-        .margin_left(px.i(MARGIN))
-        .margin_right(px.i(MARGIN_RIGHT))
-        .x_label_area_size(px.i(X_LABEL_AREA))
-        .y_label_area_size(px.i(Y_LABEL_AREA))
-        .build_cartesian_2d(x.0..x.1, y.0..y.1)?;
-    if let Some(sat) = ax.backdrop {
-        draw_backdrop(area, &chart, (x, y), sat, px)?;
-    }
-
-    let y_desc = if clamped {
+/// Draws the axes, their labels, ticks and the major grid. `plot` is the plotting area's
+/// size in backend pixels, `y` the y range (the tick count of a log axis follows it).
+fn draw_mesh<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    ax: &Axes,
+    ty: &YScale,
+    px: Px,
+    (pw, ph): (f64, f64),
+    y: (f64, f64),
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let y_desc = if ty.clamped {
         format!(
             "{} [values < {} drawn at {}]",
             ax.y_label,
-            fmt_tick(&floor),
-            fmt_tick(&floor)
+            fmt_tick(&ty.floor),
+            fmt_tick(&ty.floor)
         )
     } else {
         ax.y_label.to_string()
@@ -660,101 +680,143 @@ where
         .x_label_formatter(&fmt_tick)
         .y_label_formatter(y_fmt)
         .draw()?;
+    Ok(())
+}
 
-    // Minor grid of a log axis: 2…9 × each decade.
-    if ax.log_y && y.1 - y.0 <= 8.0 {
-        let minor = shape(style::GRID_MINOR, px.u(1.0), false);
-        let mut d = y.0.floor();
-        while d < y.1 {
-            for k in 2..=9 {
-                let v = d + (k as f64).log10();
-                if v > y.0 && v < y.1 {
-                    chart.draw_series(std::iter::once(PathElement::new(vec![(x.0, v), (x.1, v)], minor)))?;
-                }
+/// The minor grid of a log axis: 2…9 × each decade of `y` (across `x`).
+fn draw_minor_grid<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    x: (f64, f64),
+    y: (f64, f64),
+    px: Px,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let minor = shape(style::GRID_MINOR, px.u(1.0), false);
+    let mut d = y.0.floor();
+    while d < y.1 {
+        for k in 2..=9 {
+            let v = d + (k as f64).log10();
+            if v > y.0 && v < y.1 {
+                chart.draw_series(std::iter::once(PathElement::new(vec![(x.0, v), (x.1, v)], minor)))?;
             }
-            d += 1.0;
+        }
+        d += 1.0;
+    }
+    Ok(())
+}
+
+/// Length of a legend entry's line (backend pixels).
+fn legend_len(px: Px) -> i32 {
+    px.i(28.0)
+}
+
+/// Adds the legend entry of a named series: an empty series carrying its swatch.
+fn add_legend_entry<'a, DB: DrawingBackend + 'a>(chart: &mut Chart<'a, DB>, s: &Series, px: Px) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let legend_len = legend_len(px);
+    let anno = chart
+        .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())?
+        .label(s.name.clone());
+    let c = s.color;
+    match s.mark {
+        Mark::Line { width } => {
+            let st = shape(c, px.u(width.max(2.0)), false);
+            anno.legend(move |(x, y)| PathElement::new(vec![(x, y), (x + legend_len, y)], st));
+        }
+        Mark::Dashed { width } => {
+            let st = shape(c, px.u(width.max(2.0)), false);
+            let (a, b) = (legend_len * 2 / 5, legend_len * 3 / 5);
+            anno.legend(move |(x, y)| {
+                EmptyElement::at((x, y))
+                    + PathElement::new(vec![(0, 0), (a, 0)], st)
+                    + PathElement::new(vec![(b, 0), (legend_len, 0)], st)
+            });
+        }
+        Mark::Dots { radius } => {
+            let r = px.i(radius.max(3.0));
+            anno.legend(move |(x, y)| Circle::new((x + legend_len / 2, y), r, c.filled()));
+        }
+        Mark::Rings { radius } => {
+            let (r, st) = (px.i(radius.max(3.0)), shape(c, px.u(1.2), false));
+            anno.legend(move |(x, y)| Circle::new((x + legend_len / 2, y), r, st));
+        }
+        Mark::Crosses { size } => {
+            let (r, st) = (px.i(size.max(3.5)), shape(c, px.u(1.5), false));
+            anno.legend(move |(x, y)| Cross::new((x + legend_len / 2, y), r, st));
         }
     }
+    Ok(())
+}
 
-    let legend_len = px.i(28.0);
-    for (s, pts) in ax.series.iter().zip(&thin) {
-        // The legend entry first (an empty series carries it), then the data.
-        if !s.name.is_empty() {
-            let anno = chart
-                .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())?
-                .label(s.name.clone());
-            let c = s.color;
-            match s.mark {
-                Mark::Line { width } => {
-                    let st = shape(c, px.u(width.max(2.0)), false);
-                    anno.legend(move |(x, y)| PathElement::new(vec![(x, y), (x + legend_len, y)], st));
-                }
-                Mark::Dashed { width } => {
-                    let st = shape(c, px.u(width.max(2.0)), false);
-                    let (a, b) = (legend_len * 2 / 5, legend_len * 3 / 5);
-                    anno.legend(move |(x, y)| {
-                        EmptyElement::at((x, y))
-                            + PathElement::new(vec![(0, 0), (a, 0)], st)
-                            + PathElement::new(vec![(b, 0), (legend_len, 0)], st)
-                    });
-                }
-                Mark::Dots { radius } => {
-                    let r = px.i(radius.max(3.0));
-                    anno.legend(move |(x, y)| Circle::new((x + legend_len / 2, y), r, c.filled()));
-                }
-                Mark::Rings { radius } => {
-                    let (r, st) = (px.i(radius.max(3.0)), shape(c, px.u(1.2), false));
-                    anno.legend(move |(x, y)| Circle::new((x + legend_len / 2, y), r, st));
-                }
-                Mark::Crosses { size } => {
-                    let (r, st) = (px.i(size.max(3.5)), shape(c, px.u(1.5), false));
-                    anno.legend(move |(x, y)| Cross::new((x + legend_len / 2, y), r, st));
+/// Draws the points `pts` (plotting coordinates, thinned) of series `s` with its mark.
+fn draw_marks<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    s: &Series,
+    pts: &[(f64, f64)],
+    px: Px,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    match s.mark {
+        Mark::Line { width } => {
+            let st = shape(s.color, px.u(width), false);
+            for seg in decimate::segments(pts) {
+                if let [p] = seg {
+                    // A lone point of a line is a dot, not nothing.
+                    chart.draw_series(std::iter::once(Circle::new(
+                        *p,
+                        px.i(width.max(2.0)),
+                        s.color.filled(),
+                    )))?;
+                } else {
+                    chart.draw_series(LineSeries::new(seg.iter().copied(), st))?;
                 }
             }
         }
-        match s.mark {
-            Mark::Line { width } => {
-                let st = shape(s.color, px.u(width), false);
-                for seg in decimate::segments(pts) {
-                    if let [p] = seg {
-                        // A lone point of a line is a dot, not nothing.
-                        chart.draw_series(std::iter::once(Circle::new(
-                            *p,
-                            px.i(width.max(2.0)),
-                            s.color.filled(),
-                        )))?;
-                    } else {
-                        chart.draw_series(LineSeries::new(seg.iter().copied(), st))?;
-                    }
-                }
+        Mark::Dashed { width } => {
+            let st = shape(s.color, px.u(width), false);
+            for seg in decimate::segments(pts) {
+                chart.draw_series(DashedLineSeries::new(
+                    seg.iter().copied(),
+                    px.i(8.0),
+                    px.i(5.0),
+                    st,
+                ))?;
             }
-            Mark::Dashed { width } => {
-                let st = shape(s.color, px.u(width), false);
-                for seg in decimate::segments(pts) {
-                    chart.draw_series(DashedLineSeries::new(
-                        seg.iter().copied(),
-                        px.i(8.0),
-                        px.i(5.0),
-                        st,
-                    ))?;
-                }
-            }
-            Mark::Dots { radius } => {
-                let (r, st) = (px.i(radius), s.color.filled());
-                chart.draw_series(pts.iter().map(|&p| Circle::new(p, r, st)))?;
-            }
-            Mark::Rings { radius } => {
-                let (r, st) = (px.i(radius), shape(s.color, px.u(1.0), false));
-                chart.draw_series(pts.iter().map(|&p| Circle::new(p, r, st)))?;
-            }
-            Mark::Crosses { size } => {
-                let (r, st) = (px.i(size), shape(s.color, px.u(1.2), false));
-                chart.draw_series(pts.iter().map(|&p| Cross::new(p, r, st)))?;
-            }
+        }
+        Mark::Dots { radius } => {
+            let (r, st) = (px.i(radius), s.color.filled());
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, r, st)))?;
+        }
+        Mark::Rings { radius } => {
+            let (r, st) = (px.i(radius), shape(s.color, px.u(1.0), false));
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, r, st)))?;
+        }
+        Mark::Crosses { size } => {
+            let (r, st) = (px.i(size), shape(s.color, px.u(1.2), false));
+            chart.draw_series(pts.iter().map(|&p| Cross::new(p, r, st)))?;
         }
     }
+    Ok(())
+}
 
-    for l in ax.labels {
+/// Draws the texts of `labels` that lie inside the ranges.
+fn draw_labels<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    labels: &[Label],
+    x: (f64, f64),
+    y: (f64, f64),
+    px: Px,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    for l in labels {
         let inside = l.x >= x.0 && l.x <= x.1 && l.y >= y.0 && l.y <= y.1;
         if !inside || l.text.is_empty() {
             continue;
@@ -767,8 +829,23 @@ where
             EmptyElement::at((l.x, l.y)) + Text::new(l.text.clone(), (px.i(l.dx), px.i(l.dy)), st),
         ))?;
     }
+    Ok(())
+}
 
-    for (h, &v) in ax.hlines.iter().zip(&hl) {
+/// Draws the reference lines at heights `hl` (plotting coordinates) that lie inside `y`,
+/// with their legend entries.
+fn draw_hlines<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    hlines: &[HLine],
+    hl: &[f64],
+    x: (f64, f64),
+    y: (f64, f64),
+    px: Px,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    for (h, &v) in hlines.iter().zip(hl) {
         if !(v.is_finite() && v >= y.0 && v <= y.1) {
             continue;
         }
@@ -780,6 +857,7 @@ where
             st,
         ))?;
         if !h.label.is_empty() {
+            let legend_len = legend_len(px);
             let (a, b) = (legend_len * 2 / 5, legend_len * 3 / 5);
             anno.label(h.label.clone()).legend(move |(x, y)| {
                 EmptyElement::at((x, y))
@@ -788,28 +866,104 @@ where
             });
         }
     }
+    Ok(())
+}
 
+/// Draws the legend box of the named series and reference lines, where `ax.legend` says
+/// (the emptiest corner of the thinned data `thin` and the lines `hl` for
+/// [`Legend::Auto`]).
+fn draw_legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut Chart<'a, DB>,
+    ax: &Axes,
+    thin: &[Vec<(f64, f64)>],
+    hl: &[f64],
+    (x, y): ((f64, f64), (f64, f64)),
+    px: Px,
+) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
     let has_legend =
         ax.series.iter().any(|s| !s.name.is_empty()) || ax.hlines.iter().any(|h| !h.label.is_empty());
-    if has_legend && ax.legend != Legend::Hidden {
-        let pos = match ax.legend {
-            Legend::UpperLeft => SeriesLabelPosition::UpperLeft,
-            Legend::UpperRight => SeriesLabelPosition::UpperRight,
-            Legend::LowerLeft => SeriesLabelPosition::LowerLeft,
-            Legend::LowerRight => SeriesLabelPosition::LowerRight,
-            _ => emptiest_corner(&thin, &hl, x, y),
-        };
-        chart
-            .configure_series_labels()
-            .position(pos)
-            .label_font((FAMILY, px.f(LEGEND_FONT)).into_font().color(&style::TEXT))
-            .background_style(WHITE.mix(0.9).filled())
-            .border_style(shape(style::LEGEND_BORDER, px.u(1.0), false))
-            .margin(px.u(10.0))
-            .legend_area_size(px.u(40.0))
-            .draw()?;
+    if !has_legend || ax.legend == Legend::Hidden {
+        return Ok(());
     }
+    let pos = match ax.legend {
+        Legend::UpperLeft => SeriesLabelPosition::UpperLeft,
+        Legend::UpperRight => SeriesLabelPosition::UpperRight,
+        Legend::LowerLeft => SeriesLabelPosition::LowerLeft,
+        Legend::LowerRight => SeriesLabelPosition::LowerRight,
+        _ => emptiest_corner(thin, hl, x, y),
+    };
+    chart
+        .configure_series_labels()
+        .position(pos)
+        .label_font((FAMILY, px.f(LEGEND_FONT)).into_font().color(&style::TEXT))
+        .background_style(WHITE.mix(0.9).filled())
+        .border_style(shape(style::LEGEND_BORDER, px.u(1.0), false))
+        .margin(px.u(10.0))
+        .legend_area_size(px.u(40.0))
+        .draw()?;
     Ok(())
+}
+
+/// Draws one chart (axes, grid, series, reference lines, legend) filling `area`.
+pub(crate) fn draw_axes<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, px: Px, ax: &Axes) -> Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    // Data in plotting coordinates (log10 on a log axis), and the ranges.
+    let mut ty = YScale::of(ax);
+    let data: Vec<Vec<(f64, f64)>> = ax
+        .series
+        .iter()
+        .map(|s| s.points.iter().map(|&(x, y)| (x, ty.apply(y))).collect())
+        .collect();
+    let hl: Vec<f64> = ax.hlines.iter().map(|h| ty.apply(h.y)).collect();
+    let mut x = x_range(ax, &data);
+    let mut y = y_range(ax, &data, &hl, &mut ty);
+
+    // Plotting area in backend pixels, as the chart builder will lay it out.
+    let (aw, ah) = area.dim_in_pixel();
+    let pw = (aw as f64 - px.f(MARGIN + MARGIN_RIGHT + Y_LABEL_AREA)).max(10.0);
+    let ph = (ah as f64 - px.f(2.0 * MARGIN + X_LABEL_AREA)).max(10.0);
+    if ax.equal_aspect {
+        // One metre per the same number of pixels on both axes.
+        (x, y) = equal_aspect(x, y, pw, ph);
+    }
+    let to_px = ToPx {
+        x0: x.0,
+        sx: pw / px.scale / (x.1 - x.0),
+        y0: y.0,
+        sy: ph / px.scale / (y.1 - y.0),
+    };
+    let thin = thin_series(ax.series, &data, &to_px);
+
+    let mut chart = ChartBuilder::on(area)
+        .margin_top(px.i(MARGIN))
+        .margin_bottom(px.i(MARGIN))
+        .margin_left(px.i(MARGIN))
+        .margin_right(px.i(MARGIN_RIGHT))
+        .x_label_area_size(px.i(X_LABEL_AREA))
+        .y_label_area_size(px.i(Y_LABEL_AREA))
+        .build_cartesian_2d(x.0..x.1, y.0..y.1)?;
+    if let Some(sat) = ax.backdrop {
+        draw_backdrop(area, &chart, (x, y), sat, px)?;
+    }
+    draw_mesh(&mut chart, ax, &ty, px, (pw, ph), y)?;
+    if ax.log_y && y.1 - y.0 <= 8.0 {
+        draw_minor_grid(&mut chart, x, y, px)?;
+    }
+    for (s, pts) in ax.series.iter().zip(&thin) {
+        // The legend entry first (an empty series carries it), then the data.
+        if !s.name.is_empty() {
+            add_legend_entry(&mut chart, s, px)?;
+        }
+        draw_marks(&mut chart, s, pts, px)?;
+    }
+    draw_labels(&mut chart, ax.labels, x, y, px)?;
+    draw_hlines(&mut chart, ax.hlines, &hl, x, y, px)?;
+    draw_legend(&mut chart, ax, &thin, &hl, (x, y), px)
 }
 
 impl Draw for LinePlot {
