@@ -5,7 +5,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use super::chart::{fmt_tick, titled, Legend, AXIS_FONT, LEGEND_FONT, TICK_FONT, TITLE_FONT};
+use super::chart::{fmt_tick, titled, Chart, Legend, AXIS_FONT, LEGEND_FONT, TICK_FONT, TITLE_FONT};
 use super::figure::{render, Draw, Figure, Px};
 use super::font::FAMILY;
 use super::style::{self, luminance, tint};
@@ -102,9 +102,40 @@ impl Draw for BarPlot {
         DB::ErrorType: 'static,
     {
         let area = titled(root, px, &self.title, TITLE_FONT, 46.0)?;
-        let n = self.categories.len();
-        let k = self.stacks.len().max(1);
-        let top = (0..n)
+        let x = (-0.5, self.categories.len().max(1) as f64 - 0.5);
+        let mut chart = ChartBuilder::on(&area)
+            .margin(px.i(10.0))
+            .margin_right(px.i(30.0))
+            .x_label_area_size(px.i(self.x_area()))
+            .y_label_area_size(px.i(92.0))
+            .build_cartesian_2d(x.0..x.1, 0.0..self.y_max())?;
+        self.draw_mesh(&mut chart, px)?;
+        self.draw_category_names(&area, &chart, px)?;
+        for (c, (_, color)) in self.categories.iter().enumerate() {
+            self.draw_category(&mut chart, c, *color, px)?;
+        }
+        self.draw_legend(&mut chart, px)
+    }
+}
+
+/// Width of a category's slot (its bars side by side share it), in slots.
+const SLOT: f64 = 0.7;
+
+impl BarPlot {
+    /// Height of the band under the chart for the category names and the x label (figure
+    /// pixels).
+    fn x_area(&self) -> f64 {
+        if self.x_label.is_empty() {
+            44.0
+        } else {
+            70.0
+        }
+    }
+
+    /// The top of the y axis: the tallest bar with headroom above it for its value and
+    /// the legend.
+    fn y_max(&self) -> f64 {
+        let top = (0..self.categories.len())
             .map(|c| {
                 let vals = self.stacks.iter().map(|s| value(s.values.get(c)));
                 match self.layout {
@@ -114,8 +145,7 @@ impl Draw for BarPlot {
             })
             .fold(0.0, f64::max);
         // Headroom above the tallest bar for its value and the legend (figure pixels).
-        let x_area = if self.x_label.is_empty() { 44.0 } else { 70.0 };
-        let ph = f64::from(self.size.1) - 46.0 - 20.0 - x_area;
+        let ph = f64::from(self.size.1) - 46.0 - 20.0 - self.x_area();
         let named = self.stacks.iter().filter(|s| !s.name.is_empty()).count();
         let legend_h = if self.legend == Legend::Hidden || named == 0 {
             0.0
@@ -130,15 +160,26 @@ impl Draw for BarPlot {
             }
             + 8.0;
         let f = (room / ph.max(1.0)).clamp(0.05, 0.5);
-        let y1 = if top > 0.0 { top / (1.0 - f) } else { 1.0 };
-        let x = (-0.5, n.max(1) as f64 - 0.5);
+        if top > 0.0 {
+            top / (1.0 - f)
+        } else {
+            1.0
+        }
+    }
 
-        let mut chart = ChartBuilder::on(&area)
-            .margin(px.i(10.0))
-            .margin_right(px.i(30.0))
-            .x_label_area_size(px.i(x_area))
-            .y_label_area_size(px.i(92.0))
-            .build_cartesian_2d(x.0..x.1, 0.0..y1)?;
+    /// A bar's value as written on the chart ("" without `value_decimals`).
+    fn value_text(&self, v: f64) -> String {
+        match self.value_decimals {
+            Some(d) => format!("{v:.d$}{}", self.value_unit),
+            None => String::new(),
+        }
+    }
+
+    /// Draws the axes, the labels, the y ticks and the horizontal grid.
+    fn draw_mesh<'a, DB: DrawingBackend + 'a>(&self, chart: &mut Chart<'a, DB>, px: Px) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
         let mut mesh = chart.configure_mesh();
         if !self.x_label.is_empty() {
             mesh.x_desc(self.x_label.as_str());
@@ -165,8 +206,19 @@ impl Draw for BarPlot {
             .y_labels(8)
             .y_label_formatter(&fmt_tick)
             .draw()?;
+        Ok(())
+    }
 
-        // Category names under the slots.
+    /// Draws the category names under their slots.
+    fn draw_category_names<'a, DB: DrawingBackend + 'a>(
+        &self,
+        area: &DrawingArea<DB, Shift>,
+        chart: &Chart<'a, DB>,
+        px: Px,
+    ) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
         let base = area.get_base_pixel();
         let name_style = (FAMILY, px.f(AXIS_FONT))
             .into_font()
@@ -180,112 +232,141 @@ impl Draw for BarPlot {
                 name_style.clone(),
             ))?;
         }
+        Ok(())
+    }
 
-        let label_font = (FAMILY, px.f(TICK_FONT)).into_font();
-        let fmt = |v: f64| match self.value_decimals {
-            Some(d) => format!("{v:.d$}{}", self.value_unit),
-            None => String::new(),
-        };
-        let slot = 0.7;
-        for (c, (_, color)) in self.categories.iter().enumerate() {
-            let cx = c as f64;
-            let mut y0 = 0.0;
-            for (j, s) in self.stacks.iter().enumerate() {
-                let v = value(s.values.get(c));
-                let fill = tint(*color, s.tint);
-                let (xa, xb, ya, yb) = match self.layout {
-                    BarLayout::Stacked => (cx - slot / 2.0, cx + slot / 2.0, y0, y0 + v),
-                    BarLayout::Grouped => {
-                        let w = slot / k as f64;
-                        let xa = cx - slot / 2.0 + j as f64 * w;
-                        (xa, xa + w * 0.92, 0.0, v)
-                    }
-                };
-                chart.draw_series(std::iter::once(Rectangle::new(
-                    [(xa, ya), (xb, yb)],
-                    fill.filled(),
-                )))?;
-                chart.draw_series(std::iter::once(Rectangle::new(
-                    [(xa, ya), (xb, yb)],
-                    ShapeStyle {
-                        color: style::shade(*color, 0.35).to_rgba(),
-                        filled: false,
-                        stroke_width: px.u(1.0),
-                    },
-                )))?;
-                if self.value_decimals.is_some() {
-                    let (_, pa) = chart.backend_coord(&(0.0, ya));
-                    let (_, pb) = chart.backend_coord(&(0.0, yb));
-                    let tall = f64::from(pa - pb) >= px.f(TICK_FONT * 1.6);
-                    let mid = (xa + xb) / 2.0;
-                    if self.layout == BarLayout::Stacked && self.stacks.len() > 1 {
-                        if tall {
-                            let ink = if luminance(fill) > 0.5 { style::TEXT } else { WHITE };
-                            let st = label_font
-                                .clone()
-                                .color(&ink)
-                                .pos(Pos::new(HPos::Center, VPos::Center));
-                            chart.draw_series(std::iter::once(Text::new(
-                                fmt(v),
-                                (mid, (ya + yb) / 2.0),
-                                st,
-                            )))?;
-                        }
-                    } else {
-                        let st = label_font
-                            .clone()
-                            .color(&style::TEXT)
-                            .pos(Pos::new(HPos::Center, VPos::Bottom));
-                        chart.draw_series(std::iter::once(
-                            EmptyElement::at((mid, yb)) + Text::new(fmt(v), (0, -px.i(4.0)), st),
-                        ))?;
-                    }
+    /// Draws the bars of category `c` (in `color`, each stack's tint of it) with their
+    /// values, and a stacked category's total on top.
+    fn draw_category<'a, DB: DrawingBackend + 'a>(
+        &self,
+        chart: &mut Chart<'a, DB>,
+        c: usize,
+        color: RGBColor,
+        px: Px,
+    ) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        let cx = c as f64;
+        let k = self.stacks.len().max(1);
+        let mut y0 = 0.0;
+        for (j, s) in self.stacks.iter().enumerate() {
+            let v = value(s.values.get(c));
+            let fill = tint(color, s.tint);
+            let (xa, xb, ya, yb) = match self.layout {
+                BarLayout::Stacked => (cx - SLOT / 2.0, cx + SLOT / 2.0, y0, y0 + v),
+                BarLayout::Grouped => {
+                    let w = SLOT / k as f64;
+                    let xa = cx - SLOT / 2.0 + j as f64 * w;
+                    (xa, xa + w * 0.92, 0.0, v)
                 }
-                y0 += v;
-            }
-            if self.value_decimals.is_some() && self.layout == BarLayout::Stacked && self.stacks.len() > 1 {
-                let st = label_font
-                    .clone()
-                    .color(&style::TEXT)
-                    .pos(Pos::new(HPos::Center, VPos::Bottom));
-                chart.draw_series(std::iter::once(
-                    EmptyElement::at((cx, y0)) + Text::new(fmt(y0), (0, -px.i(5.0)), st),
-                ))?;
-            }
-        }
-
-        if self.legend != Legend::Hidden && self.stacks.iter().any(|s| !s.name.is_empty()) {
-            let (w, h) = (px.i(26.0), px.i(9.0));
-            for s in &self.stacks {
-                if s.name.is_empty() {
-                    continue;
-                }
-                let fill = tint(SWATCH, s.tint);
-                chart
-                    .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())?
-                    .label(s.name.clone())
-                    .legend(move |(x, y)| Rectangle::new([(x, y - h), (x + w, y + h)], fill.filled()));
-            }
-            let pos = match self.legend {
-                Legend::UpperLeft => SeriesLabelPosition::UpperLeft,
-                Legend::LowerLeft => SeriesLabelPosition::LowerLeft,
-                Legend::LowerRight => SeriesLabelPosition::LowerRight,
-                _ => SeriesLabelPosition::UpperRight,
             };
-            chart
-                .configure_series_labels()
-                .position(pos)
-                .label_font((FAMILY, px.f(LEGEND_FONT)).into_font().color(&style::TEXT))
-                .background_style(WHITE.mix(0.9).filled())
-                .border_style(ShapeStyle {
-                    color: style::LEGEND_BORDER.to_rgba(),
+            chart.draw_series(std::iter::once(Rectangle::new(
+                [(xa, ya), (xb, yb)],
+                fill.filled(),
+            )))?;
+            chart.draw_series(std::iter::once(Rectangle::new(
+                [(xa, ya), (xb, yb)],
+                ShapeStyle {
+                    color: style::shade(color, 0.35).to_rgba(),
                     filled: false,
                     stroke_width: px.u(1.0),
-                })
-                .margin(px.u(10.0))
-                .legend_area_size(px.u(38.0))
-                .draw()?;
+                },
+            )))?;
+            if self.value_decimals.is_some() {
+                self.draw_bar_value(chart, (xa, xb, ya, yb), v, fill, px)?;
+            }
+            y0 += v;
         }
+        if self.value_decimals.is_some() && self.layout == BarLayout::Stacked && self.stacks.len() > 1 {
+            let st = (FAMILY, px.f(TICK_FONT))
+                .into_font()
+                .color(&style::TEXT)
+                .pos(Pos::new(HPos::Center, VPos::Bottom));
+            chart.draw_series(std::iter::once(
+                EmptyElement::at((cx, y0)) + Text::new(self.value_text(y0), (0, -px.i(5.0)), st),
+            ))?;
+        }
+        Ok(())
+    }
+
+    /// Writes value `v` of the bar `(xa, xb, ya, yb)` filled with `fill`: inside a part of
+    /// a stack when it is tall enough, else above the bar.
+    fn draw_bar_value<'a, DB: DrawingBackend + 'a>(
+        &self,
+        chart: &mut Chart<'a, DB>,
+        (xa, xb, ya, yb): (f64, f64, f64, f64),
+        v: f64,
+        fill: RGBColor,
+        px: Px,
+    ) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        let label_font = (FAMILY, px.f(TICK_FONT)).into_font();
+        let (_, pa) = chart.backend_coord(&(0.0, ya));
+        let (_, pb) = chart.backend_coord(&(0.0, yb));
+        let tall = f64::from(pa - pb) >= px.f(TICK_FONT * 1.6);
+        let mid = (xa + xb) / 2.0;
+        if self.layout == BarLayout::Stacked && self.stacks.len() > 1 {
+            if tall {
+                let ink = if luminance(fill) > 0.5 { style::TEXT } else { WHITE };
+                let st = label_font.color(&ink).pos(Pos::new(HPos::Center, VPos::Center));
+                chart.draw_series(std::iter::once(Text::new(
+                    self.value_text(v),
+                    (mid, (ya + yb) / 2.0),
+                    st,
+                )))?;
+            }
+        } else {
+            let st = label_font
+                .color(&style::TEXT)
+                .pos(Pos::new(HPos::Center, VPos::Bottom));
+            chart.draw_series(std::iter::once(
+                EmptyElement::at((mid, yb)) + Text::new(self.value_text(v), (0, -px.i(4.0)), st),
+            ))?;
+        }
+        Ok(())
+    }
+
+    /// Draws the legend of the named stacks (a swatch of each one's tint of grey).
+    fn draw_legend<'a, DB: DrawingBackend + 'a>(&self, chart: &mut Chart<'a, DB>, px: Px) -> Result<()>
+    where
+        DB::ErrorType: 'static,
+    {
+        if self.legend == Legend::Hidden || self.stacks.iter().all(|s| s.name.is_empty()) {
+            return Ok(());
+        }
+        let (w, h) = (px.i(26.0), px.i(9.0));
+        for s in &self.stacks {
+            if s.name.is_empty() {
+                continue;
+            }
+            let fill = tint(SWATCH, s.tint);
+            chart
+                .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())?
+                .label(s.name.clone())
+                .legend(move |(x, y)| Rectangle::new([(x, y - h), (x + w, y + h)], fill.filled()));
+        }
+        let pos = match self.legend {
+            Legend::UpperLeft => SeriesLabelPosition::UpperLeft,
+            Legend::LowerLeft => SeriesLabelPosition::LowerLeft,
+            Legend::LowerRight => SeriesLabelPosition::LowerRight,
+            _ => SeriesLabelPosition::UpperRight,
+        };
+        chart
+            .configure_series_labels()
+            .position(pos)
+            .label_font((FAMILY, px.f(LEGEND_FONT)).into_font().color(&style::TEXT))
+            .background_style(WHITE.mix(0.9).filled())
+            .border_style(ShapeStyle {
+                color: style::LEGEND_BORDER.to_rgba(),
+                filled: false,
+                stroke_width: px.u(1.0),
+            })
+            .margin(px.u(10.0))
+            .legend_area_size(px.u(38.0))
+            .draw()?;
         Ok(())
     }
 }
