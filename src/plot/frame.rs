@@ -193,201 +193,256 @@ pub fn frame_figure(ex: &Explanation, info: &FrameInfo, backdrop: Option<Arc<Sat
     render(&frame_plot(ex, info, backdrop))
 }
 
-fn frame_plot(ex: &Explanation, info: &FrameInfo, backdrop: Option<Arc<Satellite>>) -> FramePlot {
-    let (px, py) = (ex.pose[0], ex.pose[1]);
-    // The window: the region's disc (or the sensor's range) about the pose, widened to
-    // every measurement and every matched feature.
-    let reach = ex
-        .region
+/// The part of the world the scene shows: a box about the pose.
+#[derive(Clone, Copy, Debug)]
+struct Window {
+    x0: f64,
+    x1: f64,
+    y0: f64,
+    y1: f64,
+}
+
+impl Window {
+    /// The region's disc (or the sensor's range, `reach`) about the pose of `ex`,
+    /// widened to every measurement and every matched feature.
+    fn of(ex: &Explanation, reach: f64) -> Window {
+        let (px, py) = (ex.pose[0], ex.pose[1]);
+        let (mut x0, mut x1, mut y0, mut y1) = (px - reach, px + reach, py - reach, py + reach);
+        let matched_pts = ex
+            .measurements
+            .iter()
+            .filter_map(|m| m.feature.map(|j| (ex.features[j].x, ex.features[j].y)));
+        for (x, y) in ex.measurements.iter().map(|m| (m.x, m.y)).chain(matched_pts) {
+            if x.is_finite() && y.is_finite() {
+                x0 = x0.min(x - 3.0);
+                x1 = x1.max(x + 3.0);
+                y0 = y0.min(y - 3.0);
+                y1 = y1.max(y + 3.0);
+            }
+        }
+        Window { x0, x1, y0, y1 }
+    }
+
+    fn contains(&self, x: f64, y: f64) -> bool {
+        x >= self.x0 && x <= self.x1 && y >= self.y0 && y <= self.y1
+    }
+}
+
+/// The radius about the pose the scene shows at least: the region's, else a little more
+/// than the sensor's range, else 50 m.
+fn reach(ex: &Explanation) -> f64 {
+    ex.region
         .map(|r| r.radius)
         .or(ex.sensor_range.map(|r| r + 5.0))
         .filter(|r| r.is_finite() && *r > 0.0)
-        .unwrap_or(50.0);
-    let (mut x0, mut x1, mut y0, mut y1) = (px - reach, px + reach, py - reach, py + reach);
-    let matched_pts = ex
-        .measurements
-        .iter()
-        .filter_map(|m| m.feature.map(|j| (ex.features[j].x, ex.features[j].y)));
-    for (x, y) in ex.measurements.iter().map(|m| (m.x, m.y)).chain(matched_pts) {
-        if x.is_finite() && y.is_finite() {
-            x0 = x0.min(x - 3.0);
-            x1 = x1.max(x + 3.0);
-            y0 = y0.min(y - 3.0);
-            y1 = y1.max(y + 3.0);
-        }
-    }
-    let inside = |x: f64, y: f64| x >= x0 && x <= x1 && y >= y0 && y <= y1;
+        .unwrap_or(50.0)
+}
 
-    let mut series = Vec::new();
-    let mut legend: Vec<(Swatch, String)> = Vec::new();
-    let (local, other): (Vec<&Feature>, Vec<&Feature>) = ex
-        .features
-        .iter()
-        .filter(|f| inside(f.x, f.y))
-        .partition(|f| f.local);
-    series.push(
-        Series::line(
-            "",
-            ellipses(other.iter().map(|f| (f.x, f.y, f.covariance))),
-            tint(OTHER_COLOR, 0.35),
-        )
-        .with_mark(Mark::Line { width: 1.0 }),
-    );
-    series.push(
-        Series::line(
-            "",
-            ellipses(local.iter().map(|f| (f.x, f.y, f.covariance))),
-            tint(LOCAL_COLOR, 0.45),
-        )
-        .with_mark(Mark::Line { width: 1.0 }),
-    );
-    if let Some(r) = &ex.region {
-        series.push(Series::line("", r.outline(180), REGION_COLOR).with_mark(Mark::Line { width: 1.8 }));
+/// The scene being assembled: its series (bottom to top) and the legend's entries, in
+/// order.
+struct Scene<'e> {
+    ex: &'e Explanation,
+    series: Vec<Series>,
+    legend: Vec<(Swatch, String)>,
+}
+
+impl Scene<'_> {
+    fn push(&mut self, points: Vec<(f64, f64)>, color: RGBColor, mark: Mark) {
+        self.series.push(Series::line("", points, color).with_mark(mark));
+    }
+
+    /// The 95 % ellipses of the map features in the window: the others light, then the
+    /// local ones darker.
+    fn feature_ellipses(&mut self, local: &[&Feature], other: &[&Feature]) {
+        let thin = Mark::Line { width: 1.0 };
+        let outlines = |fs: &[&Feature]| ellipses(fs.iter().map(|f| (f.x, f.y, f.covariance)));
+        self.push(outlines(other), tint(OTHER_COLOR, 0.35), thin);
+        self.push(outlines(local), tint(LOCAL_COLOR, 0.45), thin);
+    }
+
+    /// The local region's outline, when there is one.
+    fn region(&mut self) {
+        let Some(r) = &self.ex.region else {
+            return;
+        };
+        self.push(r.outline(180), REGION_COLOR, Mark::Line { width: 1.8 });
         let margin = if r.rear_margin > 0.0 {
             format!(", reaching {} m behind the sensor", r.rear_margin)
         } else {
             ", ahead of the sensor".to_string()
         };
-        legend.push((
+        self.legend.push((
             Swatch::Line(REGION_COLOR, 1.8),
             format!("local region (Eq. 7): r + d = {} + {} m{margin}", r.r, r.d),
         ));
     }
-    let mut rays = Vec::new();
-    for m in &ex.measurements {
-        rays.extend([(px, py), (m.x, m.y), (f64::NAN, f64::NAN)]);
+
+    /// The rays from the predicted pose to the measurements.
+    fn rays(&mut self) {
+        let ex = self.ex;
+        let (px, py) = (ex.pose[0], ex.pose[1]);
+        let mut rays = Vec::new();
+        for m in &ex.measurements {
+            rays.extend([(px, py), (m.x, m.y), (f64::NAN, f64::NAN)]);
+        }
+        self.push(rays, RAY_COLOR, Mark::Line { width: 1.0 });
+        if !ex.measurements.is_empty() {
+            self.legend.push((
+                Swatch::Line(RAY_COLOR, 1.0),
+                "rays from the predicted pose".into(),
+            ));
+        }
     }
-    series.push(Series::line("", rays, RAY_COLOR).with_mark(Mark::Line { width: 1.0 }));
-    if !ex.measurements.is_empty() {
-        legend.push((
-            Swatch::Line(RAY_COLOR, 1.0),
-            "rays from the predicted pose".into(),
-        ));
-    }
-    let pc = &ex.pose_covariance;
-    if let Some(e) = covariance_ellipse(px, py, pc[0][0], pc[0][1], pc[1][1], ELLIPSE_P, 64) {
-        series.push(Series::line("", e, POSE_COLOR).with_mark(Mark::Line { width: 1.6 }));
-    }
-    let (s, c) = ex.pose[2].sin_cos();
-    let arrow = (reach / 12.0).max(2.0);
-    series.push(
-        Series::line("", vec![(px, py), (px + arrow * c, py + arrow * s)], POSE_COLOR)
-            .with_mark(Mark::Line { width: 2.5 }),
-    );
-    series.push(Series::line("", vec![(px, py)], POSE_COLOR).with_mark(Mark::Dots { radius: 4.0 }));
-    legend.push((
-        Swatch::Line(POSE_COLOR, 1.6),
-        "predicted sensor pose, heading and 95% position ellipse".into(),
-    ));
-    series.push(
-        Series::line("", other.iter().map(|f| (f.x, f.y)).collect(), OTHER_COLOR)
-            .with_mark(Mark::Crosses { size: 4.0 }),
-    );
-    series.push(
-        Series::line("", local.iter().map(|f| (f.x, f.y)).collect(), LOCAL_COLOR)
-            .with_mark(Mark::Crosses { size: 5.0 }),
-    );
-    legend.push((
-        Swatch::Cross(LOCAL_COLOR),
-        if ex.region.is_some() {
-            format!(
-                "local map features with 95% ellipses ({} of {})",
-                ex.local_features,
-                ex.features.len()
-            )
-        } else {
-            format!(
-                "map features with 95% ellipses (all {} considered)",
-                ex.features.len()
-            )
-        },
-    ));
-    if !other.is_empty() {
-        legend.push((
-            Swatch::Cross(OTHER_COLOR),
-            format!("other map features ({} near)", other.len()),
+
+    /// The predicted pose: its 95 % position ellipse, a heading arrow `reach / 12` long
+    /// (at least 2 m) and a dot.
+    fn pose(&mut self, reach: f64) {
+        let ex = self.ex;
+        let (px, py) = (ex.pose[0], ex.pose[1]);
+        let pc = &ex.pose_covariance;
+        if let Some(e) = covariance_ellipse(px, py, pc[0][0], pc[0][1], pc[1][1], ELLIPSE_P, 64) {
+            self.push(e, POSE_COLOR, Mark::Line { width: 1.6 });
+        }
+        let (s, c) = ex.pose[2].sin_cos();
+        let arrow = (reach / 12.0).max(2.0);
+        self.push(
+            vec![(px, py), (px + arrow * c, py + arrow * s)],
+            POSE_COLOR,
+            Mark::Line { width: 2.5 },
+        );
+        self.push(vec![(px, py)], POSE_COLOR, Mark::Dots { radius: 4.0 });
+        self.legend.push((
+            Swatch::Line(POSE_COLOR, 1.6),
+            "predicted sensor pose, heading and 95% position ellipse".into(),
         ));
     }
 
-    // Decisions: matched lines, then the measurements, then the marks of the others.
-    let mut lines = Vec::new();
-    for m in &ex.measurements {
-        if let Some(j) = m.feature {
-            lines.extend([
-                (m.x, m.y),
-                (ex.features[j].x, ex.features[j].y),
-                (f64::NAN, f64::NAN),
-            ]);
+    /// The map features in the window as crosses: the others, then the local ones.
+    fn feature_marks(&mut self, local: &[&Feature], other: &[&Feature]) {
+        let ex = self.ex;
+        let at = |fs: &[&Feature]| fs.iter().map(|f| (f.x, f.y)).collect();
+        self.push(at(other), OTHER_COLOR, Mark::Crosses { size: 4.0 });
+        self.push(at(local), LOCAL_COLOR, Mark::Crosses { size: 5.0 });
+        self.legend.push((
+            Swatch::Cross(LOCAL_COLOR),
+            if ex.region.is_some() {
+                format!(
+                    "local map features with 95% ellipses ({} of {})",
+                    ex.local_features,
+                    ex.features.len()
+                )
+            } else {
+                format!(
+                    "map features with 95% ellipses (all {} considered)",
+                    ex.features.len()
+                )
+            },
+        ));
+        if !other.is_empty() {
+            self.legend.push((
+                Swatch::Cross(OTHER_COLOR),
+                format!("other map features ({} near)", other.len()),
+            ));
         }
     }
-    series.push(Series::line("", lines, MATCH_COLOR).with_mark(Mark::Line { width: 1.6 }));
-    for (g, gr) in ex.groups.iter().enumerate() {
-        let color = group_color(ex, g);
-        let pts = gr
-            .members
-            .iter()
-            .filter_map(|&i| ex.measurements.get(i))
-            .map(|m| (m.x, m.y))
-            .collect();
-        series.push(Series::line("", pts, color).with_mark(Mark::Dots { radius: 4.5 }));
-        let what = if gr.noise {
-            "noise group".to_string()
-        } else if ex.groups.len() == 1 && ex.region.is_none() {
-            "measurements (one group: the whole frame)".to_string()
-        } else {
-            format!("group {}", ex.group_label(g))
-        };
-        legend.push((
-            Swatch::Dot(color),
-            format!(
-                "{what}: {} measurements, {} candidate features, {} paired",
-                gr.members.len(),
-                gr.candidates.len(),
-                gr.pairings
-            ),
-        ));
+
+    /// A line from each matched measurement to its feature.
+    fn matches(&mut self) {
+        let ex = self.ex;
+        let mut lines = Vec::new();
+        for m in &ex.measurements {
+            if let Some(j) = m.feature {
+                lines.extend([
+                    (m.x, m.y),
+                    (ex.features[j].x, ex.features[j].y),
+                    (f64::NAN, f64::NAN),
+                ]);
+            }
+        }
+        self.push(lines, MATCH_COLOR, Mark::Line { width: 1.6 });
     }
-    let ungrouped: Vec<(f64, f64)> = ex
-        .measurements
-        .iter()
-        .filter(|m| m.group.is_none())
-        .map(|m| (m.x, m.y))
-        .collect();
-    if !ungrouped.is_empty() {
-        legend.push((
-            Swatch::Dot(NOISE_COLOR),
-            format!(
-                "measurements, not grouped (no local feature): {}",
-                ungrouped.len()
-            ),
-        ));
-        series.push(Series::line("", ungrouped, NOISE_COLOR).with_mark(Mark::Dots { radius: 4.5 }));
-    }
-    for r in REASONS {
-        let pts: Vec<(f64, f64)> = ex
+
+    /// The measurements in their group's colour, group by group, then those not grouped.
+    fn groups(&mut self) {
+        let ex = self.ex;
+        for (g, gr) in ex.groups.iter().enumerate() {
+            let color = group_color(ex, g);
+            let pts = gr
+                .members
+                .iter()
+                .filter_map(|&i| ex.measurements.get(i))
+                .map(|m| (m.x, m.y))
+                .collect();
+            self.push(pts, color, Mark::Dots { radius: 4.5 });
+            let what = if gr.noise {
+                "noise group".to_string()
+            } else if ex.groups.len() == 1 && ex.region.is_none() {
+                "measurements (one group: the whole frame)".to_string()
+            } else {
+                format!("group {}", ex.group_label(g))
+            };
+            self.legend.push((
+                Swatch::Dot(color),
+                format!(
+                    "{what}: {} measurements, {} candidate features, {} paired",
+                    gr.members.len(),
+                    gr.candidates.len(),
+                    gr.pairings
+                ),
+            ));
+        }
+        let ungrouped: Vec<(f64, f64)> = ex
             .measurements
             .iter()
-            .filter(|m| m.reason == r)
+            .filter(|m| m.group.is_none())
             .map(|m| (m.x, m.y))
             .collect();
-        if pts.is_empty() {
-            continue;
-        }
-        let color = reason_color(r);
-        let (mark, swatch) = match r {
-            Reason::Matched => (None, Swatch::Line(MATCH_COLOR, 1.6)),
-            Reason::New | Reason::NewThoughCompatible => {
-                (Some(Mark::Rings { radius: 8.0 }), Swatch::Ring(color))
-            }
-            _ => (Some(Mark::Crosses { size: 8.0 }), Swatch::Cross(color)),
-        };
-        legend.push((swatch, format!("{} ({})", reason_name(r), pts.len())));
-        if let Some(mark) = mark {
-            series.push(Series::line("", pts, color).with_mark(mark));
+        if !ungrouped.is_empty() {
+            self.legend.push((
+                Swatch::Dot(NOISE_COLOR),
+                format!(
+                    "measurements, not grouped (no local feature): {}",
+                    ungrouped.len()
+                ),
+            ));
+            self.push(ungrouped, NOISE_COLOR, Mark::Dots { radius: 4.5 });
         }
     }
 
-    // Labels: every measurement's index; the features it was matched to or tested against.
+    /// The marks of the decisions, reason by reason: a ring on each new measurement, a
+    /// cross on each rejected one (a matched one has its line).
+    fn decisions(&mut self) {
+        let ex = self.ex;
+        for r in REASONS {
+            let pts: Vec<(f64, f64)> = ex
+                .measurements
+                .iter()
+                .filter(|m| m.reason == r)
+                .map(|m| (m.x, m.y))
+                .collect();
+            if pts.is_empty() {
+                continue;
+            }
+            let color = reason_color(r);
+            let (mark, swatch) = match r {
+                Reason::Matched => (None, Swatch::Line(MATCH_COLOR, 1.6)),
+                Reason::New | Reason::NewThoughCompatible => {
+                    (Some(Mark::Rings { radius: 8.0 }), Swatch::Ring(color))
+                }
+                _ => (Some(Mark::Crosses { size: 8.0 }), Swatch::Cross(color)),
+            };
+            self.legend
+                .push((swatch, format!("{} ({})", reason_name(r), pts.len())));
+            if let Some(mark) = mark {
+                self.push(pts, color, mark);
+            }
+        }
+    }
+}
+
+/// The scene's texts: every measurement's index; the features in the window that a
+/// measurement was matched to or tested against, with their landmark id.
+fn labels(ex: &Explanation, window: &Window) -> Vec<Label> {
     let mut labels = Vec::new();
     let mut named = vec![false; ex.features.len()];
     for m in &ex.measurements {
@@ -413,7 +468,7 @@ fn frame_plot(ex: &Explanation, info: &FrameInfo, backdrop: Option<Arc<Satellite
         }
     }
     for f in &ex.features {
-        if named[f.index] && inside(f.x, f.y) {
+        if named[f.index] && window.contains(f.x, f.y) {
             labels.push(Label {
                 x: f.x,
                 y: f.y,
@@ -425,7 +480,11 @@ fn frame_plot(ex: &Explanation, info: &FrameInfo, backdrop: Option<Arc<Satellite
             });
         }
     }
+    labels
+}
 
+/// The panel's header lines: the thresholds, then the search's numbers.
+fn notes(ex: &Explanation) -> Vec<String> {
     let mut notes = vec![format!("G_d = {} (individual gate)", trim(ex.gate))];
     if let Some(g) = ex.augmented_threshold {
         notes[0].push_str(&format!(", G_a = {} (augmented threshold)", trim(g)));
@@ -441,28 +500,57 @@ fn frame_plot(ex: &Explanation, info: &FrameInfo, backdrop: Option<Arc<Satellite
         search.push_str(", search stopped by the budget");
     }
     notes.push(search);
-    let measurement_lines = ex
-        .measurements
+    notes
+}
+
+/// One line per measurement (group, decision and why), in its group's colour.
+fn measurement_lines(ex: &Explanation) -> Vec<(RGBColor, String)> {
+    ex.measurements
         .iter()
         .map(|m| {
             let color = m.group.map_or(NOISE_COLOR, |g| group_color(ex, g));
             let group = m.group.map_or_else(|| "–".to_string(), |g| ex.group_label(g));
             (color, format!("m{} {group}: {}", m.index, ex.describe(m.index)))
         })
-        .collect();
+        .collect()
+}
+
+fn frame_plot(ex: &Explanation, info: &FrameInfo, backdrop: Option<Arc<Satellite>>) -> FramePlot {
+    let reach = reach(ex);
+    let window = Window::of(ex, reach);
+    let (local, other): (Vec<&Feature>, Vec<&Feature>) = ex
+        .features
+        .iter()
+        .filter(|f| window.contains(f.x, f.y))
+        .partition(|f| f.local);
+    let mut scene = Scene {
+        ex,
+        series: Vec::new(),
+        legend: Vec::new(),
+    };
+    scene.feature_ellipses(&local, &other);
+    scene.region();
+    scene.rays();
+    scene.pose(reach);
+    scene.feature_marks(&local, &other);
+    // Decisions: matched lines, then the measurements, then the marks of the others.
+    scene.matches();
+    scene.groups();
+    scene.decisions();
+
     let over = backdrop.is_some();
     let (title, subtitle) = titles(ex, info, over);
     FramePlot {
         title,
         subtitle,
-        series,
-        labels,
-        x_range: (x0, x1),
-        y_range: (y0, y1),
+        series: scene.series,
+        labels: labels(ex, &window),
+        x_range: (window.x0, window.x1),
+        y_range: (window.y0, window.y1),
         backdrop,
-        legend,
-        notes,
-        lines: measurement_lines,
+        legend: scene.legend,
+        notes: notes(ex),
+        lines: measurement_lines(ex),
         size: (1750, 1050),
     }
 }
