@@ -376,9 +376,10 @@ fn text_style(size: f64, color: RGBColor) -> TextStyle<'static> {
         .pos(Pos::new(HPos::Left, VPos::Center))
 }
 
-/// Draws the animation of `runs` and encodes it as a GIF.
-pub fn animate(runs: &[AnimRun], opts: &AnimOptions) -> Result<Animation> {
-    font::ensure_registered()?;
+/// The log time span the pictures cover: `opts.from`–`opts.to` within the runs' laser
+/// frames (their whole span by default). Errors: no runs, options out of range, no laser
+/// frames, a span outside the runs'.
+fn time_span(runs: &[AnimRun], opts: &AnimOptions) -> Result<(f64, f64)> {
     if runs.is_empty() {
         bail!("no runs to animate");
     }
@@ -406,120 +407,152 @@ pub fn animate(runs: &[AnimRun], opts: &AnimOptions) -> Result<Animation> {
             opts.to.map_or(end, |t| t)
         );
     }
-    let times = picture_times(from, to, opts.every_s);
-    if times.len() > 100_000 {
-        bail!("{} pictures: more than 100 000 (raise --every)", times.len());
-    }
-    let span = (opts.from.is_some() || opts.to.is_some()).then_some((from, to));
-    let (bx0, bx1, by0, by1) = bounds(runs, span).ok_or_else(|| anyhow!("the runs hold no positions"))?;
-    let pad = 0.03 * (bx1 - bx0).max(by1 - by0).max(10.0);
-    let (bx0, bx1, by0, by1) = (bx0 - pad, bx1 + pad, by0 - pad, by1 + pad);
+    Ok((from, to))
+}
 
-    // Layout.
-    let n_panels = match opts.layout {
-        Layout::Side => runs.len(),
-        Layout::Overlay => 1,
-    };
-    let total_w = opts
-        .width
-        .unwrap_or(if n_panels > 1 { 1620 } else { 800 })
-        .clamp(200, 4000);
-    let panel_w = total_w / n_panels as u32;
-    if panel_w < 240 {
-        bail!(
-            "{n_panels} runs side by side in {total_w} px leave {panel_w} px each (at least 240 needed): widen the picture or overlay the runs"
-        );
-    }
-    let total_w = panel_w * n_panels as u32;
-    let map_h = ((panel_w as f64) * (by1 - by0) / (bx1 - bx0))
-        .round()
-        .clamp(100.0, 3000.0) as u32;
-    let per_panel = panels_runs(runs.len(), opts.layout);
-    let band_h = if per_panel > 1 {
-        26 + 16 * per_panel as u32
-    } else {
-        46
-    };
-    let total_h = band_h + map_h + FOOTER_H;
-    if total_w > u32::from(u16::MAX) || total_h > u32::from(u16::MAX) {
-        bail!("picture {total_w}×{total_h} px is too large for a GIF");
-    }
-    let scale = (panel_w as f64 / (bx1 - bx0)).min(map_h as f64 / (by1 - by0));
-    let panels: Vec<Panel> = (0..n_panels)
-        .map(|p| {
-            let left = p as u32 * panel_w;
-            let view = View {
-                left: left as f64 + (panel_w as f64 - scale * (bx1 - bx0)) / 2.0,
-                top: band_h as f64 + (map_h as f64 - scale * (by1 - by0)) / 2.0,
-                scale,
-                x0: bx0,
-                y1: by1,
-            };
-            let runs = match opts.layout {
-                Layout::Side => vec![p],
-                Layout::Overlay => (0..runs.len()).collect(),
-            };
-            Panel {
-                left,
-                width: panel_w,
-                view,
-                runs,
-            }
+/// The pictures' layout: the panels side by side, each a band (title, clock) over the map
+/// over the footer, every map at one scale.
+struct Canvas {
+    width: u32,
+    height: u32,
+    band_h: u32,
+    map_h: u32,
+    panels: Vec<Panel>,
+    /// The world box the maps show (x0, x1, y0, y1).
+    bounds: (f64, f64, f64, f64),
+}
+
+impl Canvas {
+    /// Lays out the panels of `runs` showing `bounds`. Errors: panels too narrow, a
+    /// picture too large for a GIF.
+    fn layout(runs: &[AnimRun], opts: &AnimOptions, bounds: (f64, f64, f64, f64)) -> Result<Canvas> {
+        let (bx0, bx1, by0, by1) = bounds;
+        let n_panels = match opts.layout {
+            Layout::Side => runs.len(),
+            Layout::Overlay => 1,
+        };
+        let total_w = opts
+            .width
+            .unwrap_or(if n_panels > 1 { 1620 } else { 800 })
+            .clamp(200, 4000);
+        let panel_w = total_w / n_panels as u32;
+        if panel_w < 240 {
+            bail!(
+                "{n_panels} runs side by side in {total_w} px leave {panel_w} px each (at least 240 needed): widen the picture or overlay the runs"
+            );
+        }
+        let total_w = panel_w * n_panels as u32;
+        let map_h = ((panel_w as f64) * (by1 - by0) / (bx1 - bx0))
+            .round()
+            .clamp(100.0, 3000.0) as u32;
+        let per_panel = panels_runs(runs.len(), opts.layout);
+        let band_h = if per_panel > 1 {
+            26 + 16 * per_panel as u32
+        } else {
+            46
+        };
+        let total_h = band_h + map_h + FOOTER_H;
+        if total_w > u32::from(u16::MAX) || total_h > u32::from(u16::MAX) {
+            bail!("picture {total_w}×{total_h} px is too large for a GIF");
+        }
+        let scale = (panel_w as f64 / (bx1 - bx0)).min(map_h as f64 / (by1 - by0));
+        let panels: Vec<Panel> = (0..n_panels)
+            .map(|p| {
+                let left = p as u32 * panel_w;
+                let view = View {
+                    left: left as f64 + (panel_w as f64 - scale * (bx1 - bx0)) / 2.0,
+                    top: band_h as f64 + (map_h as f64 - scale * (by1 - by0)) / 2.0,
+                    scale,
+                    x0: bx0,
+                    y1: by1,
+                };
+                let runs = match opts.layout {
+                    Layout::Side => vec![p],
+                    Layout::Overlay => (0..runs.len()).collect(),
+                };
+                Panel {
+                    left,
+                    width: panel_w,
+                    view,
+                    runs,
+                }
+            })
+            .collect();
+        Ok(Canvas {
+            width: total_w,
+            height: total_h,
+            band_h,
+            map_h,
+            panels,
+            bounds,
         })
-        .collect();
-    let (w, h) = (total_w as usize, total_h as usize);
+    }
 
-    // The static background, then the accumulating layer on top of it.
-    let mut acc = vec![255u8; w * h * 3];
-    for pl in &panels {
-        if let Some(sat) = &opts.satellite {
-            let (pw, ph) = (pl.width, map_h);
-            let img = sat.fill_rgb((pw, ph), |i, j| {
-                pl.view.world(pl.left as f64 + i, band_h as f64 + j)
-            });
-            for j in 0..ph as usize {
-                let row = (band_h as usize + j) * w + pl.left as usize;
-                acc[row * 3..(row + pw as usize) * 3]
-                    .copy_from_slice(&img[j * pw as usize * 3..(j + 1) * pw as usize * 3]);
+    /// Pixels across and down.
+    fn dims(&self) -> (usize, usize) {
+        (self.width as usize, self.height as usize)
+    }
+
+    /// The static background every picture starts from (RGB): the satellite image under
+    /// each map, the grid, the scale bars and their labels, the footer.
+    fn background(&self, runs: &[AnimRun], opts: &AnimOptions) -> Result<Vec<u8>> {
+        let (w, h) = self.dims();
+        let (band_h, map_h) = (self.band_h, self.map_h);
+        let mut acc = vec![255u8; w * h * 3];
+        for pl in &self.panels {
+            if let Some(sat) = &opts.satellite {
+                let (pw, ph) = (pl.width, map_h);
+                let img = sat.fill_rgb((pw, ph), |i, j| {
+                    pl.view.world(pl.left as f64 + i, band_h as f64 + j)
+                });
+                for j in 0..ph as usize {
+                    let row = (band_h as usize + j) * w + pl.left as usize;
+                    acc[row * 3..(row + pw as usize) * 3]
+                        .copy_from_slice(&img[j * pw as usize * 3..(j + 1) * pw as usize * 3]);
+                }
             }
         }
-    }
-    {
-        let backend = BitMapBackend::<RGBPixel>::with_buffer_and_format(&mut acc, (total_w, total_h))?;
-        let root = Raster::new(backend).into_drawing_area();
-        draw_static(&root, &panels, opts, (bx0, bx1, by0, by1), map_h, band_h)?;
-    }
-    let footer = (0, (band_h + map_h) as usize, w, FOOTER_H as usize);
-    supersampled(&mut acc, w, footer, |root| draw_footer(root, runs))?;
-    for pl in &panels {
-        // The scale bar's label, right of the bar (see `draw_static`).
-        let len = (100.0 * pl.view.scale).round() as usize;
-        let (x, y) = (pl.left as usize + 14 + len + 6, (band_h + map_h) as usize - 14);
-        if x + 60 > pl.left as usize + pl.width as usize {
-            continue;
-        }
-        let rect = (x, y - 10, 60, 20);
-        supersampled(&mut acc, w, rect, |root| {
-            root.draw(&Text::new("100 m", (0, 20), text_style(28.0, style::TEXT)))?;
-            Ok(())
-        })?;
-    }
-    let palette = Palette::new(runs, opts.satellite.as_ref().map(|_| acc.as_slice()));
-
-    let delay_cs = ((100.0 / opts.fps).round() as u16).max(2);
-    let mut out = Vec::new();
-    let mut enc = gif::Encoder::new(&mut out, total_w as u16, total_h as u16, &palette.rgb)?;
-    enc.set_repeat(gif::Repeat::Infinite)?;
-    let mut progress = vec![Progress::default(); runs.len()];
-    let mut prev: Option<(Vec<u8>, Vec<u8>)> = None;
-    let mut frame = vec![0u8; w * h * 3];
-    let mut idx = Vec::with_capacity(w * h);
-    let mut lut = Lut::new();
-    for &t in &times {
         {
-            let backend = BitMapBackend::<RGBPixel>::with_buffer_and_format(&mut acc, (total_w, total_h))?;
+            let backend =
+                BitMapBackend::<RGBPixel>::with_buffer_and_format(&mut acc, (self.width, self.height))?;
             let root = Raster::new(backend).into_drawing_area();
-            for pl in &panels {
+            draw_static(&root, &self.panels, opts, self.bounds, map_h, band_h)?;
+        }
+        let footer = (0, (band_h + map_h) as usize, w, FOOTER_H as usize);
+        supersampled(&mut acc, w, footer, |root| draw_footer(root, runs))?;
+        for pl in &self.panels {
+            // The scale bar's label, right of the bar (see `draw_static`).
+            let len = (100.0 * pl.view.scale).round() as usize;
+            let (x, y) = (pl.left as usize + 14 + len + 6, (band_h + map_h) as usize - 14);
+            if x + 60 > pl.left as usize + pl.width as usize {
+                continue;
+            }
+            let rect = (x, y - 10, 60, 20);
+            supersampled(&mut acc, w, rect, |root| {
+                root.draw(&Text::new("100 m", (0, 20), text_style(28.0, style::TEXT)))?;
+                Ok(())
+            })?;
+        }
+        Ok(acc)
+    }
+
+    /// Draws picture `t` into `frame`: `acc` (the background with what happened up to `t`
+    /// accumulated into it, see [`accumulate`]) with the transient marks and the bands on
+    /// top.
+    fn picture(
+        &self,
+        runs: &[AnimRun],
+        t: f64,
+        acc: &mut [u8],
+        progress: &mut [Progress],
+        frame: &mut [u8],
+    ) -> Result<()> {
+        let (w, _) = self.dims();
+        let size = (self.width, self.height);
+        {
+            let backend = BitMapBackend::<RGBPixel>::with_buffer_and_format(acc, size)?;
+            let root = Raster::new(backend).into_drawing_area();
+            for pl in &self.panels {
                 // In an overlay the first run with GPS draws the fixes (each run's are
                 // aligned to its own frame; the frames agree up to drift).
                 let gps_run = pl.runs.iter().copied().find(|&r| !runs[r].gps.is_empty());
@@ -528,47 +561,91 @@ pub fn animate(runs: &[AnimRun], opts: &AnimOptions) -> Result<Animation> {
                 }
             }
         }
-        frame.copy_from_slice(&acc);
+        frame.copy_from_slice(acc);
         {
-            let backend = BitMapBackend::<RGBPixel>::with_buffer_and_format(&mut frame, (total_w, total_h))?;
+            let backend = BitMapBackend::<RGBPixel>::with_buffer_and_format(frame, size)?;
             let root = Raster::new(backend).into_drawing_area();
-            for pl in &panels {
+            for pl in &self.panels {
                 draw_current(&root, pl, runs, t)?;
             }
         }
-        for pl in &panels {
-            let rect = (pl.left as usize, 0, pl.width as usize, band_h as usize);
-            supersampled(&mut frame, w, rect, |root| draw_band(root, pl, runs, t))?;
+        for pl in &self.panels {
+            let rect = (pl.left as usize, 0, pl.width as usize, self.band_h as usize);
+            supersampled(frame, w, rect, |root| draw_band(root, pl, runs, t))?;
         }
-        lut.map(
-            &palette,
-            &frame,
-            prev.as_ref().map(|(r, i)| (r.as_slice(), i.as_slice())),
-            w,
-            &mut idx,
-        );
-        write_frame(
-            &mut enc,
-            &idx,
-            prev.as_ref().map(|p| p.1.as_slice()),
-            w,
-            h,
-            delay_cs,
-        )?;
-        match &mut prev {
-            Some((r, i)) => {
-                r.copy_from_slice(&frame);
-                std::mem::swap(i, &mut idx);
-            }
-            None => prev = Some((frame.clone(), std::mem::take(&mut idx))),
-        }
+        Ok(())
     }
-    drop(enc);
+
+    /// The GIF of the pictures at `times` over background `acc`, with `palette` and a
+    /// delay of `delay_cs` hundredths each.
+    fn encode(
+        &self,
+        runs: &[AnimRun],
+        times: &[f64],
+        mut acc: Vec<u8>,
+        palette: &Palette,
+        delay_cs: u16,
+    ) -> Result<Vec<u8>> {
+        let (w, h) = self.dims();
+        let mut out = Vec::new();
+        let mut enc = gif::Encoder::new(&mut out, self.width as u16, self.height as u16, &palette.rgb)?;
+        enc.set_repeat(gif::Repeat::Infinite)?;
+        let mut progress = vec![Progress::default(); runs.len()];
+        let mut prev: Option<(Vec<u8>, Vec<u8>)> = None;
+        let mut frame = vec![0u8; w * h * 3];
+        let mut idx = Vec::with_capacity(w * h);
+        let mut lut = Lut::new();
+        for &t in times {
+            self.picture(runs, t, &mut acc, &mut progress, &mut frame)?;
+            lut.map(
+                palette,
+                &frame,
+                prev.as_ref().map(|(r, i)| (r.as_slice(), i.as_slice())),
+                w,
+                &mut idx,
+            );
+            write_frame(
+                &mut enc,
+                &idx,
+                prev.as_ref().map(|p| p.1.as_slice()),
+                w,
+                h,
+                delay_cs,
+            )?;
+            match &mut prev {
+                Some((r, i)) => {
+                    r.copy_from_slice(&frame);
+                    std::mem::swap(i, &mut idx);
+                }
+                None => prev = Some((frame.clone(), std::mem::take(&mut idx))),
+            }
+        }
+        drop(enc);
+        Ok(out)
+    }
+}
+
+/// Draws the animation of `runs` and encodes it as a GIF.
+pub fn animate(runs: &[AnimRun], opts: &AnimOptions) -> Result<Animation> {
+    font::ensure_registered()?;
+    let (from, to) = time_span(runs, opts)?;
+    let times = picture_times(from, to, opts.every_s);
+    if times.len() > 100_000 {
+        bail!("{} pictures: more than 100 000 (raise --every)", times.len());
+    }
+    let span = (opts.from.is_some() || opts.to.is_some()).then_some((from, to));
+    let (bx0, bx1, by0, by1) = bounds(runs, span).ok_or_else(|| anyhow!("the runs hold no positions"))?;
+    let pad = 0.03 * (bx1 - bx0).max(by1 - by0).max(10.0);
+    let canvas = Canvas::layout(runs, opts, (bx0 - pad, bx1 + pad, by0 - pad, by1 + pad))?;
+    let acc = canvas.background(runs, opts)?;
+    let palette = Palette::new(runs, opts.satellite.as_ref().map(|_| acc.as_slice()));
+    let delay_cs = ((100.0 / opts.fps).round() as u16).max(2);
+    let gif = canvas.encode(runs, &times, acc, &palette, delay_cs)?;
     Ok(Animation {
-        gif: out,
+        gif,
         frames: times.len(),
-        width: total_w,
-        height: total_h,
+        width: canvas.width,
+        height: canvas.height,
         first: times[0],
         last: times[times.len() - 1],
         delay_cs,
