@@ -154,187 +154,132 @@ pub fn read(path: &Path, dialect: Dialect) -> Result<GraphFile, GraphFileError> 
 pub fn parse(text: &str, file: &str, dialect: Dialect) -> Result<GraphFile, GraphFileError> {
     let mut r = Reader::default();
     for (k, line) in text.lines().enumerate() {
-        let bad = |message: String| GraphFileError::Bad {
-            file: file.to_string(),
-            line: k + 1,
-            message,
-        };
         let fields: Vec<&str> = line.split_whitespace().collect();
         let Some((&tag, rest)) = fields.split_first() else {
             continue;
         };
-        let want = |n: usize| -> Result<Vec<f64>, GraphFileError> {
-            if rest.len() != n {
-                return Err(bad(format!("{tag}: expected {n} fields, found {}", rest.len())));
-            }
-            rest.iter()
-                .enumerate()
-                .map(|(c, f)| {
-                    f.parse::<f64>()
-                        .ok()
-                        .filter(|v| v.is_finite())
-                        .ok_or_else(|| bad(format!("{tag}: field {}: expected a number, found `{f}`", c + 1)))
-                })
-                .collect()
+        let rec = Record {
+            file,
+            line: k + 1,
+            tag,
+            rest,
         };
-        let id = |v: f64| -> Result<u64, GraphFileError> {
-            if v >= 0.0 && v.fract() == 0.0 && v < 9.0e15 {
-                Ok(v as u64)
-            } else {
-                Err(bad(format!(
-                    "{tag}: expected a non-negative integer id, found {v}"
-                )))
-            }
-        };
-        match tag {
-            "VERTEX_SE2" | "VERTEX2" | "VERTEX" => {
-                let v = want(4)?;
-                let i = r.pose(id(v[0])?);
-                r.pose_value[i] = Some(Vector3::new(v[1], v[2], wrap_angle(v[3])));
-            }
-            "VERTEX_XY" => {
-                let v = want(3)?;
-                let l = r.landmark(id(v[0])?);
-                r.landmark_value[l] = Some(Vector2::new(v[1], v[2]));
-            }
-            "EDGE_SE2" | "EDGE2" | "EDGE" | "ODOMETRY" => {
-                let v = want(11)?;
-                let (i, j) = (r.pose(id(v[0])?), r.pose(id(v[1])?));
-                let z = Vector3::new(v[2], v[3], wrap_angle(v[4]));
-                let c = &v[5..11];
-                let information = match dialect {
-                    Dialect::G2o => upper(c),
-                    Dialect::Load2D => {
-                        let cov = if c[1] == 0.0
-                            && c[2] == 0.0
-                            && c[4] == 0.0
-                            && c[0] != 0.0
-                            && c[3] != 0.0
-                            && c[5] != 0.0
-                        {
-                            upper(c)
-                        } else if c[1] == 0.0
-                            && c[4] == 0.0
-                            && c[5] == 0.0
-                            && c[0] != 0.0
-                            && c[2] != 0.0
-                            && c[3] != 0.0
-                        {
-                            // TORO's order: xx xy yy θθ xθ yθ.
-                            upper(&[c[0], c[1], c[4], c[2], c[5], c[3]])
-                        } else {
-                            return Err(bad(format!(
-                                "{tag}: covariance `{}` is neither diagonal in g2o's order nor in TORO's: load2D refuses it too (give the noise format, or write EDGE_SE2 with an information matrix for readG2o)",
-                                rest[5..].join(" ")
-                            )));
-                        };
-                        cov.try_inverse()
-                            .filter(|m| m.iter().all(|v| v.is_finite()))
-                            .ok_or_else(|| bad(format!("{tag}: covariance is singular")))?
-                    }
-                };
-                r.odometry(i, j, &z);
-                r.graph.between.push(Between { i, j, z, information });
-            }
-            "BR" | "LANDMARK" => {
-                let (v, bearing, range, sb, sr) = if tag == "BR" {
-                    let v = want(6)?;
-                    (v.clone(), v[2], v[3], v[4], v[5])
-                } else {
-                    let v = want(7)?;
-                    let (b, rg) = (v[3].atan2(v[2]), v[2].hypot(v[3]));
-                    let (sb, sr) = if (v[4] - v[6]).abs() < 1e-4 {
-                        ((v[4] / 10.0).sqrt(), v[4].sqrt())
-                    } else {
-                        (1.0, 1.0)
-                    };
-                    (v.clone(), b, rg, sb, sr)
-                };
-                let pose = r.pose(id(v[0])?);
-                let landmark = r.landmark(id(v[1])?);
-                if r.landmark_value[landmark].is_none() {
-                    let p = r.pose_value[pose].unwrap_or_else(Vector3::zeros);
-                    let a = p.z + bearing;
-                    r.landmark_value[landmark] =
-                        Some(Vector2::new(p.x + range * a.cos(), p.y + range * a.sin()));
-                }
-                r.graph.range_bearing.push(RangeBearing {
-                    pose,
-                    landmark,
-                    range,
-                    bearing: wrap_angle(bearing),
-                    sigma_range: sr,
-                    sigma_bearing: sb,
-                });
-            }
-            "VPSLAM_PRIOR_SE2" => {
-                let v = want(10)?;
-                let i = r.pose(id(v[0])?);
-                r.graph.priors.push(Prior {
-                    i,
-                    z: Vector3::new(v[1], v[2], wrap_angle(v[3])),
-                    information: upper(&v[4..10]),
-                });
-            }
-            "VPSLAM_FIX" => {
-                let v = want(1)?;
-                let i = r.pose(id(v[0])?);
-                r.fix.push(i);
-            }
-            "VPSLAM_ROBUST" => {
-                if rest.len() != 2 {
-                    return Err(bad(format!(
-                        "{tag}: expected a kernel and a width, found {} fields",
-                        rest.len()
-                    )));
-                }
-                let kind = match rest[0] {
-                    "huber" => KernelKind::Huber,
-                    "cauchy" => KernelKind::Cauchy,
-                    other => return Err(bad(format!("{tag}: unknown kernel `{other}` (huber or cauchy)"))),
-                };
-                let width = rest[1]
-                    .parse::<f64>()
-                    .ok()
-                    .filter(|w| w.is_finite() && *w > 0.0)
-                    .ok_or_else(|| {
-                        bad(format!(
-                            "{tag}: width: expected a positive number, found `{}`",
-                            rest[1]
-                        ))
-                    })?;
-                r.graph.kernel = Some(Kernel::new(kind, width));
-            }
-            t if t.starts_with('#') => {
-                return Err(bad(
-                    "a comment line: GTSAM's readers stop reading edges at one, so graph files have none"
-                        .into(),
-                ))
-            }
-            other => return Err(bad(format!("unknown record `{other}`"))),
+        r.record(&rec, dialect)?;
+    }
+    Ok(r.finish())
+}
+
+/// One record (line) of a graph file: its tag and the fields after it, and where it is.
+struct Record<'a> {
+    file: &'a str,
+    /// 1-based.
+    line: usize,
+    tag: &'a str,
+    rest: &'a [&'a str],
+}
+
+impl Record<'_> {
+    /// The error `message` at this record's line.
+    fn bad(&self, message: String) -> GraphFileError {
+        GraphFileError::Bad {
+            file: self.file.to_string(),
+            line: self.line,
+            message,
         }
     }
-    let mut graph = r.graph;
-    graph.poses = r
-        .pose_value
-        .iter()
-        .map(|p| p.unwrap_or_else(Vector3::zeros))
-        .collect();
-    graph.landmarks = r
-        .landmark_value
-        .iter()
-        .map(|p| p.unwrap_or_else(Vector2::zeros))
-        .collect();
-    graph.fixed = vec![false; graph.poses.len()];
-    for i in r.fix {
-        graph.fixed[i] = true;
+
+    /// The fields as `n` finite numbers.
+    fn want(&self, n: usize) -> Result<Vec<f64>, GraphFileError> {
+        let tag = self.tag;
+        if self.rest.len() != n {
+            return Err(self.bad(format!("{tag}: expected {n} fields, found {}", self.rest.len())));
+        }
+        self.rest
+            .iter()
+            .enumerate()
+            .map(|(c, f)| {
+                f.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| {
+                    self.bad(format!("{tag}: field {}: expected a number, found `{f}`", c + 1))
+                })
+            })
+            .collect()
     }
-    graph.bearing_offset = 0.0;
-    Ok(GraphFile {
-        graph,
-        pose_ids: r.pose_ids,
-        landmark_ids: r.landmark_ids,
-    })
+
+    /// Field value `v` as an id (a non-negative integer).
+    fn id(&self, v: f64) -> Result<u64, GraphFileError> {
+        if v >= 0.0 && v.fract() == 0.0 && v < 9.0e15 {
+            Ok(v as u64)
+        } else {
+            Err(self.bad(format!(
+                "{}: expected a non-negative integer id, found {v}",
+                self.tag
+            )))
+        }
+    }
+
+    /// The information matrix of an odometry record's six numbers `c` (see the module
+    /// docs): as given for `readG2o`, the inverse of the covariance for `load2D`.
+    fn odometry_information(&self, c: &[f64], dialect: Dialect) -> Result<Matrix3<f64>, GraphFileError> {
+        let tag = self.tag;
+        match dialect {
+            Dialect::G2o => Ok(upper(c)),
+            Dialect::Load2D => {
+                let cov = if c[1] == 0.0
+                    && c[2] == 0.0
+                    && c[4] == 0.0
+                    && c[0] != 0.0
+                    && c[3] != 0.0
+                    && c[5] != 0.0
+                {
+                    upper(c)
+                } else if c[1] == 0.0
+                    && c[4] == 0.0
+                    && c[5] == 0.0
+                    && c[0] != 0.0
+                    && c[2] != 0.0
+                    && c[3] != 0.0
+                {
+                    // TORO's order: xx xy yy θθ xθ yθ.
+                    upper(&[c[0], c[1], c[4], c[2], c[5], c[3]])
+                } else {
+                    return Err(self.bad(format!(
+                        "{tag}: covariance `{}` is neither diagonal in g2o's order nor in TORO's: load2D refuses it too (give the noise format, or write EDGE_SE2 with an information matrix for readG2o)",
+                        self.rest[5..].join(" ")
+                    )));
+                };
+                cov.try_inverse()
+                    .filter(|m| m.iter().all(|v| v.is_finite()))
+                    .ok_or_else(|| self.bad(format!("{tag}: covariance is singular")))
+            }
+        }
+    }
+
+    /// The kernel of a `VPSLAM_ROBUST` record.
+    fn kernel(&self) -> Result<Kernel, GraphFileError> {
+        let (tag, rest) = (self.tag, self.rest);
+        if rest.len() != 2 {
+            return Err(self.bad(format!(
+                "{tag}: expected a kernel and a width, found {} fields",
+                rest.len()
+            )));
+        }
+        let kind = match rest[0] {
+            "huber" => KernelKind::Huber,
+            "cauchy" => KernelKind::Cauchy,
+            other => return Err(self.bad(format!("{tag}: unknown kernel `{other}` (huber or cauchy)"))),
+        };
+        let width = rest[1]
+            .parse::<f64>()
+            .ok()
+            .filter(|w| w.is_finite() && *w > 0.0)
+            .ok_or_else(|| {
+                self.bad(format!(
+                    "{tag}: width: expected a positive number, found `{}`",
+                    rest[1]
+                ))
+            })?;
+        Ok(Kernel::new(kind, width))
+    }
 }
 
 fn upper(c: &[f64]) -> Matrix3<f64> {
@@ -375,6 +320,120 @@ impl Reader {
         let pi = *self.pose_value[i].get_or_insert_with(Vector3::zeros);
         if self.pose_value[j].is_none() {
             self.pose_value[j] = Some(se2::compose(&pi, z));
+        }
+    }
+
+    /// Adds what record `rec` says to the graph.
+    fn record(&mut self, rec: &Record, dialect: Dialect) -> Result<(), GraphFileError> {
+        match rec.tag {
+            "VERTEX_SE2" | "VERTEX2" | "VERTEX" => {
+                let v = rec.want(4)?;
+                let i = self.pose(rec.id(v[0])?);
+                self.pose_value[i] = Some(Vector3::new(v[1], v[2], wrap_angle(v[3])));
+            }
+            "VERTEX_XY" => {
+                let v = rec.want(3)?;
+                let l = self.landmark(rec.id(v[0])?);
+                self.landmark_value[l] = Some(Vector2::new(v[1], v[2]));
+            }
+            "EDGE_SE2" | "EDGE2" | "EDGE" | "ODOMETRY" => self.between(rec, dialect)?,
+            "BR" | "LANDMARK" => self.range_bearing(rec)?,
+            "VPSLAM_PRIOR_SE2" => {
+                let v = rec.want(10)?;
+                let i = self.pose(rec.id(v[0])?);
+                self.graph.priors.push(Prior {
+                    i,
+                    z: Vector3::new(v[1], v[2], wrap_angle(v[3])),
+                    information: upper(&v[4..10]),
+                });
+            }
+            "VPSLAM_FIX" => {
+                let v = rec.want(1)?;
+                let i = self.pose(rec.id(v[0])?);
+                self.fix.push(i);
+            }
+            "VPSLAM_ROBUST" => self.graph.kernel = Some(rec.kernel()?),
+            t if t.starts_with('#') => {
+                return Err(rec.bad(
+                    "a comment line: GTSAM's readers stop reading edges at one, so graph files have none"
+                        .into(),
+                ))
+            }
+            other => return Err(rec.bad(format!("unknown record `{other}`"))),
+        }
+        Ok(())
+    }
+
+    /// An odometry record: a relative-pose factor, and load2D's initial value of its
+    /// second pose.
+    fn between(&mut self, rec: &Record, dialect: Dialect) -> Result<(), GraphFileError> {
+        let v = rec.want(11)?;
+        let (i, j) = (self.pose(rec.id(v[0])?), self.pose(rec.id(v[1])?));
+        let z = Vector3::new(v[2], v[3], wrap_angle(v[4]));
+        let information = rec.odometry_information(&v[5..11], dialect)?;
+        self.odometry(i, j, &z);
+        self.graph.between.push(Between { i, j, z, information });
+        Ok(())
+    }
+
+    /// A `BR` or `LANDMARK` record: a range-bearing factor, and the landmark's initial
+    /// value from its first sighting.
+    fn range_bearing(&mut self, rec: &Record) -> Result<(), GraphFileError> {
+        let (v, bearing, range, sb, sr) = if rec.tag == "BR" {
+            let v = rec.want(6)?;
+            let (b, rg, sb, sr) = (v[2], v[3], v[4], v[5]);
+            (v, b, rg, sb, sr)
+        } else {
+            let v = rec.want(7)?;
+            let (b, rg) = (v[3].atan2(v[2]), v[2].hypot(v[3]));
+            let (sb, sr) = if (v[4] - v[6]).abs() < 1e-4 {
+                ((v[4] / 10.0).sqrt(), v[4].sqrt())
+            } else {
+                (1.0, 1.0)
+            };
+            (v, b, rg, sb, sr)
+        };
+        let pose = self.pose(rec.id(v[0])?);
+        let landmark = self.landmark(rec.id(v[1])?);
+        if self.landmark_value[landmark].is_none() {
+            let p = self.pose_value[pose].unwrap_or_else(Vector3::zeros);
+            let a = p.z + bearing;
+            self.landmark_value[landmark] = Some(Vector2::new(p.x + range * a.cos(), p.y + range * a.sin()));
+        }
+        self.graph.range_bearing.push(RangeBearing {
+            pose,
+            landmark,
+            range,
+            bearing: wrap_angle(bearing),
+            sigma_range: sr,
+            sigma_bearing: sb,
+        });
+        Ok(())
+    }
+
+    /// The graph read: values missing from the file made as load2D makes them, the
+    /// fixed poses marked.
+    fn finish(self) -> GraphFile {
+        let mut graph = self.graph;
+        graph.poses = self
+            .pose_value
+            .iter()
+            .map(|p| p.unwrap_or_else(Vector3::zeros))
+            .collect();
+        graph.landmarks = self
+            .landmark_value
+            .iter()
+            .map(|p| p.unwrap_or_else(Vector2::zeros))
+            .collect();
+        graph.fixed = vec![false; graph.poses.len()];
+        for i in self.fix {
+            graph.fixed[i] = true;
+        }
+        graph.bearing_offset = 0.0;
+        GraphFile {
+            graph,
+            pose_ids: self.pose_ids,
+            landmark_ids: self.landmark_ids,
         }
     }
 }
