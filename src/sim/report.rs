@@ -240,17 +240,45 @@ fn f(v: f64, d: usize) -> String {
 pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
     let r = StudyReport::of(s);
     let mut o = String::new();
+    header(&mut o, &r, command);
+    table_iii(&mut o, &r);
+    step_times(&mut o, &r);
+    table_iv(&mut o, &r);
+    table_v(&mut o, &r);
+    map_table(&mut o, &r, s.config.landmarks.effective().name());
+    loss_causes(&mut o, &r);
+    table_vi(&mut o, &r);
+    consistency(&mut o, &r);
+    detector(&mut o, &r);
+    o.push_str("\n## The paper's claims, checked on this measurement\n\nFor each reading of the paper's method in the study (the joint covariance, Eq. 9's block-diagonal covariance, the local region widened behind the sensor), against JCBB and SCNN.\n\n");
+    o.push_str(&claims_markdown(&r.claims));
+    o.push_str(&small_sample_caveat(&r));
+    o
+}
+
+/// Whether every method's times were measured on a CPU clock.
+fn measures_cpu(r: &StudyReport) -> bool {
+    r.methods.iter().all(|m| m.cpu_s.is_some())
+}
+
+/// The title, the command that made the study, and which clock the times are read on.
+fn header(o: &mut String, r: &StudyReport, command: &str) {
+    let cpu = measures_cpu(r);
     o.push_str(&format!(
         "# Simulation study: map `{}` ({} landmarks), {} runs per method, seed {}\n\n",
         r.map, r.landmarks, r.runs, r.seed
     ));
     o.push_str(&format!("Produced by `{command}` (vpslam {}).\n", r.version));
-    let cpu = r.methods.iter().all(|m| m.cpu_s.is_some());
     o.push_str(if cpu {
         "Ours: Rust on this machine, CPU time of the filter's own calls (the thread's CPU clock; wall time beside it). Paper: Matlab CPU time on an Intel i5-3470.\n\n"
     } else {
         "Ours: Rust on this machine, wall time of the filter's own calls (this system gives no thread CPU clock). Paper: Matlab CPU time on an Intel i5-3470.\n\n"
     });
+}
+
+/// Table III: time per run, ours (CPU time where measured, else wall time) beside the paper's.
+fn table_iii(o: &mut String, r: &StudyReport) {
+    let cpu = measures_cpu(r);
     let kind = if cpu { "CPU" } else { "wall" };
     o.push_str(&format!("## Table III — running time per run (s)\n\n| algorithm | SLAM (ours, {kind}) | association (ours, {kind}) | SLAM (ours, wall) | association (ours, wall) | SLAM (paper) | association (paper) |\n|---|---:|---:|---:|---:|---:|---:|\n"));
     for m in &r.methods {
@@ -267,6 +295,10 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
             p.map_or("–".into(), |p| f(p.cpu_assoc_s, 3))
         ));
     }
+}
+
+/// The per-step association times, ours.
+fn step_times(o: &mut String, r: &StudyReport) {
     o.push_str("\nPer-step association time (ms, ours): wall time, and CPU time where measured; steps switched out (preempted), steps whose search a budget stopped, and the most interpretation-tree nodes tested in one step.\n\n| algorithm | wall mean | wall p50 | wall p99 | wall max | CPU mean | CPU p99 | CPU max | preempted steps | budget hit | max nodes |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for m in &r.methods {
         let t = &m.assoc_ms;
@@ -287,6 +319,10 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
             m.max_nodes
         ));
     }
+}
+
+/// Table IV: the association's rates, ours beside the paper's.
+fn table_iv(o: &mut String, r: &StudyReport) {
     o.push_str("\n## Table IV — association performance (fractions of all decisions)\n\n| algorithm | TPR | TNR | FPR | FNR | TPR (paper) | TNR (paper) | FPR (paper) | FNR (paper) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for m in &r.methods {
         let p = paper(&m.method);
@@ -304,6 +340,10 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
             pp(|p| p.fnr)
         ));
     }
+}
+
+/// Table V: association accuracy, ours beside the paper's.
+fn table_v(o: &mut String, r: &StudyReport) {
     o.push_str("\n## Table V — association accuracy AA = (TP + TN) / all\n\n| algorithm | AA | AA (paper) | duplicate features per run | decisions |\n|---|---:|---:|---:|---:|\n");
     for m in &r.methods {
         o.push_str(&format!(
@@ -315,9 +355,13 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
             m.counts.total()
         ));
     }
+}
+
+/// The map each method builds under landmark management `policy`.
+fn map_table(o: &mut String, r: &StudyReport, policy: &str) {
     o.push_str(&format!(
         "\n## The map (beyond the paper), landmark management: {}\n\nMeans per run. A feature created from clutter, or a second feature of a landmark (a duplicate), is a mapping error; management removes features it gives up.\n\n| algorithm | final map | landmarks seen | map / seen | duplicates | clutter features | created | created from clutter | removed: clutter | removed: duplicates | removed: a landmark's only feature |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
-        s.config.landmarks.effective().name()
+        policy
     ));
     for m in &r.methods {
         o.push_str(&format!(
@@ -335,6 +379,10 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
             f(m.removed.landmark, 1)
         ));
     }
+}
+
+/// Why measurements are lost and wrongly paired.
+fn loss_causes(o: &mut String, r: &StudyReport) {
     o.push_str("\n## Why measurements are lost (FN) and wrongly paired (FP)\n\nCounts over all runs. A false negative is counted under the first cause that applies: no feature of its landmark in the method's local region; every such feature individually incompatible (then made a new feature, i.e. a duplicate, or rejected as noise by the augmented threshold); every compatible feature paired with another measurement; or compatible with a free feature yet left out by the joint test.\n\n| algorithm | FN | outside region | incompatible → new | incompatible → rejected as noise | feature taken | lost in the joint test | FP | wrong landmark | clutter matched | clutter feature | TP to a duplicate |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for m in &r.methods {
         let (c, p) = (&m.fn_causes, &m.fp_causes);
@@ -354,6 +402,10 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
             m.tp_duplicate
         ));
     }
+}
+
+/// Table VI: mean absolute pose error, ours beside the paper's.
+fn table_vi(o: &mut String, r: &StudyReport) {
     o.push_str("\n## Table VI — mean absolute vehicle pose error\n\n| algorithm | X (m) | Y (m) | heading (rad) | X (paper) | Y (paper) | heading (paper) |\n|---|---:|---:|---:|---:|---:|---:|\n");
     for m in &r.methods {
         let p = paper(&m.method);
@@ -369,6 +421,10 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
             pp(2)
         ));
     }
+}
+
+/// Filter consistency (NEES) and the joint models' calibration.
+fn consistency(o: &mut String, r: &StudyReport) {
     o.push_str("\n## Beyond the paper: filter consistency and joint-compatibility calibration\n\n| algorithm | mean NEES (3 if consistent) | NEES inside 95% band | ");
     let models: Vec<JcModel> = r
         .methods
@@ -398,6 +454,10 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
     o.push_str(
         "\nA calibrated joint test at confidence 0.99 accepts the true hypothesis in about 99% of frames.\n",
     );
+}
+
+/// The divergence detector against ground truth.
+fn detector(o: &mut String, r: &StudyReport) {
     o.push_str("\n## Beyond the paper: the divergence detector against ground truth\n\nA run diverged when its position error stayed above 5 m for 10 s (ground truth); the detector sees only the filter's own evidence (`[divergence]`: the share of established, predicted-visible landmarks missed over a window).\n\n| algorithm | runs | diverged | alarms | hits | false alarms | missed | onset lag (steps, mean over hits) |\n|---|---:|---:|---:|---:|---:|---:|---:|\n");
     for m in &r.methods {
         let d = &m.detector;
@@ -413,10 +473,6 @@ pub fn tables_markdown(s: &StudyResult, command: &str) -> String {
             d.lag_steps_mean.map_or("–".into(), |v| format!("{v:.0}"))
         ));
     }
-    o.push_str("\n## The paper's claims, checked on this measurement\n\nFor each reading of the paper's method in the study (the joint covariance, Eq. 9's block-diagonal covariance, the local region widened behind the sensor), against JCBB and SCNN.\n\n");
-    o.push_str(&claims_markdown(&r.claims));
-    o.push_str(&small_sample_caveat(&r));
-    o
 }
 
 /// Fewer runs per method than this and the claims table says how little they show.
