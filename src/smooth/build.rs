@@ -35,7 +35,7 @@ use super::robust::Kernel;
 use super::se2;
 use crate::config::Config;
 use crate::data::{self, DataFormat, Dataset, Event, GpsFix};
-use crate::model::MotionModel;
+use crate::model::{MotionModel, RangeBearing as RangeBearingModel};
 use crate::replay::io as runio;
 use crate::replay::{DecisionKind, DecisionRow, LandmarkRow, MapRow, Summary, TrajectoryRow};
 
@@ -228,7 +228,6 @@ pub struct RunGraph {
 /// Builds the graph of a run (see the module docs).
 pub fn build(run: &RunInput, opts: &BuildOptions) -> Result<RunGraph> {
     let n = run.summary.scans;
-    let dec_path = run.dir.join(runio::DECISIONS);
     let fr = frames(&run.dataset, n);
     if fr.times.len() != n {
         bail!(
@@ -238,25 +237,55 @@ pub fn build(run: &RunInput, opts: &BuildOptions) -> Result<RunGraph> {
             fr.times.len()
         );
     }
-    // The filter's pose after each frame: the last trajectory row at the frame's time.
+    let ekf_poses = filter_poses(run, &fr.times)?;
+    let between = odometry_factors(run, opts, &fr)?;
+    let lm = landmark_factors(run, opts, &fr.times, &ekf_poses)?;
+    let (fixed, priors) = start(opts, &ekf_poses);
+    Ok(RunGraph {
+        graph: Graph {
+            poses: ekf_poses,
+            landmarks: lm.values,
+            fixed,
+            between,
+            priors,
+            range_bearing: lm.factors,
+            bearing_offset: run.cfg.sensor_model().convention.offset(),
+            kernel: opts.kernel,
+        },
+        frame_times: fr.times,
+        landmark_ids: lm.ids,
+        factor_rows: lm.rows,
+        gps: fr.gps,
+    })
+}
+
+/// The filter's pose after each laser frame at `times`: the last trajectory row at the
+/// frame's time.
+fn filter_poses(run: &RunInput, times: &[f64]) -> Result<Vec<Vector3<f64>>> {
+    let n = times.len();
     let mut ekf_poses = Vec::with_capacity(n);
-    {
-        let rows = &run.trajectory;
-        let mut k = 0;
-        for (r, row) in rows.iter().enumerate() {
-            if k < n && row.time == fr.times[k] && rows.get(r + 1).is_none_or(|next| next.time != row.time) {
-                ekf_poses.push(Vector3::new(row.x, row.y, row.phi));
-                k += 1;
-            }
-        }
-        if ekf_poses.len() != n {
-            bail!(
-                "{}: holds poses at {} of the run's {n} laser frames",
-                run.dir.join(runio::TRAJECTORY).display(),
-                ekf_poses.len()
-            );
+    let rows = &run.trajectory;
+    let mut k = 0;
+    for (r, row) in rows.iter().enumerate() {
+        if k < n && row.time == times[k] && rows.get(r + 1).is_none_or(|next| next.time != row.time) {
+            ekf_poses.push(Vector3::new(row.x, row.y, row.phi));
+            k += 1;
         }
     }
+    if ekf_poses.len() != n {
+        bail!(
+            "{}: holds poses at {} of the run's {n} laser frames",
+            run.dir.join(runio::TRAJECTORY).display(),
+            ekf_poses.len()
+        );
+    }
+    Ok(ekf_poses)
+}
+
+/// The relative-pose factor between each two consecutive laser frames of `fr`: the
+/// odometry integrated over the interval, its covariance with the floor added.
+fn odometry_factors(run: &RunInput, opts: &BuildOptions, fr: &Frames) -> Result<Vec<Between>> {
+    let n = fr.times.len();
     let model = &run.cfg.vehicle as &dyn MotionModel;
     let Q = run.cfg.noise.Q();
     let floor = Matrix3::from_diagonal(&Vector3::from(opts.odometry_floor.map(|s| s * s)));
@@ -278,42 +307,44 @@ pub fn build(run: &RunInput, opts: &BuildOptions) -> Result<RunGraph> {
             information: (information + information.transpose()) * 0.5,
         });
     }
+    Ok(between)
+}
 
-    let sensor = run.cfg.sensor_model();
-    let offset = sensor.convention.offset();
+/// The landmarks of a run and their range-bearing factors.
+struct LandmarkFactors {
+    /// Per landmark: its id in the run, and its initial value.
+    ids: Vec<u64>,
+    values: Vec<Vector2<f64>>,
+    factors: Vec<RangeBearing>,
+    /// Per factor: its row of `decisions.csv`.
+    rows: Vec<usize>,
+}
+
+/// A landmark per `new` decision of the run and a range-bearing factor per `new` or
+/// `matched` one, checked against the laser frames at `times` (the filter's poses there
+/// are `ekf_poses`).
+fn landmark_factors(
+    run: &RunInput,
+    opts: &BuildOptions,
+    times: &[f64],
+    ekf_poses: &[Vector3<f64>],
+) -> Result<LandmarkFactors> {
+    let dec_path = run.dir.join(runio::DECISIONS);
     let (sr, sb) = (
         run.cfg.noise.sigma_range,
         run.cfg.noise.sigma_bearing_deg.to_radians(),
     );
-    let by_id_map: HashMap<u64, &MapRow> = run.map.iter().map(|m| (m.id, m)).collect();
-    let by_id_all: HashMap<u64, &LandmarkRow> = run.landmarks.iter().flatten().map(|l| (l.id, l)).collect();
+    let init = LandmarkInitial::new(run, opts, ekf_poses);
     let mut index: HashMap<u64, usize> = HashMap::new();
-    let mut landmark_ids = Vec::new();
-    let mut landmarks = Vec::new();
-    let mut range_bearing = Vec::new();
-    let mut factor_rows = Vec::new();
+    let mut lm = LandmarkFactors {
+        ids: Vec::new(),
+        values: Vec::new(),
+        factors: Vec::new(),
+        rows: Vec::new(),
+    };
     for (row, d) in run.decisions.iter().enumerate() {
         let at = || format!("{}:{}", dec_path.display(), row + 2);
-        if d.frame >= n {
-            bail!("{}: frame {} is past the run's {n} laser frames", at(), d.frame);
-        }
-        if d.time != fr.times[d.frame] {
-            bail!(
-                "{}: frame {} is at {} s in the data but {} s here: not the data the run replayed",
-                at(),
-                d.frame,
-                fr.times[d.frame],
-                d.time
-            );
-        }
-        if !(d.range.is_finite() && d.range > 0.0 && d.bearing.is_finite()) {
-            bail!(
-                "{}: range {} and bearing {}: expected finite numbers, range > 0",
-                at(),
-                d.range,
-                d.bearing
-            );
-        }
+        check_decision(d, times, &at)?;
         let landmark = match d.decision {
             DecisionKind::Rejected | DecisionKind::Candidate => continue,
             DecisionKind::New | DecisionKind::Matched => d
@@ -328,30 +359,14 @@ pub fn build(run: &RunInput, opts: &BuildOptions) -> Result<RunGraph> {
             ),
             (DecisionKind::Matched, Some(&l)) => l,
             _ => {
-                let value = match opts.landmark_init {
-                    LandmarkInit::Ekf => match (by_id_map.get(&landmark), by_id_all.get(&landmark)) {
-                        (Some(m), _) => Vector2::new(m.x, m.y),
-                        (None, Some(l)) => Vector2::new(l.x, l.y),
-                        (None, None) => bail!(
-                            "{}: landmark {landmark} is in neither map.csv nor landmarks.csv{}: the run folder is incomplete (or smooth with --landmark-init measurement)",
-                            at(),
-                            if run.landmarks.is_none() { " (the folder has no landmarks.csv)" } else { "" }
-                        ),
-                    },
-                    LandmarkInit::Measurement => {
-                        sensor.inverse(&ekf_poses[d.frame], &Vector2::new(d.range, d.bearing))
-                    }
-                };
-                if !value.iter().all(|v| v.is_finite()) {
-                    bail!("{}: landmark {landmark}: its estimate is not finite", at());
-                }
-                index.insert(landmark, landmarks.len());
-                landmark_ids.push(landmark);
-                landmarks.push(value);
-                landmarks.len() - 1
+                let value = init.value(d, landmark, &at)?;
+                index.insert(landmark, lm.values.len());
+                lm.ids.push(landmark);
+                lm.values.push(value);
+                lm.values.len() - 1
             }
         };
-        range_bearing.push(RangeBearing {
+        lm.factors.push(RangeBearing {
             pose: d.frame,
             landmark: l,
             range: d.range,
@@ -359,7 +374,7 @@ pub fn build(run: &RunInput, opts: &BuildOptions) -> Result<RunGraph> {
             sigma_range: sr,
             sigma_bearing: sb,
         });
-        factor_rows.push(row);
+        lm.rows.push(row);
     }
     // Map rows that no decision created: the files disagree.
     if let Some(m) = run.map.iter().find(|m| !index.contains_key(&m.id)) {
@@ -370,7 +385,86 @@ pub fn build(run: &RunInput, opts: &BuildOptions) -> Result<RunGraph> {
             dec_path.display()
         );
     }
+    Ok(lm)
+}
 
+/// Checks decision `d` (at `at()`) against the run's laser frames at `times`: its frame,
+/// its time and its measurement.
+fn check_decision(d: &DecisionRow, times: &[f64], at: &dyn Fn() -> String) -> Result<()> {
+    let n = times.len();
+    if d.frame >= n {
+        bail!("{}: frame {} is past the run's {n} laser frames", at(), d.frame);
+    }
+    if d.time != times[d.frame] {
+        bail!(
+            "{}: frame {} is at {} s in the data but {} s here: not the data the run replayed",
+            at(),
+            d.frame,
+            times[d.frame],
+            d.time
+        );
+    }
+    if !(d.range.is_finite() && d.range > 0.0 && d.bearing.is_finite()) {
+        bail!(
+            "{}: range {} and bearing {}: expected finite numbers, range > 0",
+            at(),
+            d.range,
+            d.bearing
+        );
+    }
+    Ok(())
+}
+
+/// Where a new landmark's initial value comes from ([`BuildOptions::landmark_init`]).
+struct LandmarkInitial<'r> {
+    run: &'r RunInput,
+    init: LandmarkInit,
+    sensor: RangeBearingModel,
+    ekf_poses: &'r [Vector3<f64>],
+    by_id_map: HashMap<u64, &'r MapRow>,
+    by_id_all: HashMap<u64, &'r LandmarkRow>,
+}
+
+impl<'r> LandmarkInitial<'r> {
+    fn new(run: &'r RunInput, opts: &BuildOptions, ekf_poses: &'r [Vector3<f64>]) -> Self {
+        LandmarkInitial {
+            run,
+            init: opts.landmark_init,
+            sensor: run.cfg.sensor_model(),
+            ekf_poses,
+            by_id_map: run.map.iter().map(|m| (m.id, m)).collect(),
+            by_id_all: run.landmarks.iter().flatten().map(|l| (l.id, l)).collect(),
+        }
+    }
+
+    /// The initial value of `landmark`, created by decision `d` (at `at()`): the filter's
+    /// estimate, or the measurement from the filter's pose at the frame.
+    fn value(&self, d: &DecisionRow, landmark: u64, at: &dyn Fn() -> String) -> Result<Vector2<f64>> {
+        let value = match self.init {
+            LandmarkInit::Ekf => match (self.by_id_map.get(&landmark), self.by_id_all.get(&landmark)) {
+                (Some(m), _) => Vector2::new(m.x, m.y),
+                (None, Some(l)) => Vector2::new(l.x, l.y),
+                (None, None) => bail!(
+                    "{}: landmark {landmark} is in neither map.csv nor landmarks.csv{}: the run folder is incomplete (or smooth with --landmark-init measurement)",
+                    at(),
+                    if self.run.landmarks.is_none() { " (the folder has no landmarks.csv)" } else { "" }
+                ),
+            },
+            LandmarkInit::Measurement => self
+                .sensor
+                .inverse(&self.ekf_poses[d.frame], &Vector2::new(d.range, d.bearing)),
+        };
+        if !value.iter().all(|v| v.is_finite()) {
+            bail!("{}: landmark {landmark}: its estimate is not finite", at());
+        }
+        Ok(value)
+    }
+}
+
+/// How the first pose is tied down ([`BuildOptions::start`]): held (the fixed flags of
+/// the poses), or a prior at the filter's pose.
+fn start(opts: &BuildOptions, ekf_poses: &[Vector3<f64>]) -> (Vec<bool>, Vec<Prior>) {
+    let n = ekf_poses.len();
     let mut fixed = vec![false; n];
     let mut priors = Vec::new();
     if n > 0 {
@@ -383,20 +477,5 @@ pub fn build(run: &RunInput, opts: &BuildOptions) -> Result<RunGraph> {
             }),
         }
     }
-    Ok(RunGraph {
-        graph: Graph {
-            poses: ekf_poses,
-            landmarks,
-            fixed,
-            between,
-            priors,
-            range_bearing,
-            bearing_offset: offset,
-            kernel: opts.kernel,
-        },
-        frame_times: fr.times,
-        landmark_ids,
-        factor_rows,
-        gps: fr.gps,
-    })
+    (fixed, priors)
 }
