@@ -213,164 +213,188 @@ pub fn group_into(
     out: &mut Grouping,
     scratch: &mut GroupScratch,
 ) {
-    let m = points.len();
     let min_pts = cfg.min_pts.max(1);
-    let GroupScratch {
-        finite,
-        is_finite,
-        dist,
-        buf,
-        curve,
-        core,
-        rest,
-        processed,
-        spare,
-    } = scratch;
-    finite.clear();
-    finite.extend((0..m).filter(|&i| points[i].x.is_finite() && points[i].y.is_finite()));
-    is_finite.clear();
-    is_finite.resize(m, false);
-    for &i in finite.iter() {
-        is_finite[i] = true;
-    }
-    dist.clear();
-    dist.resize(m * m, 0.0);
-    for (a, &i) in finite.iter().enumerate() {
-        for &j in &finite[a + 1..] {
-            let d = (points[i] - points[j]).norm();
-            dist[i * m + j] = d;
-            dist[j * m + i] = d;
-        }
-    }
-    let dist = &*dist;
-    let row = |i: usize| &dist[i * m..(i + 1) * m];
-
+    scratch.measure(points);
     // Step 3: k-distance curve and ε.
-    let k_distance = &mut out.k_distance;
-    k_distance.clear();
-    k_distance.resize(m, f64::INFINITY);
-    for &i in finite.iter() {
-        k_distance[i] = kth_distance(row(i), finite, min_pts - 1, buf);
-    }
-    curve.clear();
-    curve.extend(finite.iter().map(|&i| k_distance[i]).filter(|d| d.is_finite()));
-    curve.sort_by(f64::total_cmp);
-    let eps = if curve.is_empty() {
-        0.0
-    } else {
-        // Ceiling first, then floor (no panic on a floor above the ceiling or NaN).
-        let e = knee(curve);
-        let e = if e > cfg.eps_max { cfg.eps_max } else { e };
-        if e < cfg.eps_min {
-            cfg.eps_min
-        } else {
-            e
-        }
-    };
-
-    // Steps 4–5: core and noise points.
-    core.clear();
-    core.extend((0..m).map(|i| k_distance[i] <= eps));
-    rest.clear();
-    // Recycle last frame's groups; the noise group is built in one of them.
-    spare.append(&mut out.groups);
-    let mut noise = spare.pop().unwrap_or_default();
-    noise.clear();
-    noise.extend((0..m).filter(|&i| !is_finite[i]));
-    for &i in finite.iter() {
-        if core[i] || finite.iter().any(|&j| core[j] && row(i)[j] <= eps) {
-            rest.push(i);
-        } else {
-            noise.push(i);
-        }
-    }
-    noise.sort_unstable();
-
+    let eps = scratch.eps(points.len(), min_pts, cfg, &mut out.k_distance);
+    // Steps 4–5: core and noise points. Last frame's groups are recycled; the noise group
+    // is built in one of them.
+    scratch.spare.append(&mut out.groups);
+    let mut noise = scratch.spare.pop().unwrap_or_default();
+    scratch.split_noise(points.len(), eps, &out.k_distance, &mut noise);
     // Step 6: OPTICS on the rest, generating distance ε.
-    let core_distance = &mut out.core_distance;
-    core_distance.clear();
-    core_distance.resize(m, f64::INFINITY);
-    for &i in rest.iter() {
-        let cd = kth_distance(row(i), rest, min_pts - 1, buf);
-        if cd <= eps {
-            core_distance[i] = cd;
+    scratch.optics(points, eps, min_pts, out);
+    // Step 7: clusters from the valleys of the reachability plot.
+    scratch.clusters(cfg, out);
+    // Step 8.
+    let has_noise_group = !noise.is_empty();
+    if has_noise_group {
+        out.groups.push(noise);
+    } else {
+        scratch.spare.push(noise);
+    }
+    out.has_noise_group = has_noise_group;
+    out.eps = eps;
+}
+
+impl GroupScratch {
+    /// The finite points among `points` and the distance matrix (`m × m`, row by row;
+    /// 0 where a point is not finite).
+    fn measure(&mut self, points: &[Vector2<f64>]) {
+        let m = points.len();
+        let (finite, is_finite, dist) = (&mut self.finite, &mut self.is_finite, &mut self.dist);
+        finite.clear();
+        finite.extend((0..m).filter(|&i| points[i].x.is_finite() && points[i].y.is_finite()));
+        is_finite.clear();
+        is_finite.resize(m, false);
+        for &i in finite.iter() {
+            is_finite[i] = true;
+        }
+        dist.clear();
+        dist.resize(m * m, 0.0);
+        for (a, &i) in finite.iter().enumerate() {
+            for &j in &finite[a + 1..] {
+                let d = (points[i] - points[j]).norm();
+                dist[i * m + j] = d;
+                dist[j * m + i] = d;
+            }
         }
     }
-    let reachability = &mut out.reachability;
-    reachability.clear();
-    reachability.resize(m, f64::INFINITY);
-    processed.clear();
-    processed.resize(m, false);
-    let order = &mut out.order;
-    order.clear();
-    while order.len() < rest.len() {
-        // Next: the seed of smallest reachability, or else the densest unprocessed point.
-        let next = rest
-            .iter()
-            .copied()
-            .filter(|&i| !processed[i] && reachability[i].is_finite())
-            .min_by(|&a, &b| {
-                reachability[a]
-                    .total_cmp(&reachability[b])
-                    .then(geo_cmp(points, a, b))
-            })
-            .or_else(|| {
-                rest.iter().copied().filter(|&i| !processed[i]).min_by(|&a, &b| {
-                    core_distance[a]
-                        .total_cmp(&core_distance[b])
+
+    /// Step 3: every finite point's `MinPts`-distance into `k_distance` (`∞` for the
+    /// others), and ε from their sorted curve, clamped (module docs, step 1).
+    fn eps(&mut self, m: usize, min_pts: usize, cfg: &GroupingConfig, k_distance: &mut Vec<f64>) -> f64 {
+        let (finite, dist, buf, curve) = (&self.finite, &self.dist, &mut self.buf, &mut self.curve);
+        let row = |i: usize| &dist[i * m..(i + 1) * m];
+        k_distance.clear();
+        k_distance.resize(m, f64::INFINITY);
+        for &i in finite.iter() {
+            k_distance[i] = kth_distance(row(i), finite, min_pts - 1, buf);
+        }
+        curve.clear();
+        curve.extend(finite.iter().map(|&i| k_distance[i]).filter(|d| d.is_finite()));
+        curve.sort_by(f64::total_cmp);
+        if curve.is_empty() {
+            0.0
+        } else {
+            // Ceiling first, then floor (no panic on a floor above the ceiling or NaN).
+            let e = knee(curve);
+            let e = if e > cfg.eps_max { cfg.eps_max } else { e };
+            if e < cfg.eps_min {
+                cfg.eps_min
+            } else {
+                e
+            }
+        }
+    }
+
+    /// Steps 4–5: the core points (at least `MinPts` points within `eps`), and the split
+    /// of the finite points into the rest (core, or within `eps` of a core point) and
+    /// `noise`, which also gets the non-finite points (ascending).
+    fn split_noise(&mut self, m: usize, eps: f64, k_distance: &[f64], noise: &mut Vec<usize>) {
+        let (finite, is_finite, dist) = (&self.finite, &self.is_finite, &self.dist);
+        let (core, rest) = (&mut self.core, &mut self.rest);
+        let row = |i: usize| &dist[i * m..(i + 1) * m];
+        core.clear();
+        core.extend((0..m).map(|i| k_distance[i] <= eps));
+        rest.clear();
+        noise.clear();
+        noise.extend((0..m).filter(|&i| !is_finite[i]));
+        for &i in finite.iter() {
+            if core[i] || finite.iter().any(|&j| core[j] && row(i)[j] <= eps) {
+                rest.push(i);
+            } else {
+                noise.push(i);
+            }
+        }
+        noise.sort_unstable();
+    }
+
+    /// Step 6: OPTICS on the rest with generating distance `eps`: their core distances,
+    /// the ordering and the reachabilities, into `out`.
+    fn optics(&mut self, points: &[Vector2<f64>], eps: f64, min_pts: usize, out: &mut Grouping) {
+        let m = points.len();
+        let (rest, dist, buf, processed) = (&self.rest, &self.dist, &mut self.buf, &mut self.processed);
+        let row = |i: usize| &dist[i * m..(i + 1) * m];
+        let core_distance = &mut out.core_distance;
+        core_distance.clear();
+        core_distance.resize(m, f64::INFINITY);
+        for &i in rest.iter() {
+            let cd = kth_distance(row(i), rest, min_pts - 1, buf);
+            if cd <= eps {
+                core_distance[i] = cd;
+            }
+        }
+        let reachability = &mut out.reachability;
+        reachability.clear();
+        reachability.resize(m, f64::INFINITY);
+        processed.clear();
+        processed.resize(m, false);
+        let order = &mut out.order;
+        order.clear();
+        while order.len() < rest.len() {
+            // Next: the seed of smallest reachability, or else the densest unprocessed point.
+            let next = rest
+                .iter()
+                .copied()
+                .filter(|&i| !processed[i] && reachability[i].is_finite())
+                .min_by(|&a, &b| {
+                    reachability[a]
+                        .total_cmp(&reachability[b])
                         .then(geo_cmp(points, a, b))
                 })
-            });
-        let Some(p) = next else { break };
-        processed[p] = true;
-        order.push(p);
-        let cd = core_distance[p];
-        if cd.is_finite() {
-            for &o in rest.iter() {
-                let d = row(p)[o];
-                if !processed[o] && d <= eps {
-                    let r = cd.max(d);
-                    if r < reachability[o] {
-                        reachability[o] = r;
+                .or_else(|| {
+                    rest.iter().copied().filter(|&i| !processed[i]).min_by(|&a, &b| {
+                        core_distance[a]
+                            .total_cmp(&core_distance[b])
+                            .then(geo_cmp(points, a, b))
+                    })
+                });
+            let Some(p) = next else { break };
+            processed[p] = true;
+            order.push(p);
+            let cd = core_distance[p];
+            if cd.is_finite() {
+                for &o in rest.iter() {
+                    let d = row(p)[o];
+                    if !processed[o] && d <= eps {
+                        let r = cd.max(d);
+                        if r < reachability[o] {
+                            reachability[o] = r;
+                        }
                     }
                 }
             }
         }
     }
 
-    // Step 7: clusters from the valleys of the reachability plot.
-    let groups = &mut out.groups;
-    for (k, &p) in order.iter().enumerate() {
-        let r = reachability[p];
-        let steep = match (cfg.xi, k) {
-            (Some(xi), k) if k > 0 && r.is_finite() => {
-                let prev = reachability[order[k - 1]];
-                prev.is_finite() && r - prev >= cfg.xi_min_rise && r * (1.0 - xi) >= prev
-            }
-            _ => false,
-        };
-        match groups.last_mut() {
-            Some(g) if r.is_finite() && !steep => g.push(p),
-            _ => {
-                let mut g = spare.pop().unwrap_or_default();
-                g.clear();
-                g.push(p);
-                groups.push(g);
+    /// Step 7: the clusters of `out`'s ordering, split where the reachability is
+    /// undefined (or, with ξ, rises steeply), into `out.groups` (indices ascending).
+    fn clusters(&mut self, cfg: &GroupingConfig, out: &mut Grouping) {
+        let (order, reachability, groups) = (&out.order, &out.reachability, &mut out.groups);
+        for (k, &p) in order.iter().enumerate() {
+            let r = reachability[p];
+            let steep = match (cfg.xi, k) {
+                (Some(xi), k) if k > 0 && r.is_finite() => {
+                    let prev = reachability[order[k - 1]];
+                    prev.is_finite() && r - prev >= cfg.xi_min_rise && r * (1.0 - xi) >= prev
+                }
+                _ => false,
+            };
+            match groups.last_mut() {
+                Some(g) if r.is_finite() && !steep => g.push(p),
+                _ => {
+                    let mut g = self.spare.pop().unwrap_or_default();
+                    g.clear();
+                    g.push(p);
+                    groups.push(g);
+                }
             }
         }
+        for g in groups.iter_mut() {
+            g.sort_unstable();
+        }
     }
-    for g in groups.iter_mut() {
-        g.sort_unstable();
-    }
-    // Step 8.
-    let has_noise_group = !noise.is_empty();
-    if has_noise_group {
-        groups.push(noise);
-    } else {
-        spare.push(noise);
-    }
-    out.has_noise_group = has_noise_group;
-    out.eps = eps;
 }
 
 #[cfg(test)]
