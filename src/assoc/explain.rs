@@ -399,12 +399,8 @@ fn explain_ocdjcbb(
 ) -> Result<(), AssocError> {
     let v = assoc.variant;
     let ocfg = &assoc.cfg.ocdjcbb;
-    let z = frame.z;
-    let m = z.len();
-    let g_d = assoc.gate();
-    let g_a = assoc.augmented_threshold();
-    ex.gate = g_d;
-    ex.augmented_threshold = v.augmented_threshold.then_some(g_a);
+    ex.gate = assoc.gate();
+    ex.augmented_threshold = v.augmented_threshold.then_some(assoc.augmented_threshold());
     if v.local_region {
         ex.region = Some(Region {
             r: frame.sensor.max_range,
@@ -416,127 +412,215 @@ fn explain_ocdjcbb(
             heading: ex.pose[2],
         });
     }
-    let local = assoc.local_features(frame);
-    let mut local_of = vec![None; frame.n_features()];
-    for (l, &j) in local.iter().enumerate() {
-        local_of[j] = Some(l);
-        ex.features[j].local = true;
-    }
-    for (i, d) in association.decisions.iter().enumerate() {
-        if let Decision::Matched(j) = *d {
-            if local_of[j].is_none() {
-                return Err(inconsistent(
-                    i,
-                    &format!("feature {j} is not in the local region"),
-                ));
+    let tables = LocalTables::of(frame, assoc, association, ex)?;
+    let searched = search_groups(frame, assoc, association, &tables, ex)?;
+    ocdjcbb_reasons(assoc, association, &searched, ex)
+}
+
+/// What OCDJCBB associated a frame with: the local features and each measurement's
+/// individually compatible ones.
+struct LocalTables {
+    /// The local features (local index → feature).
+    local: Vec<usize>,
+    /// Feature → local index.
+    local_of: Vec<Option<usize>>,
+    /// Per measurement: compatible local features (local index, NIS), by increasing NIS.
+    compat: Vec<Vec<(usize, f64)>>,
+}
+
+impl LocalTables {
+    /// The local features of `frame` (marked local in `ex`) and the individual NIS table
+    /// with the variant's model: each measurement's smallest NIS, nearest feature, NIS
+    /// with its paired feature and compatible features. Errors: a pairing outside the
+    /// local region.
+    fn of(
+        frame: &Frame<'_>,
+        assoc: &Ocdjcbb,
+        association: &Association,
+        ex: &mut Explanation,
+    ) -> Result<LocalTables, AssocError> {
+        let z = frame.z;
+        let m = z.len();
+        let local = assoc.local_features(frame);
+        let mut local_of = vec![None; frame.n_features()];
+        for (l, &j) in local.iter().enumerate() {
+            local_of[j] = Some(l);
+            ex.features[j].local = true;
+        }
+        for (i, d) in association.decisions.iter().enumerate() {
+            if let Decision::Matched(j) = *d {
+                if local_of[j].is_none() {
+                    return Err(inconsistent(
+                        i,
+                        &format!("feature {j} is not in the local region"),
+                    ));
+                }
             }
         }
-    }
-    let searched = m > 0 && !local.is_empty();
-    let ind = if searched {
-        assoc.predictions(frame, &local)?
-    } else {
-        Vec::new()
-    };
-    // Per measurement: compatible local features (local index, NIS).
-    let mut compat: Vec<Vec<(usize, f64)>> = Vec::with_capacity(m);
-    for (i, zi) in z.iter().enumerate() {
-        let (best, c) = scan(ind.len(), g_d, |l| {
-            let (zhat, S) = &ind[l];
-            gating::nis2(&RangeBearing::innovation(zi, zhat), S)
-        })?;
-        let me = &mut ex.measurements[i];
-        me.min_nis = best.map(|b| b.0);
-        me.nearest = best.map(|b| local[b.1]);
-        if let Some(j) = me.feature {
-            me.nis = local_of[j].and_then(|l| {
-                let (zhat, S) = &ind[l];
-                gating::nis2(&RangeBearing::innovation(zi, zhat), S).ok()
-            });
-        }
-        compat.push(c);
-    }
-
-    // Groups, searched in order; `taken[l]`: the measurement that paired local feature l.
-    let mut group_of = vec![None; m];
-    let mut taken: Vec<Option<usize>> = vec![None; local.len()];
-    let mut lost_earlier = vec![false; m];
-    if searched {
-        let grouping = if v.grouping {
-            let g = optics::group(&optics::sensor_points(z, frame.sensor.convention), &ocfg.grouping);
-            ex.grouping_eps = Some(g.eps);
-            g
+        let searched = m > 0 && !local.is_empty();
+        let ind = if searched {
+            assoc.predictions(frame, &local)?
         } else {
-            Grouping {
-                groups: vec![(0..m).collect()],
-                ..Grouping::default()
-            }
+            Vec::new()
         };
-        let mut order = Vec::new();
-        ocdjcbb::search_order(&grouping, &mut order);
-        let clusters = grouping.groups.len() - usize::from(grouping.has_noise_group);
-        ex.groups = grouping
-            .groups
-            .iter()
-            .enumerate()
-            .map(|(g, members)| Group {
-                index: g,
-                members: members.clone(),
-                noise: g >= clusters,
-                search_rank: order.iter().position(|&o| o == g).unwrap_or(g),
-                candidates: Vec::new(),
-                pairings: 0,
-            })
-            .collect();
-        for &g in &order {
-            let members = &grouping.groups[g];
-            let mut cands: Vec<usize> = Vec::new();
-            for &i in members {
-                group_of[i] = Some(g);
-                let c = &compat[i];
-                for &(l, _) in c {
-                    if taken[l].is_none() {
-                        cands.push(local[l]);
-                    }
-                }
-                lost_earlier[i] = !c.is_empty() && c.iter().all(|&(l, _)| taken[l].is_some());
-                ex.measurements[i].candidates = c
-                    .iter()
-                    .map(|&(l, nis)| Candidate {
-                        feature: local[l],
-                        nis,
-                        taken_earlier_by: taken[l],
-                    })
-                    .collect();
+        let g_d = assoc.gate();
+        let mut compat: Vec<Vec<(usize, f64)>> = Vec::with_capacity(m);
+        for (i, zi) in z.iter().enumerate() {
+            let (best, c) = scan(ind.len(), g_d, |l| {
+                let (zhat, S) = &ind[l];
+                gating::nis2(&RangeBearing::innovation(zi, zhat), S)
+            })?;
+            let me = &mut ex.measurements[i];
+            me.min_nis = best.map(|b| b.0);
+            me.nearest = best.map(|b| local[b.1]);
+            if let Some(j) = me.feature {
+                me.nis = local_of[j].and_then(|l| {
+                    let (zhat, S) = &ind[l];
+                    gating::nis2(&RangeBearing::innovation(zi, zhat), S).ok()
+                });
             }
-            cands.sort_unstable();
-            cands.dedup();
-            let mut pairings = 0;
-            for &i in members {
-                if let Decision::Matched(j) = association.decisions[i] {
-                    if let Some(l) = local_of[j] {
-                        if taken[l].is_some() {
-                            return Err(inconsistent(
-                                i,
-                                &format!("feature {j} was paired by an earlier group"),
-                            ));
-                        }
-                        taken[l] = Some(i);
-                    }
-                    pairings += 1;
+            compat.push(c);
+        }
+        Ok(LocalTables {
+            local,
+            local_of,
+            compat,
+        })
+    }
+}
+
+/// Where the group searches left each measurement.
+struct Searched {
+    /// Its group.
+    group_of: Vec<Option<usize>>,
+    /// Every compatible feature of it had been paired by a group searched before its own.
+    lost_earlier: Vec<bool>,
+}
+
+/// The groups of the frame (OPTICS, or the whole frame without grouping) into `ex`,
+/// replayed in search order: each group's candidates (its members' compatible features
+/// not yet paired), its pairings, and its members' candidates with who took them
+/// earlier. Nothing is searched without measurements or local features. Errors: a
+/// feature paired by two groups.
+fn search_groups(
+    frame: &Frame<'_>,
+    assoc: &Ocdjcbb,
+    association: &Association,
+    t: &LocalTables,
+    ex: &mut Explanation,
+) -> Result<Searched, AssocError> {
+    let m = frame.z.len();
+    let (local, local_of, compat) = (&t.local, &t.local_of, &t.compat);
+    let mut s = Searched {
+        group_of: vec![None; m],
+        lost_earlier: vec![false; m],
+    };
+    if m == 0 || local.is_empty() {
+        return Ok(s);
+    }
+    // `taken[l]`: the measurement that paired local feature l.
+    let mut taken: Vec<Option<usize>> = vec![None; local.len()];
+    let grouping = frame_grouping(frame, assoc, ex);
+    let mut order = Vec::new();
+    ocdjcbb::search_order(&grouping, &mut order);
+    ex.groups = group_entries(&grouping, &order);
+    for &g in &order {
+        let members = &grouping.groups[g];
+        let mut cands: Vec<usize> = Vec::new();
+        for &i in members {
+            s.group_of[i] = Some(g);
+            let c = &compat[i];
+            for &(l, _) in c {
+                if taken[l].is_none() {
+                    cands.push(local[l]);
                 }
             }
-            ex.groups[g].candidates = cands;
-            ex.groups[g].pairings = pairings;
+            s.lost_earlier[i] = !c.is_empty() && c.iter().all(|&(l, _)| taken[l].is_some());
+            ex.measurements[i].candidates = c
+                .iter()
+                .map(|&(l, nis)| Candidate {
+                    feature: local[l],
+                    nis,
+                    taken_earlier_by: taken[l],
+                })
+                .collect();
+        }
+        cands.sort_unstable();
+        cands.dedup();
+        let mut pairings = 0;
+        for &i in members {
+            if let Decision::Matched(j) = association.decisions[i] {
+                if let Some(l) = local_of[j] {
+                    if taken[l].is_some() {
+                        return Err(inconsistent(
+                            i,
+                            &format!("feature {j} was paired by an earlier group"),
+                        ));
+                    }
+                    taken[l] = Some(i);
+                }
+                pairings += 1;
+            }
+        }
+        ex.groups[g].candidates = cands;
+        ex.groups[g].pairings = pairings;
+    }
+    Ok(s)
+}
+
+/// The groups OCDJCBB searches the frame's measurements in: OPTICS's (its ε noted in
+/// `ex`), or the whole frame as one without grouping.
+fn frame_grouping(frame: &Frame<'_>, assoc: &Ocdjcbb, ex: &mut Explanation) -> Grouping {
+    if assoc.variant.grouping {
+        let g = optics::group(
+            &optics::sensor_points(frame.z, frame.sensor.convention),
+            &assoc.cfg.ocdjcbb.grouping,
+        );
+        ex.grouping_eps = Some(g.eps);
+        g
+    } else {
+        Grouping {
+            groups: vec![(0..frame.z.len()).collect()],
+            ..Grouping::default()
         }
     }
+}
 
+/// The explanation's entries of the groups of `grouping`, searched in `order`, before
+/// their search.
+fn group_entries(grouping: &Grouping, order: &[usize]) -> Vec<Group> {
+    let clusters = grouping.groups.len() - usize::from(grouping.has_noise_group);
+    grouping
+        .groups
+        .iter()
+        .enumerate()
+        .map(|(g, members)| Group {
+            index: g,
+            members: members.clone(),
+            noise: g >= clusters,
+            search_rank: order.iter().position(|&o| o == g).unwrap_or(g),
+            candidates: Vec::new(),
+            pairings: 0,
+        })
+        .collect()
+}
+
+/// Each measurement's group and the reason for its decision by step 5's rule (see the
+/// module docs). Errors: a decision the rule cannot give.
+fn ocdjcbb_reasons(
+    assoc: &Ocdjcbb,
+    association: &Association,
+    s: &Searched,
+    ex: &mut Explanation,
+) -> Result<(), AssocError> {
+    let augmented = assoc.variant.augmented_threshold;
+    let (g_d, g_a) = (assoc.gate(), assoc.augmented_threshold());
     for (i, me) in ex.measurements.iter_mut().enumerate() {
-        me.group = group_of[i];
+        me.group = s.group_of[i];
         let min = me.min_nis.unwrap_or(f64::INFINITY);
         me.reason = match association.decisions[i] {
             Decision::Matched(_) => Reason::Matched,
-            Decision::New if !v.augmented_threshold => {
+            Decision::New if !augmented => {
                 if me.candidates.is_empty() {
                     Reason::New
                 } else {
@@ -545,11 +629,11 @@ fn explain_ocdjcbb(
             }
             Decision::New if min > g_a && min > g_d => Reason::New,
             Decision::New => return Err(inconsistent(i, "new, but its smallest NIS is not above G_a")),
-            Decision::Rejected if !v.augmented_threshold => {
+            Decision::Rejected if !augmented => {
                 return Err(inconsistent(i, "rejected without the augmented threshold"))
             }
             Decision::Rejected if min > g_d && min <= g_a => Reason::Noise,
-            Decision::Rejected if min <= g_d && lost_earlier[i] => Reason::LostToEarlierGroup,
+            Decision::Rejected if min <= g_d && s.lost_earlier[i] => Reason::LostToEarlierGroup,
             Decision::Rejected if min <= g_d => Reason::LostInJointTest,
             Decision::Rejected => return Err(inconsistent(i, "rejected, but its smallest NIS is above G_a")),
         };
