@@ -124,6 +124,8 @@ pub struct Config {
     pub evaluation: EvaluationConfig,
     /// The divergence detector.
     pub divergence: DivergenceConfig,
+    /// The full or the compressed EKF.
+    pub ekf: crate::ekf::compressed::EkfConfig,
     pub plot: PlotConfig,
     pub canopy: CanopyConfig,
 }
@@ -264,6 +266,19 @@ impl Config {
         }
         if let Err((field, message)) = self.divergence.check() {
             return bad(field, message);
+        }
+        if let Err((field, message)) = self.ekf.check() {
+            return bad(field, message);
+        }
+        let d = self.assoc.ocdjcbb.compensation_distance;
+        if self.ekf.mode == crate::ekf::compressed::EkfMode::Compressed && self.ekf.area_margin_m < d {
+            return bad(
+                "ekf.area_margin_m",
+                format!(
+                    "must be at least ocdjcbb.compensation_distance ({d} m) with the compressed EKF (OCDJCBB's local region reaches range + d), found {}",
+                    self.ekf.area_margin_m
+                ),
+            );
         }
         let sat = &self.plot.satellite;
         if let Some(f) = &sat.file {

@@ -404,6 +404,7 @@ mod tests {
             preempted: Some(false),
             search_stopped: false,
             divergence_alarm: false,
+            global_update: false,
             gating_tests: 30,
             nodes: 2,
             tree_nodes: 4,

@@ -105,6 +105,11 @@ pub struct FilterArgs {
     /// paper's protocol), m-of-n, quality or misses.
     #[arg(long, value_enum)]
     pub landmarks: Option<crate::landmarks::Policy>,
+    /// The filter: full (every step updates the whole covariance) or compressed (the
+    /// compressed EKF: steps update the local area, the whole map on leaving it; the same
+    /// estimate). Overrides the config's `[ekf] mode`.
+    #[arg(long, value_enum, value_name = "MODE")]
+    pub ekf: Option<crate::ekf::compressed::EkfMode>,
     /// Process only the first N laser frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
@@ -411,6 +416,11 @@ pub struct SimulateArgs {
     /// paper's protocol), m-of-n, quality or misses.
     #[arg(long, value_enum)]
     pub landmarks: Option<crate::landmarks::Policy>,
+    /// The filter: full (every step updates the whole covariance) or compressed (the
+    /// compressed EKF: steps update the local area, the whole map on leaving it; the same
+    /// estimate). Overrides the config's `[ekf] mode`.
+    #[arg(long, value_enum, value_name = "MODE")]
+    pub ekf: Option<crate::ekf::compressed::EkfMode>,
     /// Skip the joint-compatibility calibration checks (faster).
     #[arg(long)]
     pub no_jc: bool,
@@ -481,6 +491,11 @@ pub struct StressArgs {
     /// Landmark management policy (overrides the config): none, m-of-n, quality, misses.
     #[arg(long, value_enum)]
     pub landmarks: Option<crate::landmarks::Policy>,
+    /// The filter: full (every step updates the whole covariance) or compressed (the
+    /// compressed EKF: steps update the local area, the whole map on leaving it; the same
+    /// estimate). Overrides the config's `[ekf] mode`.
+    #[arg(long, value_enum, value_name = "MODE")]
+    pub ekf: Option<crate::ekf::compressed::EkfMode>,
     /// The real-time budget of a step (ms).
     #[arg(long, default_value_t = 214.0)]
     pub budget_ms: f64,

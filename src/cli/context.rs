@@ -106,6 +106,10 @@ pub(super) fn load_config(f: &FilterArgs) -> Result<Config> {
         None => Config::default(),
     };
     landmark_policy(&mut cfg.landmarks, f.tentative, f.landmarks)?;
+    if let Some(mode) = f.ekf {
+        cfg.ekf.mode = mode;
+        cfg.validate("--ekf")?;
+    }
     if f.max_frames == Some(0) {
         bail!("--max-frames must be at least 1 (the number of laser frames to replay)");
     }

@@ -27,6 +27,7 @@ pub(super) struct SimulateFile {
     pub assoc: AssocConfig,
     pub eval: EvalConfig,
     pub landmarks: LandmarkConfig,
+    pub ekf: crate::ekf::compressed::EkfConfig,
 }
 
 impl SimulateFile {
@@ -38,6 +39,9 @@ impl SimulateFile {
         }
         if let Err((field, message)) = self.assoc.check() {
             bail!("assoc.{field}: {message}");
+        }
+        if let Err((field, message)) = self.ekf.check() {
+            bail!("{field}: {message}");
         }
         self.sim.validate()?;
         for m in methods {
@@ -130,6 +134,9 @@ pub fn cmd_simulate(mut a: SimulateArgs) -> Result<Outcome> {
         file.eval.check_health = true;
     }
     super::context::landmark_policy(&mut file.landmarks, a.tentative, a.landmarks)?;
+    if let Some(mode) = a.ekf {
+        file.ekf.mode = mode;
+    }
     if a.runs == 0 {
         bail!("--runs must be at least 1");
     }
@@ -142,6 +149,7 @@ pub fn cmd_simulate(mut a: SimulateArgs) -> Result<Outcome> {
         seed: a.seed,
         threads: a.threads,
         landmarks: file.landmarks.clone(),
+        ekf: file.ekf,
         ..StudyConfig::default()
     };
     let methods: Vec<(&str, AssocConfig)> =

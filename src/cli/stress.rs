@@ -72,6 +72,9 @@ pub fn cmd_stress(mut a: StressArgs) -> Result<Outcome> {
     if let Some(p) = a.landmarks {
         file.landmarks = file.landmarks.with_policy(p);
     }
+    if let Some(mode) = a.ekf {
+        file.ekf.mode = mode;
+    }
     file.check(&a.assoc)?;
     let cfg = StressConfig {
         axes,
@@ -79,6 +82,7 @@ pub fn cmd_stress(mut a: StressArgs) -> Result<Outcome> {
         assoc: file.assoc,
         sim: file.sim,
         landmarks: file.landmarks,
+        ekf: file.ekf,
         runs: a.runs,
         seed: a.seed,
         budget_ms: a.budget_ms,

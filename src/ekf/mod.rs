@@ -33,6 +33,7 @@ use nalgebra::{
     Vector2, Vector3,
 };
 
+pub mod compressed;
 mod gram;
 
 use crate::assoc::Frame;
@@ -115,6 +116,21 @@ impl Default for Downdate {
     fn default() -> Self {
         Downdate::Full { parallel: true }
     }
+}
+
+/// What [`Ekf::update_parts`] returns: `L⁻¹` (2k × 2k, `L Lᵀ = S`) and `e = L⁻¹ ν`.
+pub(crate) struct UpdateParts {
+    pub Linv: DMatrix<f64>,
+    pub e: DVector<f64>,
+}
+
+/// The last update's `Wᵀ` (d × 2k, column-major) and the non-zero blocks of its `H`.
+pub(crate) struct LastUpdate<'a> {
+    pub Wt: &'a [f64],
+    pub Hx: &'a [Matrix2x3<f64>],
+    pub Hl: &'a [Matrix2<f64>],
+    /// The state index of each pair's landmark's first coordinate.
+    pub col: &'a [usize],
 }
 
 /// Scratch of [`Ekf::update`]: grown to the largest update seen, never shrunk.
@@ -275,9 +291,20 @@ impl Ekf {
     /// Errors leave the state untouched: an unknown landmark index, a landmark on the
     /// sensor, or `S` not positive definite (or not finite).
     pub fn update(&mut self, sensor: &RangeBearing, pairs: &[(usize, Vector2<f64>)]) -> Result<(), EkfError> {
+        self.update_parts(sensor, pairs).map(|_| ())
+    }
+
+    /// [`Ekf::update`], returning what the compressed filter accumulates: `L⁻¹` (2k × 2k)
+    /// and `e = L⁻¹ ν`; `None` for no pairs. The update's `Wᵀ = P Hᵀ L⁻ᵀ` (of the `P`
+    /// before the update) and `H` stay readable through [`Ekf::last_update`].
+    pub(crate) fn update_parts(
+        &mut self,
+        sensor: &RangeBearing,
+        pairs: &[(usize, Vector2<f64>)],
+    ) -> Result<Option<UpdateParts>, EkfError> {
         let k = pairs.len();
         if k == 0 {
-            return Ok(());
+            return Ok(None);
         }
         let d = self.dim;
         let K = 2 * k;
@@ -365,7 +392,20 @@ impl Ekf {
                 gram::sub_gram_sym(P, ld, d, Wt, W, K, &mut ws.pack, parallel)
             }
         }
-        Ok(())
+        Ok(Some(UpdateParts { Linv, e }))
+    }
+
+    /// The last update's `Wᵀ` (d × 2k, column-major, of the state before it) and the
+    /// non-zero blocks of its `H`: per pair `Hx` (2×3, pose columns), `Hl` (2×2) and the
+    /// state index of its landmark's first coordinate.
+    pub(crate) fn last_update(&self) -> LastUpdate<'_> {
+        let k = self.ws.col.len();
+        LastUpdate {
+            Wt: &self.ws.Wt[..self.dim * 2 * k],
+            Hx: &self.ws.Hx,
+            Hl: &self.ws.Hl,
+            col: &self.ws.col,
+        }
     }
 
     /// Adds a landmark initialised from measurement `z` with full cross-covariances and

@@ -273,6 +273,8 @@ pub fn replay_with(
             }
         }
     }
+    // The compressed EKF brings the whole map up to date for the outputs.
+    run.slam.sync();
     let wall_s = clock.now().saturating_sub(start.wall).as_secs_f64();
     let mut landmark_rows = landmarks.rows;
     let map = map_rows(&run.slam);
@@ -345,6 +347,7 @@ pub fn slam_params(cfg: &Config, check_health: bool) -> Params<VictoriaPark> {
         min_range: cfg.sensor.min_range,
         check_health,
         divergence: cfg.divergence.clone(),
+        ekf: cfg.ekf,
     }
 }
 
@@ -482,6 +485,7 @@ impl<'a> Run<'a> {
             &step_start.to(&out.end),
         );
         row.divergence_alarm = out.alarm;
+        row.global_update = out.global_update;
         observer.updated(&FrameOutcome {
             index: k,
             time: t,
@@ -805,6 +809,7 @@ fn step_row(
         update_k: c.matched,
         update_n,
         divergence_alarm: false,
+        global_update: false,
     }
 }
 

@@ -73,6 +73,10 @@ pub struct StepRow {
     /// The divergence detector's alarm is up after this frame ([`crate::slam::divergence`]).
     #[serde(default)]
     pub divergence_alarm: bool,
+    /// The compressed EKF (`ekf.mode = "compressed"`) brought the whole map up to date in
+    /// this step; its time is part of the step's. Always false for the full EKF.
+    #[serde(default)]
+    pub global_update: bool,
 }
 
 /// One measurement of `decisions.csv`: what became of it.

@@ -47,6 +47,9 @@ pub struct StudyConfig {
     /// Landmark management of the filter (default: [`crate::landmarks::LandmarkConfig`]'s,
     /// the quality policy; `LandmarkConfig::paper()` is the paper's protocol).
     pub landmarks: crate::landmarks::LandmarkConfig,
+    /// The full or the compressed EKF (`[ekf]`). Default full.
+    #[serde(default)]
+    pub ekf: crate::ekf::compressed::EkfConfig,
 }
 
 impl Default for StudyConfig {
@@ -59,6 +62,7 @@ impl Default for StudyConfig {
             threads: 0,
             example_run: 0,
             landmarks: crate::landmarks::LandmarkConfig::default(),
+            ekf: crate::ekf::compressed::EkfConfig::default(),
         }
     }
 }
@@ -382,6 +386,7 @@ pub fn monte_carlo_with(
         .map(|m| SlamParams {
             time_limit: m.time_limit,
             landmarks: cfg.landmarks.clone(),
+            ekf: cfg.ekf,
             ..SlamParams::from_sim(&cfg.sim)
         })
         .collect();

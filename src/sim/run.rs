@@ -52,6 +52,7 @@ impl Params<Bicycle> {
             min_range: 0.0,
             check_health: false,
             divergence: DivergenceConfig::default(),
+            ekf: crate::ekf::compressed::EkfConfig::default(),
         }
     }
 }
@@ -319,6 +320,7 @@ pub fn run_once_until(
         return Err(SimError::StepLimit(sim_cfg.max_control_steps));
     }
     let diverged = diverged_at(&steps, sim_cfg.dt, eval);
+    filter.sync();
     let mut result = score.finish(
         filter.ekf(),
         associator.name(),

@@ -163,6 +163,9 @@ pub struct StressConfig {
     /// The simulation at the axes' neutral values (the axes change it point by point).
     pub sim: SimConfig,
     pub landmarks: LandmarkConfig,
+    /// The full or the compressed EKF (`[ekf]`). Default full.
+    #[serde(default)]
+    pub ekf: crate::ekf::compressed::EkfConfig,
     pub runs: usize,
     pub seed: u64,
     /// The real-time budget a step is judged against (ms). Default 214.
@@ -532,6 +535,7 @@ pub fn run_shard(
                 let slam = |budget: Option<f64>| SlamParams {
                     time_limit: budget.map(|ms| Duration::from_secs_f64(ms / 1e3)),
                     landmarks: cfg.landmarks.clone(),
+                    ekf: cfg.ekf,
                     ..SlamParams::from_sim(sim)
                 };
                 let t0 = clock.now();

@@ -31,6 +31,7 @@ use crate::assoc::linear::EkfModel;
 use crate::assoc::JointModel;
 use crate::assoc::{AssocError, Association, Associator, Decision, Frame, Stop};
 use crate::clock::{Clock, Reading, Span};
+use crate::ekf::compressed::{Compressed, EkfConfig, EkfMode};
 use crate::ekf::{Ekf, EkfError, HealthError};
 use crate::landmarks::{self, existence, Candidates, LandmarkConfig, Manager, Track};
 use crate::model::{MotionModel, RangeBearing};
@@ -60,6 +61,8 @@ pub struct Params<M> {
     pub check_health: bool,
     /// The divergence detector.
     pub divergence: DivergenceConfig,
+    /// The full or the compressed EKF.
+    pub ekf: EkfConfig,
 }
 
 /// Sees the step at the predicted state, outside its timed spans. Both calls default to
@@ -135,6 +138,69 @@ pub struct StepOutcome {
     pub removed: Vec<RemovedLandmark>,
     /// The divergence detector's alarm is up after this step.
     pub alarm: bool,
+    /// The compressed filter brought the whole map up to date in this step (always false
+    /// for the full EKF).
+    pub global_update: bool,
+}
+
+/// The full EKF, or the compressed one around it (one per run: the size of the variants
+/// does not matter).
+#[derive(Clone, Debug)]
+#[allow(clippy::large_enum_variant)]
+enum Filter {
+    Full(Ekf),
+    Compressed(Box<Compressed>),
+}
+
+impl Filter {
+    fn ekf(&self) -> &Ekf {
+        match self {
+            Filter::Full(e) => e,
+            Filter::Compressed(c) => c.global(),
+        }
+    }
+
+    fn predict(&mut self, model: &dyn MotionModel, u: &Vector2<f64>, Q: &Matrix2<f64>, dt: f64) {
+        match self {
+            Filter::Full(e) => e.predict(model, u, Q, dt),
+            Filter::Compressed(c) => c.predict(model, u, Q, dt),
+        }
+    }
+
+    fn update(&mut self, sensor: &RangeBearing, pairs: &[(usize, Vector2<f64>)]) -> Result<(), EkfError> {
+        match self {
+            Filter::Full(e) => e.update(sensor, pairs),
+            Filter::Compressed(c) => c.update(sensor, pairs),
+        }
+    }
+
+    fn augment(&mut self, sensor: &RangeBearing, z: &Vector2<f64>) -> usize {
+        match self {
+            Filter::Full(e) => e.augment(sensor, z),
+            Filter::Compressed(c) => c.augment(sensor, z),
+        }
+    }
+
+    fn prepare_removal(&mut self, js: &[usize]) {
+        if let Filter::Compressed(c) = self {
+            c.prepare_removal(js);
+        }
+    }
+
+    fn remove_landmarks(&mut self, js: &[usize]) {
+        match self {
+            Filter::Full(e) => e.remove_landmarks(js),
+            Filter::Compressed(c) => c.remove_landmarks(js),
+        }
+    }
+
+    /// Global updates so far (0 for the full EKF).
+    fn global_updates(&self) -> u64 {
+        match self {
+            Filter::Full(_) => 0,
+            Filter::Compressed(c) => c.stats().global_updates,
+        }
+    }
 }
 
 /// The filter and the bookkeeping around it: the EKF, a landmark track and an `id` per
@@ -142,7 +208,7 @@ pub struct StepOutcome {
 #[derive(Clone, Debug)]
 pub struct Slam<M> {
     params: Params<M>,
-    ekf: Ekf,
+    filter: Filter,
     manager: Manager,
     /// Landmark candidates outside the state (policy `existence`).
     candidates: Candidates,
@@ -160,7 +226,17 @@ impl<M: MotionModel> Slam<M> {
     /// A filter at pose `start` with covariance `params.P0` and an empty map.
     pub fn new(params: Params<M>, start: Vector3<f64>) -> Self {
         Slam {
-            ekf: Ekf::new(start, params.P0),
+            filter: {
+                let ekf = Ekf::new(start, params.P0);
+                match params.ekf.mode {
+                    EkfMode::Full => Filter::Full(ekf),
+                    EkfMode::Compressed => Filter::Compressed(Box::new(Compressed::new(
+                        ekf,
+                        params.sensor.max_range,
+                        params.ekf.area_margin_m,
+                    ))),
+                }
+            },
             manager: Manager::for_sensor(&params.landmarks, params.min_range, params.sensor.max_range),
             candidates: Candidates::default(),
             monitor: Monitor::new(&params.divergence),
@@ -174,7 +250,7 @@ impl<M: MotionModel> Slam<M> {
 
     /// Prediction over `dt` seconds with control `u` (O(n)).
     pub fn predict(&mut self, u: &Vector2<f64>, dt: f64) {
-        self.ekf.predict(&self.params.model, u, &self.params.Q, dt);
+        self.filter.predict(&self.params.model, u, &self.params.Q, dt);
     }
 
     /// One step with the scan's measurements `z` (`[range, bearing]`): associate (timed,
@@ -188,7 +264,11 @@ impl<M: MotionModel> Slam<M> {
         abort: &dyn Stop,
         hooks: &mut H,
     ) -> Result<StepOutcome, StepError<H::Error>> {
-        let frame = self.ekf.frame(z, &self.params.sensor);
+        let global_before = self.filter.global_updates();
+        if let Filter::Compressed(c) = &mut self.filter {
+            c.keep_area();
+        }
+        let frame = self.filter.ekf().frame(z, &self.params.sensor);
         hooks.predicted(&frame).map_err(StepError::Hook)?;
         let scene =
             (self.manager.policy() == landmarks::Policy::Existence).then(|| self.manager.model().scene());
@@ -201,7 +281,7 @@ impl<M: MotionModel> Slam<M> {
             abort,
         );
         let mut association = association.map_err(StepError::Assoc)?;
-        check_answer(&association, z.len(), self.ekf.n_landmarks()).map_err(StepError::Answer)?;
+        check_answer(&association, z.len(), self.filter.ekf().n_landmarks()).map_err(StepError::Answer)?;
 
         // Existence: the association's new landmarks are born as candidates first, and the
         // matched landmarks' likelihoods are taken at the predicted state (timed as part of
@@ -224,13 +304,17 @@ impl<M: MotionModel> Slam<M> {
         hooks.associated(&frame, &association).map_err(StepError::Hook)?;
 
         let u0 = clock.start();
-        let update_n = self.ekf.n_landmarks();
+        let update_n = self.filter.ekf().n_landmarks();
         let measurement_ids = self.update_and_augment(z, &association.decisions)?;
         let (removed, alarm) = self.manage_landmarks(z, &association.decisions, update_n, &likelihoods);
         self.steps += 1;
         if self.params.check_health {
-            self.ekf.check_health(1e-9).map_err(StepError::Health)?;
+            if let Filter::Compressed(c) = &mut self.filter {
+                c.sync();
+            }
+            self.filter.ekf().check_health(1e-9).map_err(StepError::Health)?;
         }
+        let global_update = self.filter.global_updates() > global_before;
         let end = clock.stop();
         Ok(StepOutcome {
             association,
@@ -245,6 +329,7 @@ impl<M: MotionModel> Slam<M> {
             deferred,
             removed,
             alarm,
+            global_update,
         })
     }
 
@@ -274,12 +359,12 @@ impl<M: MotionModel> Slam<M> {
                 _ => None,
             })
             .collect();
-        self.ekf
+        self.filter
             .update(&self.params.sensor, &self.pairs)
             .map_err(StepError::Ekf)?;
         for ((d, zi), id) in decisions.iter().zip(z).zip(ids.iter_mut()) {
             if *d == Decision::New {
-                self.ekf.augment(&self.params.sensor, zi);
+                self.filter.augment(&self.params.sensor, zi);
                 self.ids.push(self.next_id);
                 *id = Some(self.next_id);
                 self.next_id += 1;
@@ -299,7 +384,7 @@ impl<M: MotionModel> Slam<M> {
         old: usize,
         likelihoods: &[(usize, f64)],
     ) -> (Vec<RemovedLandmark>, bool) {
-        let frame = self.ekf.frame(z, &self.params.sensor);
+        let frame = self.filter.ekf().frame(z, &self.params.sensor);
         let missed = landmarks::missed(
             &frame,
             decisions,
@@ -318,11 +403,13 @@ impl<M: MotionModel> Slam<M> {
         if remove.is_empty() {
             return (Vec::new(), alarm);
         }
-        let P = self.ekf.P();
+        self.filter.prepare_removal(&remove);
+        let ekf = self.filter.ekf();
+        let P = ekf.P();
         let gone = remove
             .iter()
             .map(|&j| {
-                let m = self.ekf.landmark(j);
+                let m = ekf.landmark(j);
                 RemovedLandmark {
                     index: j,
                     id: self.ids[j],
@@ -331,7 +418,7 @@ impl<M: MotionModel> Slam<M> {
                 }
             })
             .collect();
-        self.ekf.remove_landmarks(&remove);
+        self.filter.remove_landmarks(&remove);
         for &j in remove.iter().rev() {
             self.ids.remove(j);
         }
@@ -365,7 +452,26 @@ impl<M: MotionModel> Slam<M> {
 
     /// The filter.
     pub fn ekf(&self) -> &Ekf {
-        &self.ekf
+        self.filter.ekf()
+    }
+
+    /// Brings the whole state up to date: with the compressed EKF, a global update (the
+    /// landmarks outside the local area are otherwise as of the last one); nothing to do
+    /// for the full EKF. Call it before reading the whole map (the final map, outputs).
+    /// Whether it did a global update.
+    pub fn sync(&mut self) -> bool {
+        match &mut self.filter {
+            Filter::Full(_) => false,
+            Filter::Compressed(c) => c.sync(),
+        }
+    }
+
+    /// The compressed filter's counts (`None` for the full EKF).
+    pub fn compressed_stats(&self) -> Option<crate::ekf::compressed::CompressedStats> {
+        match &self.filter {
+            Filter::Full(_) => None,
+            Filter::Compressed(c) => Some(c.stats()),
+        }
     }
 
     /// The `id` of each feature, in state order.

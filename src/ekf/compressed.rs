@@ -1,0 +1,607 @@
+//! The compressed EKF (Guivant & Nebot, "Optimization of the simultaneous localization and
+//! map-building algorithm for real-time implementation", IEEE T-RA 17(3), 2001): the same
+//! estimate as the full EKF, with the work of a step confined to a local area.
+//!
+//! The state splits into the **area** `A` (the pose and the landmarks within
+//! `max_range + 2·margin` of the vehicle when the area began, plus those created since) and
+//! the rest `B`. While the vehicle stays within `margin` of where the area began, every
+//! landmark within `max_range + margin` of it is in `A` (OCDJCBB's local region reaches
+//! `max_range + d`: the margin must be at least `d`), and each step updates only `x_A`, `P_AA` (in O(k·n_A²))
+//! and three auxiliary matrices over the area as it began (`A⁰`):
+//!
+//! - prediction: `φ_v ← F_x φ_v` (the pose rows);
+//! - update with `W_φ = L⁻¹ H φ` (`L Lᵀ = S`, `H` non-zero only in `A`):
+//!   `φ ← φ − Wᵀ W_φ` (that is `(I − K H) φ`), `ψ ← ψ + W_φᵀ W_φ`, `θ ← θ + W_φᵀ L⁻¹ ν`;
+//! - a new landmark's rows: `φ_f = G_x φ_v`.
+//!
+//! Then `P_AB = φ P_{A⁰B}`, `P_BB = P⁰_BB − P_{BA⁰} ψ P_{A⁰B}` and `x_B = x⁰_B + P_{BA⁰} θ`
+//! hold exactly (in exact arithmetic) — the **global update** that brings the whole map up
+//! to date, done when the vehicle leaves the area (then a new one begins around it), before
+//! a landmark of `B` is removed, when a pairing reaches outside the area, and on
+//! [`Compressed::sync`] (before any output that needs the whole map).
+//!
+//! Between global updates [`Compressed::global`] holds the whole state with every entry an
+//! individual compatibility test reads kept current — the pose, `x_B`, `P_vB` and the 2×2
+//! blocks `P_jj` of `B`'s landmarks (`x_B += Gᵀ e`, `P_vB −= W_vᵀ G`, `P_jj −= G_jᵀ G_j`
+//! with `G = W_φ P_{A⁰B}`: O(k·n_{A⁰}·n_B) an update; the prediction turns `P_vB` as the
+//! full EKF does) — and the area's entries current; only the covariances between two
+//! landmarks not both in the area (`P_AB` off the pose, `P_BB` off the diagonal blocks)
+//! are as of the last global update.
+
+use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
+use serde::{Deserialize, Serialize};
+
+use super::{Ekf, EkfError};
+use crate::model::{MotionModel, RangeBearing};
+
+/// How the filter keeps its covariance.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum EkfMode {
+    /// Every step updates the whole covariance: O(k·n²).
+    #[default]
+    Full,
+    /// The compressed EKF: a step updates the local area, O(k·n_A²); the whole map is
+    /// brought up to date on leaving the area (the same estimate).
+    Compressed,
+}
+
+/// The `[ekf]` table.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EkfConfig {
+    /// `full` (the default) or `compressed`.
+    pub mode: EkfMode,
+    /// Compressed: the area holds the landmarks within the sensor's range plus twice this
+    /// (m) of where it began, and the vehicle leaves it after moving this far, so that every
+    /// landmark within range + this of the vehicle is in it. At least OCDJCBB's
+    /// compensation distance `d` (its local region reaches range + d). Default 10.
+    pub area_margin_m: f64,
+}
+
+impl Default for EkfConfig {
+    fn default() -> Self {
+        EkfConfig {
+            mode: EkfMode::Full,
+            area_margin_m: 10.0,
+        }
+    }
+}
+
+impl EkfConfig {
+    /// Checks the values; the error names the field.
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        if !(self.area_margin_m.is_finite() && self.area_margin_m > 0.0) {
+            return Err((
+                "ekf.area_margin_m",
+                format!(
+                    "must be a positive number of metres, found {}",
+                    self.area_margin_m
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What the compressed filter did (deterministic counts).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct CompressedStats {
+    /// Global updates done, and of those forced by a pairing outside the area or by the
+    /// removal of a landmark outside it.
+    pub global_updates: u64,
+    pub forced_by_pairing: u64,
+    pub forced_by_removal: u64,
+}
+
+/// The compressed EKF: the whole filter as of the last global update, the local area's
+/// filter, and the auxiliary matrices.
+#[derive(Clone, Debug)]
+pub struct Compressed {
+    /// The whole state; the area's entries are kept current after every operation.
+    global: Ekf,
+    /// `[pose, the area's landmarks…]`, compact.
+    local: Ekf,
+    /// Global landmark index of each local landmark, ascending.
+    area: Vec<usize>,
+    /// Global landmark indices outside the area, ascending.
+    outside: Vec<usize>,
+    /// `P_{A⁰B}`: rows the area's state entries when it began, columns `B`'s.
+    pab0: DMatrix<f64>,
+    /// `x_B` and `B`'s diagonal blocks `[σxx, σxy, σyy]` when the area began (the whole
+    /// state keeps their current values).
+    xb0: Vec<f64>,
+    diag0: Vec<[f64; 3]>,
+    /// `φ` (local dimension × dim A⁰), `ψ` (dim A⁰ square), `θ` (dim A⁰).
+    phi: DMatrix<f64>,
+    psi: DMatrix<f64>,
+    theta: DVector<f64>,
+    /// Whether `φ, ψ, θ` changed since the area began.
+    dirty: bool,
+    /// Where the vehicle was when the area began.
+    centre: Vector2<f64>,
+    /// The sensor's reach (m) and the margin (m): the area holds the landmarks within
+    /// `reach + 2·margin` of `centre`, and the vehicle may move `margin` from it.
+    reach: f64,
+    margin: f64,
+    stats: CompressedStats,
+}
+
+impl Compressed {
+    /// The compressed filter of `ekf` (the whole state, current), for a sensor reaching
+    /// `reach` m, with areas of `reach + 2·margin` m that the vehicle leaves after `margin` m.
+    pub fn new(ekf: Ekf, reach: f64, margin: f64) -> Compressed {
+        let mut c = Compressed {
+            local: ekf.clone(),
+            global: ekf,
+            area: Vec::new(),
+            outside: Vec::new(),
+            pab0: DMatrix::zeros(0, 0),
+            xb0: Vec::new(),
+            diag0: Vec::new(),
+            phi: DMatrix::zeros(0, 0),
+            psi: DMatrix::zeros(0, 0),
+            theta: DVector::zeros(0),
+            dirty: false,
+            centre: Vector2::zeros(),
+            reach,
+            margin,
+            stats: CompressedStats::default(),
+        };
+        c.begin_area(&[]);
+        c
+    }
+
+    /// The whole filter: the area current, the rest as of the last global update.
+    pub fn global(&self) -> &Ekf {
+        &self.global
+    }
+
+    pub fn stats(&self) -> CompressedStats {
+        self.stats
+    }
+
+    /// Landmarks in the local area (the pose is always in it).
+    pub fn area_size(&self) -> usize {
+        self.area.len()
+    }
+
+    /// Brings the whole state up to date (a global update when anything changed since the
+    /// last one); the area begins again around the vehicle. Whether it did one.
+    pub fn sync(&mut self) -> bool {
+        if !self.dirty {
+            return false;
+        }
+        self.global_update();
+        self.begin_area(&[]);
+        true
+    }
+
+    /// Called before each step: a global update and a new area when the vehicle has moved
+    /// more than `margin` from where the area began. Whether it did one.
+    pub fn keep_area(&mut self) -> bool {
+        let p = self.local.pose();
+        if (p.xy() - self.centre).norm() <= self.margin {
+            return false;
+        }
+        self.global_update();
+        self.begin_area(&[]);
+        true
+    }
+
+    /// Prediction: the local filter's, and `φ_v ← F_x φ_v`. O(n_A).
+    pub fn predict(&mut self, model: &dyn MotionModel, u: &Vector2<f64>, Q: &Matrix2<f64>, dt: f64) {
+        let (Fx, _) = model.jacobians(&self.local.pose(), u, dt);
+        self.local.predict(model, u, Q, dt);
+        let rows = Fx * self.phi.rows(0, 3);
+        self.phi.rows_mut(0, 3).copy_from(&rows);
+        // P_vB ← F P_vB, as the full EKF turns it.
+        for g in self.outside_indices() {
+            let v = Fx * self.global.P.fixed_view::<3, 1>(0, g);
+            self.global.P.fixed_view_mut::<3, 1>(0, g).copy_from(&v);
+            self.global
+                .P
+                .fixed_view_mut::<1, 3>(g, 0)
+                .copy_from(&v.transpose());
+        }
+        self.dirty = true;
+        self.sync_pose();
+    }
+
+    /// The batch update with pairs `(global landmark index, measurement)`. A pairing with
+    /// a landmark outside the area first brings the whole state up to date and begins an
+    /// area that holds it. O(k·n_A²) otherwise.
+    pub fn update(&mut self, sensor: &RangeBearing, pairs: &[(usize, Vector2<f64>)]) -> Result<(), EkfError> {
+        if pairs.is_empty() {
+            return Ok(());
+        }
+        let n = self.global.n_landmarks();
+        if let Some(&(j, _)) = pairs.iter().find(|(j, _)| *j >= n) {
+            return Err(EkfError::UnknownLandmark { index: j, n });
+        }
+        if pairs.iter().any(|(j, _)| self.area.binary_search(j).is_err()) {
+            let extra: Vec<usize> = pairs.iter().map(|(j, _)| *j).collect();
+            self.global_update();
+            self.begin_area(&extra);
+            self.stats.forced_by_pairing += 1;
+        }
+        let local: Vec<(usize, Vector2<f64>)> = pairs
+            .iter()
+            .map(|(j, z)| (self.area.binary_search(j).unwrap_or_default(), *z))
+            .collect();
+        let Some(super::UpdateParts { Linv, e }) = self.local.update_parts(sensor, &local)? else {
+            return Ok(());
+        };
+        let super::LastUpdate { Wt, Hx, Hl, col } = self.local.last_update();
+        let d = self.local.dim();
+        let K = 2 * local.len();
+        let n0 = self.phi.ncols();
+        // H φ, 2k × n0: block t = Hx_t φ_v + Hl_t φ_{f_t}.
+        let mut Hphi = DMatrix::zeros(K, n0);
+        for t in 0..local.len() {
+            let b = Hx[t] * self.phi.rows(0, 3) + Hl[t] * self.phi.rows(col[t], 2);
+            Hphi.rows_mut(2 * t, 2).copy_from(&b);
+        }
+        let Wphi = &Linv * Hphi;
+        let Wt = nalgebra::DMatrixView::from_slice(Wt, d, K);
+        // What an individual test reads of B, kept current: G = W_φ P_{A⁰B}.
+        if !self.outside.is_empty() {
+            let G = &Wphi * &self.pab0;
+            let dxb = G.tr_mul(&e);
+            let dPvb = Wt.rows(0, 3) * &G;
+            for (l, &j) in self.outside.iter().enumerate() {
+                let g = 3 + 2 * j;
+                self.global.x[g] += dxb[2 * l];
+                self.global.x[g + 1] += dxb[2 * l + 1];
+                let Gj = G.columns(2 * l, 2);
+                let dPjj = Gj.tr_mul(&Gj);
+                for r in 0..2 {
+                    for c in 0..2 {
+                        self.global.P[(g + r, g + c)] -= dPjj[(r, c)];
+                    }
+                }
+                for r in 0..3 {
+                    for c in 0..2 {
+                        self.global.P[(r, g + c)] -= dPvb[(r, 2 * l + c)];
+                        self.global.P[(g + c, r)] = self.global.P[(r, g + c)];
+                    }
+                }
+            }
+        }
+        self.phi.gemm(-1.0, &Wt, &Wphi, 1.0);
+        self.psi.gemm_tr(1.0, &Wphi, &Wphi, 1.0);
+        self.theta.gemv_tr(1.0, &Wphi, &e, 1.0);
+        self.dirty = true;
+        self.sync_all();
+        Ok(())
+    }
+
+    /// Adds a landmark from measurement `z` (it joins the area); its global index.
+    pub fn augment(&mut self, sensor: &RangeBearing, z: &Vector2<f64>) -> usize {
+        let (Gx, _) = sensor.inverse_jacobians(&self.local.pose(), z);
+        self.local.augment(sensor, z);
+        let j = self.global.augment(sensor, z);
+        self.area.push(j);
+        let rows = Gx * self.phi.rows(0, 3);
+        let r = self.phi.nrows();
+        self.phi = std::mem::replace(&mut self.phi, DMatrix::zeros(0, 0)).insert_rows(r, 2, 0.0);
+        self.phi.rows_mut(r, 2).copy_from(&rows);
+        self.dirty = true;
+        self.sync_all();
+        j
+    }
+
+    /// Makes the estimates of landmarks `js` current (a global update when one of them is
+    /// outside the area), so that what is recorded of them before a removal is exact.
+    pub fn prepare_removal(&mut self, js: &[usize]) {
+        if self.dirty && js.iter().any(|j| self.outside.binary_search(j).is_ok()) {
+            self.global_update();
+            self.begin_area(&[]);
+            self.stats.forced_by_removal += 1;
+        }
+    }
+
+    /// Removes the landmarks `js` (ascending global indices). A landmark outside the area
+    /// is removed only when the state is current there ([`Compressed::prepare_removal`]
+    /// is called here first).
+    pub fn remove_landmarks(&mut self, js: &[usize]) {
+        if js.is_empty() {
+            return;
+        }
+        self.prepare_removal(js);
+        let mut local_js = Vec::new();
+        let mut phi_rows = Vec::new();
+        let mut b_cols = Vec::new();
+        let mut b_landmarks = Vec::new();
+        for &j in js {
+            if let Ok(l) = self.area.binary_search(&j) {
+                local_js.push(l);
+                phi_rows.extend([3 + 2 * l, 4 + 2 * l]);
+            } else if let Ok(b) = self.outside.binary_search(&j) {
+                b_cols.extend([2 * b, 2 * b + 1]);
+                b_landmarks.push(b);
+            }
+        }
+        self.local.remove_landmarks(&local_js);
+        self.phi = std::mem::replace(&mut self.phi, DMatrix::zeros(0, 0)).remove_rows_at(&phi_rows);
+        self.pab0 = std::mem::replace(&mut self.pab0, DMatrix::zeros(0, 0)).remove_columns_at(&b_cols);
+        for &b in b_landmarks.iter().rev() {
+            self.diag0.remove(b);
+            self.xb0.drain(2 * b..2 * b + 2);
+        }
+        self.global.remove_landmarks(js);
+        let shift = |list: &mut Vec<usize>| {
+            list.retain(|j| js.binary_search(j).is_err());
+            for j in list.iter_mut() {
+                *j -= js.partition_point(|r| r < j);
+            }
+        };
+        shift(&mut self.area);
+        shift(&mut self.outside);
+    }
+
+    /// State indices of the area's entries, in local order.
+    fn area_indices(&self) -> Vec<usize> {
+        let mut idx = vec![0, 1, 2];
+        idx.extend(self.area.iter().flat_map(|&j| [3 + 2 * j, 4 + 2 * j]));
+        idx
+    }
+
+    fn outside_indices(&self) -> Vec<usize> {
+        self.outside
+            .iter()
+            .flat_map(|&j| [3 + 2 * j, 4 + 2 * j])
+            .collect()
+    }
+
+    /// The pose entries of the local filter into the whole state.
+    fn sync_pose(&mut self) {
+        let idx = self.area_indices();
+        let (lx, lP) = (self.local.x(), self.local.P());
+        for r in 0..3 {
+            self.global.x[r] = lx[r];
+            for (c, &gc) in idx.iter().enumerate() {
+                self.global.P[(r, gc)] = lP[(r, c)];
+                self.global.P[(gc, r)] = lP[(c, r)];
+            }
+        }
+    }
+
+    /// Every entry of the local filter into the whole state.
+    fn sync_all(&mut self) {
+        let idx = self.area_indices();
+        let (lx, lP) = (self.local.x(), self.local.P());
+        for (r, &gr) in idx.iter().enumerate() {
+            self.global.x[gr] = lx[r];
+        }
+        for (c, &gc) in idx.iter().enumerate() {
+            for (r, &gr) in idx.iter().enumerate() {
+                self.global.P[(gr, gc)] = lP[(r, c)];
+            }
+        }
+    }
+
+    /// `x_B += P_{BA⁰} θ`, `P_BB −= P_{BA⁰} ψ P_{A⁰B}`, `P_AB = φ P_{A⁰B}`; the area's
+    /// entries from the local filter.
+    fn global_update(&mut self) {
+        if !self.dirty {
+            return;
+        }
+        self.stats.global_updates += 1;
+        let a = self.area_indices();
+        let b = self.outside_indices();
+        if !b.is_empty() {
+            let dx = self.pab0.tr_mul(&self.theta);
+            for (c, &g) in b.iter().enumerate() {
+                self.global.x[g] = self.xb0[c] + dx[c];
+            }
+            let M = &self.psi * &self.pab0;
+            let D = self.pab0.tr_mul(&M);
+            let pab = &self.phi * &self.pab0;
+            for (c, &gc) in b.iter().enumerate() {
+                for (r, &gr) in b.iter().enumerate() {
+                    if r / 2 == c / 2 {
+                        // The diagonal blocks were kept current: from their start.
+                        let d0 = self.diag0[c / 2];
+                        let start = match (r % 2, c % 2) {
+                            (0, 0) => d0[0],
+                            (1, 1) => d0[2],
+                            _ => d0[1],
+                        };
+                        self.global.P[(gr, gc)] = start - D[(r, c)];
+                    } else {
+                        self.global.P[(gr, gc)] -= D[(r, c)];
+                    }
+                }
+                for (r, &gr) in a.iter().enumerate() {
+                    self.global.P[(gr, gc)] = pab[(r, c)];
+                    self.global.P[(gc, gr)] = pab[(r, c)];
+                }
+            }
+        }
+        self.sync_all();
+        self.dirty = false;
+    }
+
+    /// Begins an area around the vehicle (the whole state must be current): the landmarks
+    /// within `reach + 2·margin`, and `extra`.
+    fn begin_area(&mut self, extra: &[usize]) {
+        let p = self.global.pose();
+        let radius = self.reach + 2.0 * self.margin;
+        let n = self.global.n_landmarks();
+        let mut area: Vec<usize> = (0..n)
+            .filter(|&j| (self.global.landmark(j) - p.xy()).norm() <= radius)
+            .chain(extra.iter().copied().filter(|&j| j < n))
+            .collect();
+        area.sort_unstable();
+        area.dedup();
+        self.outside = (0..n).filter(|j| area.binary_search(j).is_err()).collect();
+        self.area = area;
+        let a = self.area_indices();
+        let b = self.outside_indices();
+        let (gx, gP) = (self.global.x(), self.global.P());
+        let x = DVector::from_iterator(a.len(), a.iter().map(|&i| gx[i]));
+        let P = DMatrix::from_fn(a.len(), a.len(), |r, c| gP[(a[r], a[c])]);
+        self.pab0 = DMatrix::from_fn(a.len(), b.len(), |r, c| gP[(a[r], b[c])]);
+        self.xb0 = b.iter().map(|&i| gx[i]).collect();
+        self.diag0 = self
+            .outside
+            .iter()
+            .map(|&j| {
+                let g = 3 + 2 * j;
+                [gP[(g, g)], gP[(g, g + 1)], gP[(g + 1, g + 1)]]
+            })
+            .collect();
+        let downdate = self.global.downdate;
+        self.local = Ekf::from_parts(x, P).expect("the area's state has the pose and whole landmarks");
+        self.local.set_downdate(downdate);
+        self.phi = DMatrix::identity(a.len(), a.len());
+        self.psi = DMatrix::zeros(a.len(), a.len());
+        self.theta = DVector::zeros(a.len());
+        self.dirty = false;
+        self.centre = p.xy();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::{Matrix3, Vector3};
+
+    use super::*;
+    use crate::model::{BearingConvention, VictoriaPark};
+
+    /// A drive through a grid of trees: the same predictions, updates (true
+    /// associations), new landmarks and removals for the full and the compressed filter.
+    #[test]
+    fn after_each_global_update_the_estimate_is_the_full_filters() {
+        let sensor = RangeBearing::new(BearingConvention::Laser, 0.2, 0.01, 20.0);
+        let model = VictoriaPark::default();
+        let Q = Matrix2::from_diagonal(&Vector2::new(0.05, 0.0005));
+        // The drive is a circle of about 35 m radius (left turn) through a grid of 144.
+        let trees: Vec<Vector2<f64>> = (0..12)
+            .flat_map(|i| {
+                (0..12).map(move |k| Vector2::new(8.0 * f64::from(i) - 40.0, 8.0 * f64::from(k) - 10.0))
+            })
+            .collect();
+        let start = Ekf::new(Vector3::zeros(), Matrix3::from_diagonal_element(1e-4));
+        let mut full = start.clone();
+        let mut cekf = Compressed::new(start, sensor.max_range, 5.0);
+        // Ground truth: which tree each landmark is.
+        let mut tree_of: Vec<usize> = Vec::new();
+        let mut truth = Vector3::new(0.0, 0.0, 0.0);
+        let u = Vector2::new(3.0, 0.08);
+        let mut compared = 0;
+        for step in 0..220 {
+            for _ in 0..4 {
+                full.predict(&model, &u, &Q, 0.05);
+                cekf.predict(&model, &u, &Q, 0.05);
+                truth = model.predict(&truth, &u, 0.05);
+            }
+            if cekf.keep_area() {
+                compare(&full, cekf.global(), step);
+                compared += 1;
+            }
+            let mut pairs = Vec::new();
+            let mut new = Vec::new();
+            for (t, tree) in trees.iter().enumerate() {
+                let z = sensor.predict(&truth, tree);
+                if z.x > sensor.max_range || z.y.abs() > 1.4 {
+                    continue;
+                }
+                // Deterministic "noise".
+                let z = z + Vector2::new(
+                    0.05 * ((t * 7 + step) as f64).sin(),
+                    0.003 * ((t + 3 * step) as f64).cos(),
+                );
+                match tree_of.iter().position(|&k| k == t) {
+                    Some(j) => pairs.push((j, z)),
+                    None => new.push((t, z)),
+                }
+            }
+            full.update(&sensor, &pairs).expect("full update");
+            cekf.update(&sensor, &pairs).expect("compressed update");
+            individual_entries_agree(&full, cekf.global(), step);
+            for (t, z) in new {
+                let a = full.augment(&sensor, &z);
+                let b = cekf.augment(&sensor, &z);
+                assert_eq!(a, b);
+                tree_of.push(t);
+            }
+            // Now and then a landmark leaves the map: one far away, or one near.
+            if step % 37 == 36 && full.n_landmarks() > 10 {
+                let p = full.pose().xy();
+                let far = (0..full.n_landmarks())
+                    .max_by(|&a, &b| {
+                        (full.landmark(a) - p)
+                            .norm()
+                            .total_cmp(&(full.landmark(b) - p).norm())
+                    })
+                    .expect("landmarks");
+                let near = (0..full.n_landmarks())
+                    .min_by(|&a, &b| {
+                        (full.landmark(a) - p)
+                            .norm()
+                            .total_cmp(&(full.landmark(b) - p).norm())
+                    })
+                    .expect("landmarks");
+                let mut js = vec![far.min(near), far.max(near)];
+                js.dedup();
+                cekf.prepare_removal(&js);
+                full.remove_landmarks(&js);
+                cekf.remove_landmarks(&js);
+                for &j in js.iter().rev() {
+                    tree_of.remove(j);
+                }
+            }
+        }
+        cekf.sync();
+        compare(&full, cekf.global(), 220);
+        let s = cekf.stats();
+        assert!(
+            compared >= 5 && s.global_updates >= 5,
+            "{compared} area changes, {s:?}"
+        );
+        assert!(s.forced_by_removal > 0, "a far landmark was removed: {s:?}");
+        assert!(cekf.area_size() < full.n_landmarks(), "the area is local");
+    }
+
+    /// Between global updates: the state, the pose rows and every landmark's own block (what
+    /// an individual compatibility test reads) are the full filter's.
+    fn individual_entries_agree(full: &Ekf, cekf: &Ekf, step: usize) {
+        assert_eq!(full.dim(), cekf.dim(), "step {step}");
+        let scale = full.P().amax().max(1e-300);
+        let dx = (full.x() - cekf.x()).amax();
+        assert!(
+            dx <= 1e-9 * full.x().amax().max(1.0),
+            "step {step}: x differs by {dx:e}"
+        );
+        let (fP, cP) = (full.P(), cekf.P());
+        for c in 0..full.dim() {
+            for r in 0..3 {
+                let d = (fP[(r, c)] - cP[(r, c)]).abs();
+                assert!(d <= 1e-9 * scale, "step {step}: P[{r},{c}] differs by {d:e}");
+            }
+        }
+        for j in 0..full.n_landmarks() {
+            let g = 3 + 2 * j;
+            let d = (fP.view((g, g), (2, 2)) - cP.view((g, g), (2, 2))).amax();
+            assert!(
+                d <= 1e-9 * scale,
+                "step {step}: landmark {j}'s block differs by {d:e}"
+            );
+        }
+    }
+
+    fn compare(full: &Ekf, cekf: &Ekf, step: usize) {
+        assert_eq!(full.dim(), cekf.dim(), "step {step}");
+        let scale = full.P().amax().max(1e-300);
+        let dP = (full.P() - cekf.P()).amax();
+        assert!(
+            dP <= 1e-9 * scale,
+            "step {step}: P differs by {dP:e} (scale {scale:e})"
+        );
+        let xs = full.x().amax().max(1.0);
+        let dx = (full.x() - cekf.x()).amax();
+        assert!(dx <= 1e-9 * xs, "step {step}: x differs by {dx:e}");
+    }
+}
