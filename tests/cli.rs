@@ -121,7 +121,8 @@ fn replay_writes_a_consistent_run_folder() {
             "cdt_dim_max",
             "update_k",
             "update_n",
-            "divergence_alarm"
+            "divergence_alarm",
+            "global_update"
         ]
     );
     assert_eq!(steps.len() as u64, s["scans"].as_u64().expect("scans"));

@@ -749,8 +749,8 @@ fn cpu_time_and_preemption_come_from_the_clock() {
     assert_eq!(r.assoc_cpu, Some(obs * ms(1)));
     assert!(r.slam_cpu.expect("cpu") >= obs * ms(3));
     let t = vpslam::sim::montecarlo::timing(std::slice::from_ref(&r));
-    assert_eq!(t.preempted_steps, Some(obs as u64));
-    assert!(t.step_cpu_ms.expect("cpu").max < t.step_ms.max);
+    assert_eq!(t.steps.preempted_steps, Some(obs as u64));
+    assert!(t.steps.step_cpu_ms.expect("cpu").max < t.steps.step_ms.max);
 }
 
 // ---------------------------------------------------------------- Monte Carlo

@@ -78,6 +78,56 @@ impl Default for AuditSpec {
     }
 }
 
+/// A compressed-EKF run's step times, local steps and global updates apart.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CompressedSteps {
+    pub local_steps: usize,
+    pub global_updates: usize,
+    pub local_step_ms: TimeStats,
+    pub global_step_ms: TimeStats,
+    pub local_step_cpu_ms: Option<TimeStats>,
+    pub global_step_cpu_ms: Option<TimeStats>,
+}
+
+impl CompressedSteps {
+    /// `None` when no step had a global update (a full-EKF run).
+    fn of(steps: &[StepRow], has_cpu: bool) -> Option<CompressedSteps> {
+        let global_updates = steps.iter().filter(|s| s.global_update).count();
+        if global_updates == 0 {
+            return None;
+        }
+        let stats = |global: bool, f: fn(&StepRow) -> f64| {
+            TimeStats::of(
+                &steps
+                    .iter()
+                    .filter(|s| s.global_update == global)
+                    .map(f)
+                    .collect::<Vec<_>>(),
+            )
+        };
+        let cpu = |global: bool| {
+            has_cpu
+                .then(|| {
+                    steps
+                        .iter()
+                        .filter(|s| s.global_update == global)
+                        .map(|s| s.step_cpu_ms)
+                        .collect::<Option<Vec<f64>>>()
+                })
+                .flatten()
+                .map(|v| TimeStats::of(&v))
+        };
+        Some(CompressedSteps {
+            local_steps: steps.len() - global_updates,
+            global_updates,
+            local_step_ms: stats(false, |s| s.step_ms),
+            global_step_ms: stats(true, |s| s.step_ms),
+            local_step_cpu_ms: cpu(false),
+            global_step_cpu_ms: cpu(true),
+        })
+    }
+}
+
 /// The audit of one run.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct AuditReport {
@@ -93,6 +143,11 @@ pub struct AuditReport {
     pub step_cpu_ms: Option<TimeStats>,
     /// Why the run has no CPU times, when it has none.
     pub cpu_note: Option<String>,
+    /// With the compressed EKF (steps with a global update in steps.csv): the step times
+    /// of the local steps and of those with a global update, apart (wall; CPU where
+    /// measured). `null` for the full EKF.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub compressed: Option<CompressedSteps>,
     /// Steps whose audited time (part and clock) exceeded the budget.
     pub over_budget: usize,
     /// `over_budget / steps`.
@@ -213,6 +268,7 @@ pub fn audit(run: &str, steps: &[StepRow], spec: &AuditSpec, cpu_note: Option<St
         step_ms: TimeStats::of(&steps.iter().map(|s| s.step_ms).collect::<Vec<_>>()),
         assoc_cpu_ms: cpu_stats(|s| s.assoc_cpu_ms),
         step_cpu_ms: cpu_stats(|s| s.step_cpu_ms),
+        compressed: CompressedSteps::of(steps, has_cpu),
         cpu_note,
         over_budget,
         over_budget_share: if steps.is_empty() {
@@ -302,6 +358,21 @@ impl std::fmt::Display for AuditReport {
         }
         if let Some(note) = &self.cpu_note {
             writeln!(f, "  no CPU times: {note}")?;
+        }
+        if let Some(c) = &self.compressed {
+            writeln!(
+                f,
+                "  compressed EKF: {} local steps, {} with a global update (the whole map brought up to date, inside the step):",
+                c.local_steps, c.global_updates
+            )?;
+            row(f, "local", &c.local_step_ms)?;
+            if let Some(s) = &c.local_step_cpu_ms {
+                row(f, "local cpu", s)?;
+            }
+            row(f, "global", &c.global_step_ms)?;
+            if let Some(s) = &c.global_step_cpu_ms {
+                row(f, "global cpu", s)?;
+            }
         }
         let on = match self.on {
             AuditOn::Assoc => "association",
@@ -511,5 +582,23 @@ mod tests {
         let r = audit("r", &[], &spec(AuditOn::Assoc, 0, 5), None);
         assert!(r.pass);
         assert_eq!(r.over_budget_share, 0.0);
+    }
+
+    #[test]
+    fn compressed_runs_show_local_steps_and_global_updates_apart() {
+        let mut steps: Vec<StepRow> = (0..10).map(|k| step(f64::from(k), 0.1, 1.0)).collect();
+        for k in [3, 7] {
+            steps[k].global_update = true;
+            steps[k].step_ms = 50.0 + k as f64;
+        }
+        let r = audit("r", &steps, &spec(AuditOn::Step, 0, 2), None);
+        let c = r.compressed.as_ref().expect("a compressed run");
+        assert_eq!((c.local_steps, c.global_updates), (8, 2));
+        assert_eq!(c.local_step_ms.max, 1.0);
+        assert_eq!(c.global_step_ms.max, 57.0);
+        let text = r.to_string();
+        assert!(text.contains("8 local steps, 2 with a global update"), "{text}");
+        let full = audit("r", &steps[..3], &spec(AuditOn::Step, 0, 2), None);
+        assert!(full.compressed.is_none() && !full.to_string().contains("compressed"));
     }
 }

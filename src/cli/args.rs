@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand};
 
 use crate::analysis::audit::{AuditClock, AuditOn};
+use crate::smooth::{KernelKind, LandmarkInit, Start};
 
 /// EKF-SLAM on the Sydney Victoria Park dataset with OCDJCBB, JCBB, SCNN and ICNN data
 /// association; timing audit against the 214 ms laser period; GPS evaluation; the OCDJCBB
@@ -63,7 +64,7 @@ pub enum Command {
     Animate(AnimateArgs),
     /// Smooth saved runs: batch least squares over the poses at the laser frames and the
     /// landmarks with the run's own associations (exit 1 when the solver does not converge).
-    Smooth(super::smooth::SmoothArgs),
+    Smooth(SmoothArgs),
 }
 
 /// Where the satellite image comes from (the commands that draw maps or score them).
@@ -618,4 +619,58 @@ pub struct AnimateArgs {
     pub config: Option<PathBuf>,
     #[command(flatten)]
     pub satellite: SatelliteArgs,
+}
+
+/// `vpslam smooth`.
+#[derive(Debug, Args)]
+pub struct SmoothArgs {
+    /// Run folders (written by `replay` or `compare`).
+    #[arg(required_unless_present = "gtsam_dataset")]
+    pub runs: Vec<PathBuf>,
+    /// Output folder (default RUN/smooth; with several runs, one folder per run in it, named
+    /// after the run's folder).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Data folder (default: the one the run recorded).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// The first pose: held at the filter's (fixed) or free with a prior there.
+    #[arg(long, value_enum, default_value_t = Start::Fixed)]
+    pub start: Start,
+    /// σ of the prior with `--start prior`: x (m), y (m), heading (deg).
+    #[arg(long, value_delimiter = ',', default_values_t = [0.1, 0.1, 0.1], value_name = "X,Y,DEG")]
+    pub prior_sigma: Vec<f64>,
+    /// Robust kernel on the range-bearing factors.
+    #[arg(long, value_enum)]
+    pub robust: Option<KernelKind>,
+    /// The kernel's width k (σ units of the 2-D residual); default √χ²₂(0.95) = 2.448.
+    #[arg(long, requires = "robust")]
+    pub robust_width: Option<f64>,
+    /// Landmarks' initial values: the filter's estimates or their first measurement.
+    #[arg(long, value_enum, default_value_t = LandmarkInit::Ekf)]
+    pub landmark_init: LandmarkInit,
+    /// σ added once per laser interval to the odometry covariance: x (m), y (m), heading
+    /// (deg); keeps a stop's rank-one covariance invertible.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.001, 0.001, 0.01], value_name = "X,Y,DEG")]
+    pub odometry_floor: Vec<f64>,
+    /// Levenberg–Marquardt iterations (linearisations) before giving up (exit 1).
+    #[arg(long, default_value_t = 100)]
+    pub max_iterations: usize,
+    /// Converged when an accepted step lowers the cost by less than this share of it.
+    #[arg(long, default_value_t = 1e-10)]
+    pub relative_tolerance: f64,
+    /// Also write the problem (initial values included) for GTSAM's `readG2o` here.
+    #[arg(long, value_name = "FILE")]
+    pub export_graph: Option<PathBuf>,
+    /// Instead of runs: solve a graph file in GTSAM's `load2D` format (GTSAM's own
+    /// victoria_park.txt) from its initial values, with a prior Pose2(0,0,0), σ (0.3, 0.3,
+    /// 0.1), on its first pose, as GTSAM's examples add.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["runs", "export_graph", "data"])]
+    pub gtsam_dataset: Option<PathBuf>,
+    /// With --gtsam-dataset: solve it this many times and report the median time.
+    #[arg(long, default_value_t = 1, requires = "gtsam_dataset")]
+    pub repeat: usize,
+    /// Set from the global `-q/--quiet`.
+    #[arg(skip)]
+    pub quiet: bool,
 }

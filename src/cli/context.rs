@@ -364,6 +364,30 @@ pub(super) fn progress_bar(quiet: bool, label: &str) -> Option<ProgressBar> {
     Some(pb)
 }
 
+/// Draws the plots of `runs` with a spinner on stderr (when it is a terminal and not
+/// `-q`) that says what is being drawn and how long it took.
+pub(super) fn draw_plots(
+    runs: &[replay::io::SavedRun],
+    opts: &crate::plot::PlotOptions,
+) -> Result<Vec<(String, Vec<u8>)>> {
+    let spinner = (!quiet() && std::io::stderr().is_terminal()).then(|| {
+        let pb = ProgressBar::new_spinner();
+        pb.set_style(
+            ProgressStyle::with_template("{prefix:>8} {spinner} {msg} {elapsed_precise}")
+                .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+        );
+        pb.set_prefix("plots");
+        pb.set_message(format!("drawing the plots of {} runs", runs.len()));
+        pb.enable_steady_tick(std::time::Duration::from_millis(100));
+        pb
+    });
+    let plots = crate::plot::all_with(runs, opts)?;
+    if let Some(pb) = spinner {
+        pb.finish_with_message(format!("{} files drawn", plots.len()));
+    }
+    Ok(plots)
+}
+
 /// What rebuilds a saved run's frames exactly: its configuration, its data and its method.
 pub(super) struct RunContext {
     pub cfg: Config,

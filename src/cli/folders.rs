@@ -12,7 +12,21 @@ use crate::replay::io as runio;
 const COMPARISON: &str = "comparison.json";
 const COMPARISON_MD: &str = "comparison.md";
 /// `partial.json` of a shard's folder (`stress --shard`, `compare --runs --shard`).
-const PARTIAL: &str = "partial.json";
+pub(super) const PARTIAL: &str = "partial.json";
+
+/// Parses `--shard K/N`.
+pub(super) fn parse_shard(s: &str) -> Result<(usize, usize)> {
+    let bad = || anyhow::anyhow!("--shard {s}: expected K/N with 1 <= K <= N (e.g. 2/8)");
+    let (k, n) = s.split_once('/').ok_or_else(bad)?;
+    let (k, n): (usize, usize) = (
+        k.trim().parse().map_err(|_| bad())?,
+        n.trim().parse().map_err(|_| bad())?,
+    );
+    if n == 0 || k == 0 || k > n {
+        return Err(bad());
+    }
+    Ok((k, n))
+}
 
 /// The run folders that command-line arguments mean: a run folder is itself; a folder
 /// holding run folders (a compare folder) means those, in the comparison's order; any

@@ -9,7 +9,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use super::args::{CompareArgs, MergeArgs};
 use super::context::{check_protocol, load_data, write_stdout};
-use super::stress::{parse_shard, PARTIAL};
+use super::folders::{parse_shard, PARTIAL};
 use super::Outcome;
 use crate::clock::MonotonicClock;
 use crate::config::Config;

@@ -39,7 +39,7 @@ pub(super) fn cmd_plot(a: PlotArgs) -> Result<Outcome> {
         ..PlotOptions::default()
     };
     let mut o = Outputs::new();
-    for (name, bytes) in crate::plot::all_with(&runs, &opts)? {
+    for (name, bytes) in super::context::draw_plots(&runs, &opts)? {
         o.add(name, bytes);
     }
     o.commit(&a.out)?;

@@ -381,7 +381,7 @@ pub(super) fn cmd_compare(mut a: CompareArgs) -> Result<Outcome> {
         satellite: sat.image.clone(),
         ..PlotOptions::default()
     };
-    for (name, bytes) in crate::plot::all_with(&runs, &opts)? {
+    for (name, bytes) in super::context::draw_plots(&runs, &opts)? {
         all.add(PathBuf::from("plots").join(name), bytes);
     }
     all.commit_replacing(&a.out)?;

@@ -3,10 +3,10 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use clap::Args;
 use nalgebra::{Matrix3, Vector3};
 use serde::Serialize;
 
+use super::args::SmoothArgs;
 use super::context::write_stdout;
 use super::Outcome;
 use crate::clock::{Clock, MonotonicClock};
@@ -14,62 +14,8 @@ use crate::output::Outputs;
 use crate::smooth::graph::Prior;
 use crate::smooth::gtsam_files::{self, Dialect};
 use crate::smooth::{
-    self, robust, solver, BuildOptions, Cost, Kernel, KernelKind, LandmarkInit, SmoothOptions, SmoothResult,
-    SolverOptions, Start,
+    self, robust, solver, BuildOptions, Cost, Kernel, SmoothOptions, SmoothResult, SolverOptions,
 };
-
-#[derive(Debug, Args)]
-pub struct SmoothArgs {
-    /// Run folders (written by `replay` or `compare`).
-    #[arg(required_unless_present = "gtsam_dataset")]
-    pub runs: Vec<PathBuf>,
-    /// Output folder (default RUN/smooth; with several runs, one folder per run in it, named
-    /// after the run's folder).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Data folder (default: the one the run recorded).
-    #[arg(long)]
-    pub data: Option<PathBuf>,
-    /// The first pose: held at the filter's (fixed) or free with a prior there.
-    #[arg(long, value_enum, default_value_t = Start::Fixed)]
-    pub start: Start,
-    /// σ of the prior with `--start prior`: x (m), y (m), heading (deg).
-    #[arg(long, value_delimiter = ',', default_values_t = [0.1, 0.1, 0.1], value_name = "X,Y,DEG")]
-    pub prior_sigma: Vec<f64>,
-    /// Robust kernel on the range-bearing factors.
-    #[arg(long, value_enum)]
-    pub robust: Option<KernelKind>,
-    /// The kernel's width k (σ units of the 2-D residual); default √χ²₂(0.95) = 2.448.
-    #[arg(long, requires = "robust")]
-    pub robust_width: Option<f64>,
-    /// Landmarks' initial values: the filter's estimates or their first measurement.
-    #[arg(long, value_enum, default_value_t = LandmarkInit::Ekf)]
-    pub landmark_init: LandmarkInit,
-    /// σ added once per laser interval to the odometry covariance: x (m), y (m), heading
-    /// (deg); keeps a stop's rank-one covariance invertible.
-    #[arg(long, value_delimiter = ',', default_values_t = [0.001, 0.001, 0.01], value_name = "X,Y,DEG")]
-    pub odometry_floor: Vec<f64>,
-    /// Levenberg–Marquardt iterations (linearisations) before giving up (exit 1).
-    #[arg(long, default_value_t = 100)]
-    pub max_iterations: usize,
-    /// Converged when an accepted step lowers the cost by less than this share of it.
-    #[arg(long, default_value_t = 1e-10)]
-    pub relative_tolerance: f64,
-    /// Also write the problem (initial values included) for GTSAM's `readG2o` here.
-    #[arg(long, value_name = "FILE")]
-    pub export_graph: Option<PathBuf>,
-    /// Instead of runs: solve a graph file in GTSAM's `load2D` format (GTSAM's own
-    /// victoria_park.txt) from its initial values, with a prior Pose2(0,0,0), σ (0.3, 0.3,
-    /// 0.1), on its first pose, as GTSAM's examples add.
-    #[arg(long, value_name = "FILE", conflicts_with_all = ["runs", "export_graph", "data"])]
-    pub gtsam_dataset: Option<PathBuf>,
-    /// With --gtsam-dataset: solve it this many times and report the median time.
-    #[arg(long, default_value_t = 1, requires = "gtsam_dataset")]
-    pub repeat: usize,
-    /// Set from the global `-q/--quiet`.
-    #[arg(skip)]
-    pub quiet: bool,
-}
 
 macro_rules! outln {
     ($($arg:tt)*) => {

@@ -7,29 +7,12 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use super::args::{MergeArgs, StressArgs};
-use super::folders::{check_out_dir, OutKind};
+use super::folders::{check_out_dir, parse_shard, OutKind, PARTIAL};
 use super::Outcome;
 use crate::clock::MonotonicClock;
 use crate::output::Outputs;
 use crate::sim::stress::{self, Axis, Partial, StressConfig, StressResult};
 use crate::sim::stress_report::{points_csv, runs_csv, tables_markdown, StressReport};
-
-/// The partial result a shard writes into its folder.
-pub(super) const PARTIAL: &str = "partial.json";
-
-/// Parses `K/N`.
-pub(super) fn parse_shard(s: &str) -> Result<(usize, usize)> {
-    let bad = || anyhow::anyhow!("--shard {s}: expected K/N with 1 <= K <= N (e.g. 2/8)");
-    let (k, n) = s.split_once('/').ok_or_else(bad)?;
-    let (k, n): (usize, usize) = (
-        k.trim().parse().map_err(|_| bad())?,
-        n.trim().parse().map_err(|_| bad())?,
-    );
-    if n == 0 || k == 0 || k > n {
-        return Err(bad());
-    }
-    Ok((k, n))
-}
 
 fn write_final(r: &StressResult, command: &str, out: &Path, quiet: bool, json: bool) -> Result<()> {
     let mut o = Outputs::new();

@@ -16,9 +16,10 @@
 //!
 //! Then `P_AB = φ P_{A⁰B}`, `P_BB = P⁰_BB − P_{BA⁰} ψ P_{A⁰B}` and `x_B = x⁰_B + P_{BA⁰} θ`
 //! hold exactly (in exact arithmetic) — the **global update** that brings the whole map up
-//! to date, done when the vehicle leaves the area (then a new one begins around it), before
-//! a landmark of `B` is removed, when a pairing reaches outside the area, and on
-//! [`Compressed::sync`] (before any output that needs the whole map).
+//! to date, done when the vehicle leaves the area (then a new one begins around it), when a
+//! pairing reaches outside the area, and on [`Compressed::sync`] (before any output that
+//! needs the whole map). Removing a landmark of `B` needs none: no other entry's formula
+//! reads it, and what is recorded of it (its estimate and 2×2 block) is kept current.
 //!
 //! Between global updates [`Compressed::global`] holds the whole state with every entry an
 //! individual compatibility test reads kept current — the pose, `x_B`, `P_vB` and the 2×2
@@ -87,11 +88,11 @@ impl EkfConfig {
 /// What the compressed filter did (deterministic counts).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct CompressedStats {
-    /// Global updates done, and of those forced by a pairing outside the area or by the
-    /// removal of a landmark outside it.
+    /// Global updates done, and of those forced by a pairing outside the area.
     pub global_updates: u64,
     pub forced_by_pairing: u64,
-    pub forced_by_removal: u64,
+    /// Landmarks removed from outside the area (no global update needed).
+    pub removed_outside: u64,
 }
 
 /// The compressed EKF: the whole filter as of the last global update, the local area's
@@ -291,24 +292,13 @@ impl Compressed {
         j
     }
 
-    /// Makes the estimates of landmarks `js` current (a global update when one of them is
-    /// outside the area), so that what is recorded of them before a removal is exact.
-    pub fn prepare_removal(&mut self, js: &[usize]) {
-        if self.dirty && js.iter().any(|j| self.outside.binary_search(j).is_ok()) {
-            self.global_update();
-            self.begin_area(&[]);
-            self.stats.forced_by_removal += 1;
-        }
-    }
-
-    /// Removes the landmarks `js` (ascending global indices). A landmark outside the area
-    /// is removed only when the state is current there ([`Compressed::prepare_removal`]
-    /// is called here first).
+    /// Removes the landmarks `js` (ascending global indices): from the area's filter and
+    /// `φ`'s rows, or from `B` (its columns of `P_{A⁰B}`), and from the whole state. The
+    /// estimates and 2×2 blocks of every landmark are current before, wherever it is.
     pub fn remove_landmarks(&mut self, js: &[usize]) {
         if js.is_empty() {
             return;
         }
-        self.prepare_removal(js);
         let mut local_js = Vec::new();
         let mut phi_rows = Vec::new();
         let mut b_cols = Vec::new();
@@ -320,6 +310,7 @@ impl Compressed {
             } else if let Ok(b) = self.outside.binary_search(&j) {
                 b_cols.extend([2 * b, 2 * b + 1]);
                 b_landmarks.push(b);
+                self.stats.removed_outside += 1;
             }
         }
         self.local.remove_landmarks(&local_js);
@@ -546,7 +537,6 @@ mod tests {
                     .expect("landmarks");
                 let mut js = vec![far.min(near), far.max(near)];
                 js.dedup();
-                cekf.prepare_removal(&js);
                 full.remove_landmarks(&js);
                 cekf.remove_landmarks(&js);
                 for &j in js.iter().rev() {
@@ -561,7 +551,7 @@ mod tests {
             compared >= 5 && s.global_updates >= 5,
             "{compared} area changes, {s:?}"
         );
-        assert!(s.forced_by_removal > 0, "a far landmark was removed: {s:?}");
+        assert!(s.removed_outside > 0, "a far landmark was removed: {s:?}");
         assert!(cekf.area_size() < full.n_landmarks(), "the area is local");
     }
 

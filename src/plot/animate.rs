@@ -22,7 +22,7 @@
 
 use std::sync::Arc;
 
-use anyhow::{anyhow, bail, Result};
+use super::error::{PlotError, Result};
 use plotters::backend::{BitMapBackend, RGBPixel};
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -514,7 +514,8 @@ impl Canvas {
         }
         {
             let backend =
-                BitMapBackend::<RGBPixel>::with_buffer_and_format(&mut acc, (self.width, self.height))?;
+                BitMapBackend::<RGBPixel>::with_buffer_and_format(&mut acc, (self.width, self.height))
+                    .map_err(super::error::draw)?;
             let root = Raster::new(backend).into_drawing_area();
             draw_static(&root, &self.panels, opts, self.bounds, map_h, band_h)?;
         }
@@ -550,7 +551,8 @@ impl Canvas {
         let (w, _) = self.dims();
         let size = (self.width, self.height);
         {
-            let backend = BitMapBackend::<RGBPixel>::with_buffer_and_format(acc, size)?;
+            let backend =
+                BitMapBackend::<RGBPixel>::with_buffer_and_format(acc, size).map_err(super::error::draw)?;
             let root = Raster::new(backend).into_drawing_area();
             for pl in &self.panels {
                 // In an overlay the first run with GPS draws the fixes (each run's are
@@ -563,7 +565,8 @@ impl Canvas {
         }
         frame.copy_from_slice(acc);
         {
-            let backend = BitMapBackend::<RGBPixel>::with_buffer_and_format(frame, size)?;
+            let backend =
+                BitMapBackend::<RGBPixel>::with_buffer_and_format(frame, size).map_err(super::error::draw)?;
             let root = Raster::new(backend).into_drawing_area();
             for pl in &self.panels {
                 draw_current(&root, pl, runs, t)?;
@@ -634,7 +637,8 @@ pub fn animate(runs: &[AnimRun], opts: &AnimOptions) -> Result<Animation> {
         bail!("{} pictures: more than 100 000 (raise --every)", times.len());
     }
     let span = (opts.from.is_some() || opts.to.is_some()).then_some((from, to));
-    let (bx0, bx1, by0, by1) = bounds(runs, span).ok_or_else(|| anyhow!("the runs hold no positions"))?;
+    let (bx0, bx1, by0, by1) =
+        bounds(runs, span).ok_or_else(|| PlotError::Invalid("the runs hold no positions".into()))?;
     let pad = 0.03 * (bx1 - bx0).max(by1 - by0).max(10.0);
     let canvas = Canvas::layout(runs, opts, (bx0 - pad, bx1 + pad, by0 - pad, by1 + pad))?;
     let acc = canvas.background(runs, opts)?;
@@ -934,7 +938,8 @@ fn supersampled(
         }
     }
     {
-        let backend = BitMapBackend::<RGBPixel>::with_buffer_and_format(&mut big, (bw as u32, bh as u32))?;
+        let backend = BitMapBackend::<RGBPixel>::with_buffer_and_format(&mut big, (bw as u32, bh as u32))
+            .map_err(super::error::draw)?;
         let root = Raster::new(backend).into_drawing_area();
         f(&root)?;
         root.present()?;

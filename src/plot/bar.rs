@@ -1,6 +1,6 @@
 //! Bar charts: one slot per category, its bars stacked or side by side.
 
-use anyhow::Result;
+use super::error::Result;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};

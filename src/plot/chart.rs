@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use anyhow::Result;
+use super::error::Result;
 use plotters::coord::Shift;
 use plotters::element::{Drawable, PointCollection};
 use plotters::prelude::*;
@@ -119,7 +119,7 @@ pub enum Legend {
 /// let fig = line_plot(&spec)?;
 /// assert!(fig.png.starts_with(b"\x89PNG"));
 /// assert!(fig.svg.contains("50 ms budget"));
-/// # Ok::<(), anyhow::Error>(())
+/// # Ok::<(), vpslam::plot::PlotError>(())
 /// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct LinePlot {

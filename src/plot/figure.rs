@@ -8,7 +8,7 @@
 
 use std::cell::RefCell;
 
-use anyhow::{anyhow, Result};
+use super::error::{PlotError, Result};
 use plotters::backend::RGBPixel;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -78,7 +78,9 @@ pub fn render<D: Draw>(d: &D) -> Result<Figure> {
     font::ensure_registered()?;
     let (w, h) = d.size();
     if w == 0 || h == 0 || w > 10_000 || h > 10_000 {
-        return Err(anyhow!("figure size {w}×{h} px is outside 1…10000 px"));
+        return Err(PlotError::Invalid(format!(
+            "figure size {w}×{h} px is outside 1…10000 px"
+        )));
     }
     let (W, H) = (w * SUPERSAMPLE, h * SUPERSAMPLE);
     let images = RefCell::new(Vec::new());
@@ -107,7 +109,8 @@ pub fn render<D: Draw>(d: &D) -> Result<Figure> {
     }
     let mut big = vec![255u8; W as usize * H as usize * 3];
     {
-        let backend = BitMapBackend::<RGBPixel>::with_buffer_and_format(&mut big, (W, H))?;
+        let backend = BitMapBackend::<RGBPixel>::with_buffer_and_format(&mut big, (W, H))
+            .map_err(super::error::draw)?;
         let root = Raster::new(backend).into_drawing_area();
         root.fill(&WHITE)?;
         d.draw(&root, px)?;

@@ -4,7 +4,7 @@
 
 use std::sync::OnceLock;
 
-use anyhow::{bail, Result};
+use super::error::Result;
 use plotters::style::{register_font, FontStyle};
 
 /// The font family every text of a plot is drawn with. The bitmap backend resolves it to

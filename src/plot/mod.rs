@@ -23,10 +23,18 @@
 //! in pixel space before drawing (see [`decimate`]), so a 70 000-pose trajectory costs a
 //! few thousand path points. Methods keep one colour in every plot ([`style`]).
 
+/// Returns a [`PlotError::Invalid`] with the formatted message.
+macro_rules! bail {
+    ($($t:tt)*) => {
+        return Err($crate::plot::PlotError::Invalid(format!($($t)*)))
+    };
+}
+
 pub mod animate;
 pub mod bar;
 pub mod chart;
 pub mod decimate;
+mod error;
 pub mod figure;
 pub mod font;
 pub mod frame;
@@ -37,7 +45,7 @@ pub mod sim;
 pub mod stress;
 pub mod style;
 
-use anyhow::Result;
+pub use error::{PlotError, Result};
 
 use crate::replay::io::SavedRun;
 

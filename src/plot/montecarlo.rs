@@ -1,7 +1,7 @@
 //! The plot of a Monte Carlo study on the real log: the distribution of the runs' RMSE per
 //! method (empirical CDF), under the study's protocol.
 
-use anyhow::Result;
+use super::error::Result;
 
 use super::chart::{line_plot, LinePlot, Mark, Series};
 use super::style;

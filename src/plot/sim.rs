@@ -1,6 +1,6 @@
 //! Plots of a simulation study: the paper's Figs. 5–8.
 
-use anyhow::Result;
+use super::error::Result;
 
 use super::chart::{
     line_plot, stacked_plot, xy_plot, HLine, Legend, LinePlot, Mark, Series, Stacked, XyPlot,

@@ -1,7 +1,7 @@
 //! The plots of a stress study: per axis, the budget frontier (worst and p99 association
 //! and step time, log scale, with the budget), AA, and the map size against landmarks seen.
 
-use anyhow::Result;
+use super::error::Result;
 
 use super::chart::{line_plot, stacked_plot, HLine, LinePlot, Mark, Series, Stacked};
 use super::style::{self, palette};

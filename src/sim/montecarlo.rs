@@ -114,7 +114,17 @@ pub struct MethodTiming {
     pub slam_cpu_s: Option<f64>,
     /// Mean over runs of the CPU time of the association per run (s) (Table III).
     pub assoc_cpu_s: Option<f64>,
-    /// Association wall time per observation step, over all steps of all runs.
+    /// Per observation step, over all steps of all runs.
+    #[serde(flatten)]
+    pub steps: StepTimes,
+}
+
+/// The per-step times and counts of one method over all steps of all runs: in the study's
+/// result ([`MethodTiming`]) and, the same struct, in its `summary.json`
+/// ([`super::report::MethodReport`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct StepTimes {
+    /// Association wall time per observation step.
     pub assoc_ms: TimeStats,
     /// Whole filter step wall time per observation step, over all steps of all runs.
     pub step_ms: TimeStats,
@@ -547,13 +557,16 @@ pub fn timing(runs: &[RunResult]) -> MethodTiming {
         assoc_wall_s: runs.iter().map(|r| r.assoc_time.as_secs_f64()).sum::<f64>() / n,
         slam_cpu_s: mean_cpu(|r| r.slam_cpu),
         assoc_cpu_s: mean_cpu(|r| r.assoc_cpu),
-        assoc_ms: TimeStats::of(&all_steps().map(|s| ms(s.assoc_time)).collect::<Vec<_>>()),
-        step_ms: TimeStats::of(&all_steps().map(|s| ms(s.step_time)).collect::<Vec<_>>()),
-        assoc_cpu_ms: step_cpu_stats(|s| s.assoc_cpu),
-        step_cpu_ms: step_cpu_stats(|s| s.step_cpu),
-        preempted_steps: cpu_known.then(|| all_steps().filter(|s| s.preempted == Some(true)).count() as u64),
-        search_stopped_steps: all_steps().filter(|s| s.search_stopped).count() as u64,
-        max_nodes: all_steps().map(|s| s.nodes).max().unwrap_or(0),
+        steps: StepTimes {
+            assoc_ms: TimeStats::of(&all_steps().map(|s| ms(s.assoc_time)).collect::<Vec<_>>()),
+            step_ms: TimeStats::of(&all_steps().map(|s| ms(s.step_time)).collect::<Vec<_>>()),
+            assoc_cpu_ms: step_cpu_stats(|s| s.assoc_cpu),
+            step_cpu_ms: step_cpu_stats(|s| s.step_cpu),
+            preempted_steps: cpu_known
+                .then(|| all_steps().filter(|s| s.preempted == Some(true)).count() as u64),
+            search_stopped_steps: all_steps().filter(|s| s.search_stopped).count() as u64,
+            max_nodes: all_steps().map(|s| s.nodes).max().unwrap_or(0),
+        },
     }
 }
 

@@ -4,7 +4,7 @@
 
 use serde::Serialize;
 
-use super::montecarlo::{DetectorStats, MethodSummary, PoseError, RemovedMeans, StudyResult};
+use super::montecarlo::{DetectorStats, MethodSummary, PoseError, RemovedMeans, StepTimes, StudyResult};
 use crate::eval::metrics::{Counts, FnCauses, FpCauses, JcModel, NeesSummary};
 use crate::eval::stats::TimeStats;
 
@@ -115,18 +115,11 @@ pub struct MethodReport {
     /// Mean CPU time of the filter's work per run (s): the paper's Table III (theirs is
     /// Matlab CPU time). `null` where the system gives no thread CPU clock.
     pub cpu_s: Option<Seconds>,
-    /// Per observation step association wall time (ms).
-    pub assoc_ms: TimeStats,
-    pub step_ms: TimeStats,
-    /// Per observation step association CPU time (ms).
-    pub assoc_cpu_ms: Option<TimeStats>,
-    pub step_cpu_ms: Option<TimeStats>,
-    /// Observation steps that were switched out or waited.
-    pub preempted_steps: Option<u64>,
-    /// Observation steps whose search a time limit or node cap stopped.
-    pub search_stopped_steps: u64,
-    /// The most interpretation-tree nodes tested in one step.
-    pub max_nodes: u64,
+    /// Per observation step: association and step times (wall; CPU where measured),
+    /// steps switched out or waited, steps whose search a time limit or node cap stopped,
+    /// the most interpretation-tree nodes tested in one step.
+    #[serde(flatten)]
+    pub steps: StepTimes,
     pub nees: NeesSummary,
     pub jc_calibration: Vec<JcShare>,
     /// The divergence detector against ground truth.
@@ -177,13 +170,7 @@ impl MethodReport {
                 .slam_cpu_s
                 .zip(m.timing.assoc_cpu_s)
                 .map(|(slam, assoc)| Seconds { slam, assoc }),
-            assoc_ms: m.timing.assoc_ms,
-            step_ms: m.timing.step_ms,
-            assoc_cpu_ms: m.timing.assoc_cpu_ms,
-            step_cpu_ms: m.timing.step_cpu_ms,
-            preempted_steps: m.timing.preempted_steps,
-            search_stopped_steps: m.timing.search_stopped_steps,
-            max_nodes: m.timing.max_nodes,
+            steps: m.timing.steps,
             nees: m.nees,
             jc_calibration: m
                 .jc
@@ -208,7 +195,7 @@ impl MethodReport {
 
     /// Per-step association time for Fig. 5: CPU time where measured, else wall time.
     pub fn assoc_step_ms(&self) -> &TimeStats {
-        self.assoc_cpu_ms.as_ref().unwrap_or(&self.assoc_ms)
+        self.steps.assoc_cpu_ms.as_ref().unwrap_or(&self.steps.assoc_ms)
     }
 }
 
@@ -301,8 +288,8 @@ fn table_iii(o: &mut String, r: &StudyReport) {
 fn step_times(o: &mut String, r: &StudyReport) {
     o.push_str("\nPer-step association time (ms, ours): wall time, and CPU time where measured; steps switched out (preempted), steps whose search a time limit stopped, and the most interpretation-tree nodes tested in one step.\n\n| algorithm | wall mean | wall p50 | wall p99 | wall max | CPU mean | CPU p99 | CPU max | preempted steps | search stopped | max nodes |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for m in &r.methods {
-        let t = &m.assoc_ms;
-        let c = m.assoc_cpu_ms.as_ref();
+        let t = &m.steps.assoc_ms;
+        let c = m.steps.assoc_cpu_ms.as_ref();
         let cf = |g: fn(&TimeStats) -> f64, d: usize| c.map_or("–".into(), |c| f(g(c), d));
         o.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
@@ -314,9 +301,9 @@ fn step_times(o: &mut String, r: &StudyReport) {
             cf(|c| c.mean, 4),
             cf(|c| c.p99, 4),
             cf(|c| c.max, 3),
-            m.preempted_steps.map_or("–".into(), |p| p.to_string()),
-            m.search_stopped_steps,
-            m.max_nodes
+            m.steps.preempted_steps.map_or("–".into(), |p| p.to_string()),
+            m.steps.search_stopped_steps,
+            m.steps.max_nodes
         ));
     }
 }

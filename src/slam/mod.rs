@@ -121,7 +121,8 @@ pub struct StepOutcome {
     pub association: Association,
     /// The association call.
     pub assoc: Span,
-    /// The update, augmentation, landmark management and health check.
+    /// The update, augmentation, landmark management and health check (and the compressed
+    /// EKF's global update when the step begins by leaving the area).
     pub update: Span,
     /// The clock's reading at the end of the step.
     pub end: Reading,
@@ -178,12 +179,6 @@ impl Filter {
         match self {
             Filter::Full(e) => e.augment(sensor, z),
             Filter::Compressed(c) => c.augment(sensor, z),
-        }
-    }
-
-    fn prepare_removal(&mut self, js: &[usize]) {
-        if let Filter::Compressed(c) = self {
-            c.prepare_removal(js);
         }
     }
 
@@ -265,9 +260,16 @@ impl<M: MotionModel> Slam<M> {
         hooks: &mut H,
     ) -> Result<StepOutcome, StepError<H::Error>> {
         let global_before = self.filter.global_updates();
-        if let Filter::Compressed(c) = &mut self.filter {
-            c.keep_area();
-        }
+        // The compressed EKF's global update on leaving the area is part of the step: timed
+        // into its update span.
+        let leave = match &mut self.filter {
+            Filter::Compressed(c) => {
+                let g0 = clock.start();
+                c.keep_area();
+                Some(g0.to(&clock.stop()))
+            }
+            Filter::Full(_) => None,
+        };
         let frame = self.filter.ekf().frame(z, &self.params.sensor);
         hooks.predicted(&frame).map_err(StepError::Hook)?;
         let scene =
@@ -319,9 +321,15 @@ impl<M: MotionModel> Slam<M> {
         Ok(StepOutcome {
             association,
             assoc,
-            update: match births {
-                Some(b) => b.plus(&u0.to(&end)),
-                None => u0.to(&end),
+            update: {
+                let update = match births {
+                    Some(b) => b.plus(&u0.to(&end)),
+                    None => u0.to(&end),
+                };
+                match leave {
+                    Some(g) => g.plus(&update),
+                    None => update,
+                }
             },
             end,
             update_n,
@@ -403,7 +411,6 @@ impl<M: MotionModel> Slam<M> {
         if remove.is_empty() {
             return (Vec::new(), alarm);
         }
-        self.filter.prepare_removal(&remove);
         let ekf = self.filter.ekf();
         let P = ekf.P();
         let gone = remove

@@ -26,7 +26,16 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use super::SmoothError;
+
+type Result<T> = std::result::Result<T, SmoothError>;
+
+/// Returns a [`SmoothError::Invalid`] with the formatted message (it names its file).
+macro_rules! bail {
+    ($($t:tt)*) => {
+        return Err(SmoothError::Invalid(format!($($t)*)))
+    };
+}
 use nalgebra::{Matrix3, Vector2, Vector3};
 use serde::Serialize;
 
@@ -135,8 +144,10 @@ pub fn read_run(dir: &Path, data: Option<&Path>) -> Result<RunInput> {
         "matlab" => Some(DataFormat::Matlab),
         _ => None,
     };
-    let dataset = data::load(&data_dir, format)
-        .with_context(|| format!("loading the data the run replayed ({})", data_dir.display()))?;
+    let dataset = data::load(&data_dir, format).map_err(|source| SmoothError::Data {
+        path: data_dir.clone(),
+        source: Box::new(source),
+    })?;
     Ok(RunInput {
         dir: dir.to_path_buf(),
         cfg,
@@ -297,8 +308,8 @@ fn odometry_factors(run: &RunInput, opts: &BuildOptions, fr: &Frames) -> Result<
         let information = cov
             .try_inverse()
             .filter(|m| m.iter().all(|v| v.is_finite()))
-            .with_context(|| {
-                format!("odometry between laser frames {} and {k}: covariance {cov} is singular (raise the odometry floor)", k - 1)
+            .ok_or_else(|| {
+                SmoothError::Invalid(format!("odometry between laser frames {} and {k}: covariance {cov} is singular (raise the odometry floor)", k - 1))
             })?;
         between.push(Between {
             i: k - 1,
@@ -347,9 +358,13 @@ fn landmark_factors(
         check_decision(d, times, &at)?;
         let landmark = match d.decision {
             DecisionKind::Rejected | DecisionKind::Candidate => continue,
-            DecisionKind::New | DecisionKind::Matched => d
-                .landmark
-                .with_context(|| format!("{}: a `{}` decision without a landmark id", at(), d.decision))?,
+            DecisionKind::New | DecisionKind::Matched => d.landmark.ok_or_else(|| {
+                SmoothError::Invalid(format!(
+                    "{}: a `{}` decision without a landmark id",
+                    at(),
+                    d.decision
+                ))
+            })?,
         };
         let l = match (d.decision, index.get(&landmark)) {
             (DecisionKind::New, Some(_)) => bail!("{}: landmark {landmark} is created a second time", at()),

@@ -16,7 +16,7 @@
 //! use vpslam::clock::MonotonicClock;
 //! use vpslam::smooth::{smooth_run, SmoothOptions};
 //!
-//! # fn main() -> anyhow::Result<()> {
+//! # fn main() -> Result<(), vpslam::smooth::SmoothError> {
 //! let r = smooth_run("runs/ocdjcbb".as_ref(), &SmoothOptions::default(), &MonotonicClock::new())?;
 //! println!("cost {} → {}", r.summary.initial_cost.total, r.summary.final_cost.total);
 //! # Ok(())
@@ -36,7 +36,6 @@ pub mod solver;
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
@@ -53,6 +52,38 @@ use crate::eval::protocol::{self, ProtocolErrors};
 use crate::eval::tum::{self, PlanarPose};
 use crate::output::Outputs;
 use crate::replay::GpsSummary;
+
+/// Why smoothing a run failed: a run folder that cannot be read back or holds something
+/// wrong (the message names the file and line), the data it replayed, the solver, or the
+/// outputs.
+#[derive(Debug, thiserror::Error)]
+pub enum SmoothError {
+    #[error(transparent)]
+    Run(#[from] crate::replay::ReplayError),
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    /// What a run folder holds that cannot be smoothed; the message names the file.
+    #[error("{0}")]
+    Invalid(String),
+    #[error("loading the data the run replayed ({})", path.display())]
+    Data {
+        path: std::path::PathBuf,
+        #[source]
+        source: Box<crate::data::DataError>,
+    },
+    #[error("smoothing {}", dir.display())]
+    Solve {
+        dir: std::path::PathBuf,
+        #[source]
+        source: SolveError,
+    },
+    #[error(transparent)]
+    Output(#[from] crate::output::OutputError),
+    #[error("writing trajectory.tum")]
+    Tum(#[source] crate::eval::tum::TumError),
+}
+
+type Result<T> = std::result::Result<T, SmoothError>;
 
 /// The files of a smoothed run.
 pub const SUMMARY: &str = "summary.json";
@@ -254,8 +285,10 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
     let run = build::read_run(dir, opts.data.as_deref())?;
     let rg = build::build(&run, &opts.build)?;
     let t1 = clock.now();
-    let report =
-        solver::solve(&rg.graph, &opts.solver).with_context(|| format!("smoothing {}", dir.display()))?;
+    let report = solver::solve(&rg.graph, &opts.solver).map_err(|source| SmoothError::Solve {
+        dir: dir.to_path_buf(),
+        source,
+    })?;
     let t2 = clock.now();
     let g = &rg.graph;
     let v = &report.values;
@@ -400,9 +433,7 @@ pub fn outputs(r: &SmoothResult) -> Result<Outputs> {
         .collect();
     o.add(
         TRAJECTORY_TUM,
-        tum::format(&poses)
-            .context("writing trajectory.tum")?
-            .into_bytes(),
+        tum::format(&poses).map_err(SmoothError::Tum)?.into_bytes(),
     );
     Ok(o)
 }
