@@ -995,6 +995,7 @@ mod tests {
             gps_residuals: Vec::new(),
             decisions: Vec::new(),
             gps_fixes: Vec::new(),
+            gps_headings: Vec::new(),
             problems: Vec::new(),
             landmarks: Vec::new(),
         };
