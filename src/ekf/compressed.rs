@@ -196,8 +196,8 @@ impl Compressed {
         self.local.predict(model, u, Q, dt);
         let rows = Fx * self.phi.rows(0, 3);
         self.phi.rows_mut(0, 3).copy_from(&rows);
-        // P_vB ← F P_vB, as the full EKF turns it.
-        for g in self.outside_indices() {
+        // P_vB ← F P_vB, as the full EKF turns it (every odometry sample: no allocation).
+        for g in self.outside.iter().flat_map(|&j| [3 + 2 * j, 4 + 2 * j]) {
             let v = Fx * self.global.P.fixed_view::<3, 1>(0, g);
             self.global.P.fixed_view_mut::<3, 1>(0, g).copy_from(&v);
             self.global
