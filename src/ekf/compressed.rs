@@ -20,6 +20,10 @@
 //! pairing reaches outside the area, and on [`Compressed::sync`] (before any output that
 //! needs the whole map). Removing a landmark of `B` needs none: no other entry's formula
 //! reads it, and what is recorded of it (its estimate and 2×2 block) is kept current.
+//! A global update does `x_B` and `P_AB` (O(n_{A⁰}²·n_B)) at once, and of `P_BB`'s
+//! O(n_{A⁰}·n_B²) term the rows of the landmarks entering the new area; the rest — between
+//! two landmarks that stay outside, read by nothing before the next global update — is
+//! applied in shares over the steps after it ([`Compressed::keep_area`]).
 //!
 //! Between global updates [`Compressed::global`] holds the whole state with every entry an
 //! individual compatibility test reads kept current — the pose, `x_B`, `P_vB` and the 2×2
@@ -109,16 +113,19 @@ pub struct Compressed {
     outside: Vec<usize>,
     /// `P_{A⁰B}`: rows the area's state entries when it began, columns `B`'s.
     pab0: DMatrix<f64>,
-    /// `x_B` and `B`'s diagonal blocks `[σxx, σxy, σyy]` when the area began (the whole
-    /// state keeps their current values).
+    /// `x_B` when the area began (the whole state keeps its current value).
     xb0: Vec<f64>,
-    diag0: Vec<[f64; 3]>,
     /// `φ` (local dimension × dim A⁰), `ψ` (dim A⁰ square), `θ` (dim A⁰).
     phi: DMatrix<f64>,
     psi: DMatrix<f64>,
     theta: DVector<f64>,
     /// Whether `φ, ψ, θ` changed since the area began.
     dirty: bool,
+    /// The last global update's `P_BB` term, applied over the steps after it.
+    pending: Option<Pending>,
+    /// Steps (calls of [`Compressed::keep_area`]) in the current area and the last one.
+    area_steps: usize,
+    last_area_steps: usize,
     /// Where the vehicle was when the area began.
     centre: Vector2<f64>,
     /// The sensor's reach (m) and the margin (m): the area holds the landmarks within
@@ -139,11 +146,13 @@ impl Compressed {
             outside: Vec::new(),
             pab0: DMatrix::zeros(0, 0),
             xb0: Vec::new(),
-            diag0: Vec::new(),
             phi: DMatrix::zeros(0, 0),
             psi: DMatrix::zeros(0, 0),
             theta: DVector::zeros(0),
             dirty: false,
+            pending: None,
+            area_steps: 0,
+            last_area_steps: 0,
             centre: Vector2::zeros(),
             reach,
             margin,
@@ -171,6 +180,30 @@ impl Compressed {
     /// last one); the area begins again around the vehicle. Whether it did one.
     pub fn sync(&mut self) -> bool {
         if !self.dirty {
+            self.finish_pending();
+            return false;
+        }
+        self.global_update();
+        self.finish_pending();
+        self.begin_area(&[]);
+        true
+    }
+
+    /// Called before each step: a global update and a new area when the vehicle has moved
+    /// more than `margin` from where the area began. Whether it did one.
+    ///
+    /// A global update applies `P_BB −= P_{BA⁰} ψ P_{A⁰B}` (the O(n_A⁰·n_B²) part) at once
+    /// only to the rows of the landmarks that enter the new area; the rest — covariances
+    /// between two landmarks outside it, which nothing reads until the next global update —
+    /// is applied in equal shares over the next calls, in as many as half the last area's
+    /// steps (at most [`SPREAD_MAX`]), and whatever is left before the next global update
+    /// or [`Compressed::sync`]. The schedule depends only on the step count: the same inputs
+    /// give the same bits.
+    pub fn keep_area(&mut self) -> bool {
+        let p = self.local.pose();
+        self.area_steps += 1;
+        if (p.xy() - self.centre).norm() <= self.margin {
+            self.advance_pending();
             return false;
         }
         self.global_update();
@@ -178,16 +211,20 @@ impl Compressed {
         true
     }
 
-    /// Called before each step: a global update and a new area when the vehicle has moved
-    /// more than `margin` from where the area began. Whether it did one.
-    pub fn keep_area(&mut self) -> bool {
-        let p = self.local.pose();
-        if (p.xy() - self.centre).norm() <= self.margin {
-            return false;
+    /// One share of the pending `P_BB` term (see [`Compressed::keep_area`]).
+    fn advance_pending(&mut self) {
+        if let Some(p) = &mut self.pending {
+            if p.advance(&mut self.global, false) {
+                self.pending = None;
+            }
         }
-        self.global_update();
-        self.begin_area(&[]);
-        true
+    }
+
+    /// All that is left of the pending `P_BB` term: the whole state is then current.
+    fn finish_pending(&mut self) {
+        if let Some(mut p) = self.pending.take() {
+            p.advance(&mut self.global, true);
+        }
     }
 
     /// Prediction: the local filter's, and `φ_v ← F_x φ_v`. O(n_A).
@@ -270,7 +307,7 @@ impl Compressed {
             }
         }
         self.phi.gemm(-1.0, &Wt, &Wphi, 1.0);
-        self.psi.gemm_tr(1.0, &Wphi, &Wphi, 1.0);
+        super::dense::add_tr_mul(&mut self.psi, 1.0, &Wphi, &Wphi);
         self.theta.gemv_tr(1.0, &Wphi, &e, 1.0);
         self.dirty = true;
         self.sync_all();
@@ -317,10 +354,12 @@ impl Compressed {
         self.phi = std::mem::replace(&mut self.phi, DMatrix::zeros(0, 0)).remove_rows_at(&phi_rows);
         self.pab0 = std::mem::replace(&mut self.pab0, DMatrix::zeros(0, 0)).remove_columns_at(&b_cols);
         for &b in b_landmarks.iter().rev() {
-            self.diag0.remove(b);
             self.xb0.drain(2 * b..2 * b + 2);
         }
         self.global.remove_landmarks(js);
+        if let Some(p) = &mut self.pending {
+            p.remove_landmarks(js);
+        }
         let shift = |list: &mut Vec<usize>| {
             list.retain(|j| js.binary_search(j).is_err());
             for j in list.iter_mut() {
@@ -372,9 +411,12 @@ impl Compressed {
         }
     }
 
-    /// `x_B += P_{BA⁰} θ`, `P_BB −= P_{BA⁰} ψ P_{A⁰B}`, `P_AB = φ P_{A⁰B}`; the area's
-    /// entries from the local filter.
+    /// `x_B = x⁰_B + P_{BA⁰} θ`, `P_AB = φ P_{A⁰B}` and the area's entries from the local
+    /// filter, at once; `P_BB −= P_{BA⁰} ψ P_{A⁰B}` becomes the pending term (see
+    /// [`Compressed::keep_area`]; `B`'s diagonal blocks were kept current). Any term still
+    /// pending from the last global update is applied first.
     fn global_update(&mut self) {
+        self.finish_pending();
         if !self.dirty {
             return;
         }
@@ -386,29 +428,20 @@ impl Compressed {
             for (c, &g) in b.iter().enumerate() {
                 self.global.x[g] = self.xb0[c] + dx[c];
             }
-            let M = &self.psi * &self.pab0;
-            let D = self.pab0.tr_mul(&M);
-            let pab = &self.phi * &self.pab0;
+            let pab = super::dense::mul(&self.phi, &self.pab0);
             for (c, &gc) in b.iter().enumerate() {
-                for (r, &gr) in b.iter().enumerate() {
-                    if r / 2 == c / 2 {
-                        // The diagonal blocks were kept current: from their start.
-                        let d0 = self.diag0[c / 2];
-                        let start = match (r % 2, c % 2) {
-                            (0, 0) => d0[0],
-                            (1, 1) => d0[2],
-                            _ => d0[1],
-                        };
-                        self.global.P[(gr, gc)] = start - D[(r, c)];
-                    } else {
-                        self.global.P[(gr, gc)] -= D[(r, c)];
-                    }
-                }
                 for (r, &gr) in a.iter().enumerate() {
                     self.global.P[(gr, gc)] = pab[(r, c)];
                     self.global.P[(gc, gr)] = pab[(r, c)];
                 }
             }
+            let shares = (self.last_area_steps.max(self.area_steps) / 2).clamp(1, SPREAD_MAX);
+            self.pending = Some(Pending::new(
+                std::mem::replace(&mut self.pab0, DMatrix::zeros(0, 0)),
+                std::mem::replace(&mut self.psi, DMatrix::zeros(0, 0)),
+                self.outside.iter().map(|&j| Some(j)).collect(),
+                shares,
+            ));
         }
         self.sync_all();
         self.dirty = false;
@@ -427,6 +460,9 @@ impl Compressed {
         area.sort_unstable();
         area.dedup();
         self.outside = (0..n).filter(|j| area.binary_search(j).is_err()).collect();
+        if let Some(p) = &mut self.pending {
+            p.enter(&area, &mut self.global);
+        }
         self.area = area;
         let a = self.area_indices();
         let b = self.outside_indices();
@@ -435,14 +471,6 @@ impl Compressed {
         let P = DMatrix::from_fn(a.len(), a.len(), |r, c| gP[(a[r], a[c])]);
         self.pab0 = DMatrix::from_fn(a.len(), b.len(), |r, c| gP[(a[r], b[c])]);
         self.xb0 = b.iter().map(|&i| gx[i]).collect();
-        self.diag0 = self
-            .outside
-            .iter()
-            .map(|&j| {
-                let g = 3 + 2 * j;
-                [gP[(g, g)], gP[(g, g + 1)], gP[(g + 1, g + 1)]]
-            })
-            .collect();
         let downdate = self.global.downdate;
         self.local = Ekf::from_parts(x, P).expect("the area's state has the pose and whole landmarks");
         self.local.set_downdate(downdate);
@@ -451,6 +479,129 @@ impl Compressed {
         self.theta = DVector::zeros(a.len());
         self.dirty = false;
         self.centre = p.xy();
+        self.last_area_steps = self.area_steps;
+        self.area_steps = 0;
+    }
+}
+
+/// At most this many steps share a global update's pending `P_BB` term.
+pub const SPREAD_MAX: usize = 32;
+
+/// A global update's `P_BB −= P_{BA⁰} ψ P_{A⁰B}` over the landmarks that stayed outside
+/// the new area (off their diagonal blocks, which were kept current), applied a share of
+/// columns at a time. Until it is done those entries of the whole state are stale; nothing
+/// reads them before the next global update.
+#[derive(Clone, Debug)]
+struct Pending {
+    /// `P_{A⁰B}` and `ψ` of the area the global update closed.
+    pab0: DMatrix<f64>,
+    psi: DMatrix<f64>,
+    /// The global index of each column pair's landmark; `None` once it entered the new
+    /// area (its rows applied at once) or was removed.
+    landmarks: Vec<Option<usize>>,
+    /// The next column pair to apply.
+    next: usize,
+    /// Multiply–adds a share does (the whole term's over the shares).
+    per_share: f64,
+}
+
+impl Pending {
+    fn new(pab0: DMatrix<f64>, psi: DMatrix<f64>, landmarks: Vec<Option<usize>>, shares: usize) -> Pending {
+        let mut p = Pending {
+            pab0,
+            psi,
+            landmarks,
+            next: 0,
+            per_share: 0.0,
+        };
+        let total: f64 = (0..p.landmarks.len()).map(|l| p.cost(l)).sum();
+        p.per_share = total / shares as f64;
+        p
+    }
+
+    /// Multiply–adds of column pair `l`: `ψ P_{A⁰l}` and the rows from it down.
+    fn cost(&self, l: usize) -> f64 {
+        let n0 = self.pab0.nrows() as f64;
+        2.0 * n0 * (n0 + (self.pab0.ncols() - 2 * l) as f64)
+    }
+
+    /// The covariance entry of column `c` (a state index of the whole filter), if pending.
+    fn state_index(&self, c: usize) -> Option<usize> {
+        self.landmarks[c / 2].map(|j| 3 + 2 * j + c % 2)
+    }
+
+    /// Applies the next share (all that is left with `all`) to `ekf`'s covariance; whether
+    /// the term is then done.
+    fn advance(&mut self, ekf: &mut Ekf, all: bool) -> bool {
+        let m = self.landmarks.len();
+        let l0 = self.next;
+        let mut l1 = l0;
+        let mut work = 0.0;
+        while l1 < m && (all || work < self.per_share) {
+            work += self.cost(l1);
+            l1 += 1;
+        }
+        if l1 > l0 {
+            let (c0, w) = (2 * l0, 2 * (l1 - l0));
+            let M = super::dense::mul_cols(&self.psi, &self.pab0, c0, w);
+            // Rows c0.. of P_{BA⁰} ψ P_{A⁰B} in columns c0..c0 + w.
+            let D = super::dense::tr_mul_rows_from(&self.pab0, c0, &M);
+            for cc in 0..w {
+                let c = c0 + cc;
+                let Some(gc) = self.state_index(c) else { continue };
+                // Each pair of distinct landmarks once (r > c), mirrored.
+                for r in (2 * (c / 2) + 2)..2 * m {
+                    let Some(gr) = self.state_index(r) else { continue };
+                    let v = ekf.P[(gr, gc)] - D[(r - c0, cc)];
+                    ekf.P[(gr, gc)] = v;
+                    ekf.P[(gc, gr)] = v;
+                }
+            }
+        }
+        self.next = l1;
+        l1 == m
+    }
+
+    /// The landmarks of `area` (the new area's global indices, ascending) still pending: their
+    /// rows applied at once (the new area's filter reads them), then no longer pending.
+    fn enter(&mut self, area: &[usize], ekf: &mut Ekf) {
+        let entering: Vec<usize> = (0..self.landmarks.len())
+            .filter(|&l| self.landmarks[l].is_some_and(|j| area.binary_search(&j).is_ok()))
+            .collect();
+        if entering.is_empty() {
+            return;
+        }
+        let rows: Vec<usize> = entering.iter().flat_map(|&l| [2 * l, 2 * l + 1]).collect();
+        let A = self.pab0.select_columns(&rows);
+        let T = super::dense::tr_mul(&A, &self.psi);
+        let E = super::dense::mul(&T, &self.pab0);
+        for (i, &r) in rows.iter().enumerate() {
+            let lr = r / 2;
+            let gr = self.state_index(r).expect("an entering landmark is pending");
+            for c in 0..self.pab0.ncols() {
+                let lc = c / 2;
+                // Between two entering landmarks: once (from the later one's rows).
+                if lc == lr || (lc > lr && entering.binary_search(&lc).is_ok()) {
+                    continue;
+                }
+                let Some(gc) = self.state_index(c) else { continue };
+                let v = ekf.P[(gr, gc)] - E[(i, c)];
+                ekf.P[(gr, gc)] = v;
+                ekf.P[(gc, gr)] = v;
+            }
+        }
+        for l in entering {
+            self.landmarks[l] = None;
+        }
+    }
+
+    /// The filter removed the landmarks `js` (ascending global indices).
+    fn remove_landmarks(&mut self, js: &[usize]) {
+        for slot in &mut self.landmarks {
+            *slot = slot
+                .filter(|j| js.binary_search(j).is_err())
+                .map(|j| j - js.partition_point(|r| *r < j));
+        }
     }
 }
 
@@ -464,7 +615,7 @@ mod tests {
     /// A drive through a grid of trees: the same predictions, updates (true
     /// associations), new landmarks and removals for the full and the compressed filter.
     #[test]
-    fn after_each_global_update_the_estimate_is_the_full_filters() {
+    fn at_every_step_the_synced_estimate_is_the_full_filters() {
         let sensor = RangeBearing::new(BearingConvention::Laser, 0.2, 0.01, 20.0);
         let model = VictoriaPark::default();
         let Q = Matrix2::from_diagonal(&Vector2::new(0.05, 0.0005));
@@ -481,15 +632,18 @@ mod tests {
         let mut tree_of: Vec<usize> = Vec::new();
         let mut truth = Vector3::new(0.0, 0.0, 0.0);
         let u = Vector2::new(3.0, 0.08);
+        // Over a whole turn: landmarks met again enter new areas while a term is pending.
+        const STEPS: usize = 480;
         let mut compared = 0;
-        for step in 0..220 {
+        let mut pending_seen = false;
+        for step in 0..STEPS {
             for _ in 0..4 {
                 full.predict(&model, &u, &Q, 0.05);
                 cekf.predict(&model, &u, &Q, 0.05);
                 truth = model.predict(&truth, &u, 0.05);
             }
             if cekf.keep_area() {
-                compare(&full, cekf.global(), step);
+                area_rows_agree(&full, &cekf, step);
                 compared += 1;
             }
             let mut pairs = Vec::new();
@@ -512,6 +666,11 @@ mod tests {
             full.update(&sensor, &pairs).expect("full update");
             cekf.update(&sensor, &pairs).expect("compressed update");
             individual_entries_agree(&full, cekf.global(), step);
+            // Whatever is pending, a sync brings every entry to the full filter's.
+            pending_seen |= cekf.pending.is_some();
+            let mut synced = cekf.clone();
+            synced.sync();
+            compare(&full, synced.global(), step);
             for (t, z) in new {
                 let a = full.augment(&sensor, &z);
                 let b = cekf.augment(&sensor, &z);
@@ -545,13 +704,18 @@ mod tests {
             }
         }
         cekf.sync();
-        compare(&full, cekf.global(), 220);
+        compare(&full, cekf.global(), STEPS);
         let s = cekf.stats();
         assert!(
             compared >= 5 && s.global_updates >= 5,
             "{compared} area changes, {s:?}"
         );
         assert!(s.removed_outside > 0, "a far landmark was removed: {s:?}");
+        assert!(
+            pending_seen,
+            "global updates left a P_BB term for the steps after them"
+        );
+        assert!(cekf.pending.is_none(), "sync applies what is pending");
         assert!(cekf.area_size() < full.n_landmarks(), "the area is local");
     }
 
@@ -579,6 +743,17 @@ mod tests {
                 d <= 1e-9 * scale,
                 "step {step}: landmark {j}'s block differs by {d:e}"
             );
+        }
+    }
+
+    /// Right after a global update, the new area's rows (what its filter and `P_{A⁰B}`
+    /// start from) are current, with part of `P_BB` still pending.
+    fn area_rows_agree(full: &Ekf, cekf: &Compressed, step: usize) {
+        let (fP, cP) = (full.P(), cekf.global().P());
+        let scale = fP.amax().max(1e-300);
+        for r in cekf.area_indices() {
+            let d = (fP.row(r) - cP.row(r)).amax();
+            assert!(d <= 1e-9 * scale, "step {step}: area row {r} differs by {d:e}");
         }
     }
 

@@ -34,6 +34,7 @@ use nalgebra::{
 };
 
 pub mod compressed;
+mod dense;
 mod gram;
 
 use crate::assoc::Frame;

@@ -1,0 +1,112 @@
+//! Dense products for the compressed EKF's auxiliary matrices, through faer's blocked
+//! kernels (sequential, so the same inputs give the same bits whatever the thread count).
+//!
+//! nalgebra's `tr_mul` and `gemm_tr` take one dot product per entry of the result: for
+//! the global update's `P_{BA⁰} (ψ P_{A⁰B})` at 540 × 1 600 that is about 0.5 s on a Zen 2
+//! core, where a blocked product takes 90 ms.
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+use nalgebra::DMatrix;
+
+fn view(m: &DMatrix<f64>) -> MatRef<'_, f64> {
+    MatRef::from_column_major_slice(m.as_slice(), m.nrows(), m.ncols())
+}
+
+fn view_mut(m: &mut DMatrix<f64>) -> MatMut<'_, f64> {
+    let (r, c) = m.shape();
+    MatMut::from_column_major_slice_mut(m.as_mut_slice(), r, c)
+}
+
+/// `a b`.
+pub(crate) fn mul(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    assert_eq!(a.ncols(), b.nrows(), "a b: inner dimensions");
+    let mut out = DMatrix::zeros(a.nrows(), b.ncols());
+    matmul(
+        view_mut(&mut out),
+        Accum::Replace,
+        view(a),
+        view(b),
+        1.0,
+        Par::Seq,
+    );
+    out
+}
+
+/// `out += alpha aᵀ b`.
+pub(crate) fn add_tr_mul(out: &mut DMatrix<f64>, alpha: f64, a: &DMatrix<f64>, b: &DMatrix<f64>) {
+    assert_eq!(a.nrows(), b.nrows(), "aᵀ b: inner dimensions");
+    assert_eq!(out.shape(), (a.ncols(), b.ncols()), "aᵀ b: the result's shape");
+    matmul(
+        view_mut(out),
+        Accum::Add,
+        view(a).transpose(),
+        view(b),
+        alpha,
+        Par::Seq,
+    );
+}
+
+/// `aᵀ b`.
+pub(crate) fn tr_mul(a: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    let mut out = DMatrix::zeros(a.ncols(), b.ncols());
+    add_tr_mul(&mut out, 1.0, a, b);
+    out
+}
+
+/// `a b[:, c0..c0 + w]`.
+pub(crate) fn mul_cols(a: &DMatrix<f64>, b: &DMatrix<f64>, c0: usize, w: usize) -> DMatrix<f64> {
+    assert_eq!(a.ncols(), b.nrows(), "a b: inner dimensions");
+    let n = b.nrows();
+    let cols = MatRef::from_column_major_slice(&b.as_slice()[c0 * n..(c0 + w) * n], n, w);
+    let mut out = DMatrix::zeros(a.nrows(), w);
+    matmul(view_mut(&mut out), Accum::Replace, view(a), cols, 1.0, Par::Seq);
+    out
+}
+
+/// `a[:, r0..]ᵀ b`: the rows `r0..` of `aᵀ b`.
+pub(crate) fn tr_mul_rows_from(a: &DMatrix<f64>, r0: usize, b: &DMatrix<f64>) -> DMatrix<f64> {
+    assert_eq!(a.nrows(), b.nrows(), "aᵀ b: inner dimensions");
+    let n = a.nrows();
+    let w = a.ncols() - r0;
+    let cols = MatRef::from_column_major_slice(&a.as_slice()[r0 * n..], n, w);
+    let mut out = DMatrix::zeros(w, b.ncols());
+    matmul(
+        view_mut(&mut out),
+        Accum::Replace,
+        cols.transpose(),
+        view(b),
+        1.0,
+        Par::Seq,
+    );
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample(r: usize, c: usize, k: usize) -> DMatrix<f64> {
+        DMatrix::from_fn(r, c, |i, j| (((i * 7 + j * 13 + k) % 101) as f64 - 50.0) / 17.0)
+    }
+
+    #[test]
+    fn the_products_are_nalgebras() {
+        let (a, b) = (sample(37, 53, 1), sample(53, 41, 2));
+        assert!((mul(&a, &b) - &a * &b).amax() <= 1e-12 * (&a * &b).amax());
+        let (c, d) = (sample(29, 31, 3), sample(29, 23, 4));
+        let mut out = sample(31, 23, 5);
+        let expected = &out + c.tr_mul(&d) * -0.5;
+        add_tr_mul(&mut out, -0.5, &c, &d);
+        assert!((out - &expected).amax() <= 1e-12 * expected.amax());
+        assert!((tr_mul(&c, &d) - c.tr_mul(&d)).amax() <= 1e-12 * c.tr_mul(&d).amax());
+        let (bt, q) = (b.transpose(), sample(53, 40, 7));
+        let want = &bt * q.columns(9, 20);
+        let cols = mul_cols(&bt, &q, 9, 20);
+        assert!((cols - &want).amax() <= 1e-12 * want.amax());
+        let (q, e) = (sample(40, 61, 8), sample(40, 17, 9));
+        let want = q.columns(13, 48).tr_mul(&e);
+        let rows = tr_mul_rows_from(&q, 13, &e);
+        assert!((rows - &want).amax() <= 1e-12 * want.amax());
+    }
+}
