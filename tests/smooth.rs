@@ -114,6 +114,77 @@ fn smoothing_a_run_writes_its_files_and_lowers_the_cost() {
 }
 
 #[test]
+fn each_half_of_the_run_is_scored_with_its_own_fit() {
+    let run = run_folder();
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("s");
+    let o = smooth(&[], run, &out);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = json(&out.join("summary.json"));
+    let traj = csv_rows(&out.join("trajectory.csv"));
+    let t = |r: &csv::StringRecord| r[1].parse::<f64>().expect("time");
+    let mid = 0.5 * (t(&traj[0]) + t(&traj[traj.len() - 1]));
+    for est in ["gps_filtered", "gps_smoothed"] {
+        let h = &s[est]["halves"];
+        assert!(
+            (h["split_s"].as_f64().expect("split") - mid).abs() < 1e-9,
+            "{est}: {h}"
+        );
+        let n = |k: &str| {
+            h[k]["fixes_used"].as_u64().expect("fixes") + h[k]["outliers"].as_u64().expect("outliers")
+        };
+        let whole = &s[est]["rigid_fit"];
+        let all =
+            whole["fixes_used"].as_u64().expect("fixes") + whole["outliers"].as_u64().expect("outliers");
+        // The two halves split the fixes the whole run is scored on.
+        assert_eq!(n("first") + n("second"), all, "{est}: {h}");
+        assert!(n("first") > 10 && n("second") > 10, "{est}: {h}");
+        // Each half has its own fit: neither half's RMSE is the whole run's.
+        let rmse = |v: &Value| v["rmse"].as_f64().expect("rmse");
+        assert!(
+            rmse(&h["first"]) != rmse(whole) && rmse(&h["second"]) != rmse(whole),
+            "{est}"
+        );
+    }
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("halves (split at"), "{text}");
+}
+
+#[test]
+fn the_graph_can_hold_only_the_landmarks_the_filter_kept() {
+    let run = run_folder();
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (all, kept) = (tmp.path().join("all"), tmp.path().join("kept"));
+    assert!(smooth(&[], run, &all).status.success());
+    let o = smooth(&["--graph-landmarks", "kept"], run, &kept);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let final_map: Vec<String> = csv_rows(&run.join("map.csv"))
+        .iter()
+        .map(|r| r[0].to_string())
+        .collect();
+    let (a, k) = (json(&all.join("summary.json")), json(&kept.join("summary.json")));
+    assert_eq!(k["options"]["landmarks"], "kept");
+    assert_eq!(k["landmarks"].as_u64(), Some(final_map.len() as u64));
+    assert!(
+        a["landmarks"].as_u64() > k["landmarks"].as_u64(),
+        "management removed some: {a} {k}"
+    );
+    // The smoothed map is the filter's final map, landmark for landmark.
+    let smoothed: Vec<String> = csv_rows(&kept.join("map.csv"))
+        .iter()
+        .map(|r| r[0].to_string())
+        .collect();
+    assert_eq!(smoothed, final_map);
+    // Its range-bearing factors are the matched and new decisions on those landmarks.
+    let dec = csv_rows(&run.join("decisions.csv"));
+    let expected = dec
+        .iter()
+        .filter(|d| (&d[5] == "matched" || &d[5] == "new") && final_map.iter().any(|m| *m == d[6]))
+        .count();
+    assert_eq!(k["factors"]["range_bearing"].as_u64(), Some(expected as u64));
+}
+
+#[test]
 fn smoothing_is_deterministic() {
     let run = run_folder();
     let tmp = tempfile::tempdir().expect("tempdir");

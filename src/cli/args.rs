@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand};
 
 use crate::analysis::audit::{AuditClock, AuditOn};
-use crate::smooth::{KernelKind, LandmarkInit, Start};
+use crate::smooth::{GraphLandmarks, KernelKind, LandmarkInit, Start};
 
 /// EKF-SLAM on the Sydney Victoria Park dataset with OCDJCBB, JCBB, SCNN and ICNN data
 /// association; timing audit against the 214 ms laser period; GPS evaluation; the OCDJCBB
@@ -649,6 +649,10 @@ pub struct SmoothArgs {
     /// Landmarks' initial values: the filter's estimates or their first measurement.
     #[arg(long, value_enum, default_value_t = LandmarkInit::Ekf)]
     pub landmark_init: LandmarkInit,
+    /// Which landmarks the graph holds: every one the run created, or only those in its
+    /// final map (the pairings with landmarks its management removed left out).
+    #[arg(long, value_enum, default_value_t = GraphLandmarks::All)]
+    pub graph_landmarks: GraphLandmarks,
     /// σ added once per laser interval to the odometry covariance: x (m), y (m), heading
     /// (deg); keeps a stop's rank-one covariance invertible.
     #[arg(long, value_delimiter = ',', default_values_t = [0.001, 0.001, 0.01], value_name = "X,Y,DEG")]

@@ -54,6 +54,7 @@ fn options(a: &SmoothArgs) -> Result<SmoothOptions> {
             start: a.start,
             prior_sigma: three(&a.prior_sigma, "--prior-sigma", true)?,
             landmark_init: a.landmark_init,
+            landmarks: a.graph_landmarks,
             odometry_floor: three(&a.odometry_floor, "--odometry-floor", true)?,
             kernel,
         },
@@ -143,6 +144,16 @@ fn print_run(r: &SmoothResult, out: &Path) -> Result<()> {
         m(s.gps_filtered.rigid_fit.as_ref().map(|g| g.rmse)),
         m(s.gps_smoothed.rigid_fit.as_ref().map(|g| g.rmse)),
     );
+    if let (Some(f), Some(h)) = (&s.gps_filtered.halves, &s.gps_smoothed.halves) {
+        outln!(
+            "         halves (split at {:.1} s, a rigid fit each): first {} → {}, second {} → {}",
+            h.split_s,
+            m(Some(f.first.rmse)),
+            m(Some(h.first.rmse)),
+            m(Some(f.second.rmse)),
+            m(Some(h.second.rmse))
+        );
+    }
     for p in &s.gps_smoothed.protocols {
         outln!(
             "         protocol {}: RMSE {} → {}",
@@ -358,12 +369,14 @@ pub(super) fn smoothed_markdown(results: &[SmoothResult]) -> String {
         .unwrap_or_default();
     let mut out = String::from(
         "# Filtered and smoothed\n\nGPS RMSE (m) of each method's filtered path → its smoothed path (`vpslam smooth`: \
-         the run's own associations, start pose fixed).\n\n| method | rigid fit |",
+         the run's own associations, start pose fixed). The halves are the fixes before and after the midpoint of \
+         the run, each with its own rigid fit: choose a smoothing option on the first, report the second.\n\n\
+         | method | rigid fit | first half | second half |",
     );
     for p in &protocols {
         out.push_str(&format!(" {p} |"));
     }
-    out.push_str(" landmarks | solve (s) |\n|---|---:|");
+    out.push_str(" landmarks | solve (s) |\n|---|---:|---:|---:|");
     for _ in &protocols {
         out.push_str("---:|");
     }
@@ -377,6 +390,18 @@ pub(super) fn smoothed_markdown(results: &[SmoothResult]) -> String {
             f(s.gps_filtered.rigid_fit.as_ref().map(|g| g.rmse)),
             f(s.gps_smoothed.rigid_fit.as_ref().map(|g| g.rmse))
         ));
+        let half = |r: &smooth::GpsReport, second: bool| {
+            r.halves
+                .as_ref()
+                .map(|h| if second { h.second.rmse } else { h.first.rmse })
+        };
+        for second in [false, true] {
+            out.push_str(&format!(
+                " {} → {} |",
+                f(half(&s.gps_filtered, second)),
+                f(half(&s.gps_smoothed, second))
+            ));
+        }
         for p in &protocols {
             out.push_str(&format!(
                 " {} → {} |",

@@ -68,6 +68,18 @@ pub enum LandmarkInit {
     Measurement,
 }
 
+/// Which of the run's landmarks (and their pairings) the graph holds.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum GraphLandmarks {
+    /// Every landmark a `new` decision created, with all its pairings.
+    #[default]
+    All,
+    /// Only those in the run's final map (`map.csv`): the ones the filter's landmark
+    /// management kept; the pairings with landmarks it removed are left out.
+    Kept,
+}
+
 /// How the graph is built.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct BuildOptions {
@@ -75,6 +87,7 @@ pub struct BuildOptions {
     /// σ of the prior (x m, y m, θ rad) for [`Start::Prior`].
     pub prior_sigma: [f64; 3],
     pub landmark_init: LandmarkInit,
+    pub landmarks: GraphLandmarks,
     /// σ (x m, y m, θ rad) added once per frame interval to the odometry covariance.
     /// Default 1 mm, 1 mm, 0.01°: well below what one interval of driving adds with the
     /// noise values in use (centimetres along the track, 0.1° of heading), but it keeps a
@@ -89,6 +102,7 @@ impl Default for BuildOptions {
             start: Start::Fixed,
             prior_sigma: [0.1, 0.1, 0.1f64.to_radians()],
             landmark_init: LandmarkInit::Ekf,
+            landmarks: GraphLandmarks::All,
             odometry_floor: [0.001, 0.001, 0.01f64.to_radians()],
             kernel: None,
         }
@@ -347,6 +361,8 @@ fn landmark_factors(
     );
     let init = LandmarkInitial::new(run, opts, ekf_poses);
     let mut index: HashMap<u64, usize> = HashMap::new();
+    let kept: Option<std::collections::HashSet<u64>> =
+        (opts.landmarks == GraphLandmarks::Kept).then(|| run.map.iter().map(|m| m.id).collect());
     let mut lm = LandmarkFactors {
         ids: Vec::new(),
         values: Vec::new(),
@@ -366,6 +382,9 @@ fn landmark_factors(
                 ))
             })?,
         };
+        if kept.as_ref().is_some_and(|k| !k.contains(&landmark)) {
+            continue;
+        }
         let l = match (d.decision, index.get(&landmark)) {
             (DecisionKind::New, Some(_)) => bail!("{}: landmark {landmark} is created a second time", at()),
             (DecisionKind::Matched, None) => bail!(

@@ -39,7 +39,7 @@ use std::path::{Path, PathBuf};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
-pub use build::{BuildOptions, LandmarkInit, Start};
+pub use build::{BuildOptions, GraphLandmarks, LandmarkInit, Start};
 pub use graph::{Cost, Graph, Values};
 pub use robust::{Kernel, KernelKind};
 pub use solver::{SolveError, SolveReport, SolverOptions};
@@ -175,6 +175,20 @@ pub struct GpsReport {
     /// preset of another name (PHD-SLAM 3.0's, TTK4250's, …); the laser-frame poses are
     /// the trajectory (interpolated between frames where the protocol interpolates).
     pub protocols: Vec<ProtocolErrors>,
+    /// Today's protocol on each half of the run apart — the fixes before and after the
+    /// midpoint of the laser frames' span, each half with its own rigid fit — so that a
+    /// smoothing option can be chosen on the first half and reported on the second.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub halves: Option<Halves>,
+}
+
+/// The rigid-fit figures of the two halves of a run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Halves {
+    /// Where the halves meet (s, the data's clock).
+    pub split_s: f64,
+    pub first: GpsSummary,
+    pub second: GpsSummary,
 }
 
 impl GpsReport {
@@ -202,7 +216,31 @@ pub fn evaluate_gps(
         frames: &traj,
     };
     let protocols = protocol::evaluations(&path, fixes, format, &cfg.evaluation, &cfg.gps);
-    (GpsReport { rigid_fit, protocols }, residuals)
+    let halves = halves(&traj, fixes, cfg);
+    (
+        GpsReport {
+            rigid_fit,
+            protocols,
+            halves,
+        },
+        residuals,
+    )
+}
+
+/// [`GpsReport::halves`]; `None` when a half has too few fixes.
+fn halves(traj: &[(f64, f64, f64)], fixes: &[GpsFix], cfg: &Config) -> Option<Halves> {
+    let split_s = 0.5 * (traj.first()?.0 + traj.last()?.0);
+    let (first, second): (Vec<GpsFix>, Vec<GpsFix>) = fixes.iter().cloned().partition(|f| f.time < split_s);
+    let score = |fixes: &[GpsFix]| {
+        gps::evaluate(traj, fixes, &cfg.gps)
+            .ok()
+            .map(|e| GpsSummary::from(e.errors))
+    };
+    Some(Halves {
+        split_s,
+        first: score(&first)?,
+        second: score(&second)?,
+    })
 }
 
 /// The cost convention, as `summary.json` states it.
