@@ -165,10 +165,15 @@ fn the_trajectory_rate_changes_only_the_trajectory_files() {
         &tl[..]
     };
     assert_eq!(frames.len(), steps.len());
+    // The last odometry-rate row of each time (one pass; times are exact copies).
+    let last_at: HashMap<u64, usize> = to
+        .iter()
+        .enumerate()
+        .map(|(i, r)| (r["time"].to_bits(), i))
+        .collect();
     for (k, (row, step)) in frames.iter().zip(&steps).enumerate() {
-        let last = to
-            .iter()
-            .rposition(|r| r["time"] == step["time"])
+        let last = *last_at
+            .get(&step["time"].to_bits())
             .unwrap_or_else(|| panic!("frame {k}: no odometry-rate row at its time"));
         assert_eq!(row, &to[last], "frame {k}");
     }
