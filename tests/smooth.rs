@@ -44,6 +44,19 @@ fn run_folder() -> &'static Path {
     dir
 }
 
+/// `vpslam smooth` of [`run_folder`] with the defaults, shared by the tests that read it.
+fn default_smooth() -> &'static (PathBuf, Output) {
+    static OUT: OnceLock<(tempfile::TempDir, (PathBuf, Output))> = OnceLock::new();
+    let (_, r) = OUT.get_or_init(|| {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let out = tmp.path().join("s");
+        let o = smooth(&[], run_folder(), &out);
+        assert!(o.status.success(), "{}", stderr(&o));
+        (tmp, (out, o))
+    });
+    r
+}
+
 fn smooth(args: &[&str], run: &Path, out: &Path) -> Output {
     vpslam()
         .arg("smooth")
@@ -75,10 +88,7 @@ fn stderr(o: &Output) -> String {
 #[test]
 fn smoothing_a_run_writes_its_files_and_lowers_the_cost() {
     let run = run_folder();
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let out = tmp.path().join("s");
-    let o = smooth(&[], run, &out);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let (out, _) = default_smooth();
     let s = json(&out.join("summary.json"));
     assert_eq!(s["converged"], true);
     assert_eq!(s["frames"], 600);
@@ -115,11 +125,7 @@ fn smoothing_a_run_writes_its_files_and_lowers_the_cost() {
 
 #[test]
 fn each_half_of_the_run_is_scored_with_its_own_fit() {
-    let run = run_folder();
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let out = tmp.path().join("s");
-    let o = smooth(&[], run, &out);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let (out, o) = default_smooth();
     let s = json(&out.join("summary.json"));
     let traj = csv_rows(&out.join("trajectory.csv"));
     let t = |r: &csv::StringRecord| r[1].parse::<f64>().expect("time");
@@ -154,8 +160,8 @@ fn each_half_of_the_run_is_scored_with_its_own_fit() {
 fn the_graph_can_hold_only_the_landmarks_the_filter_kept() {
     let run = run_folder();
     let tmp = tempfile::tempdir().expect("tempdir");
-    let (all, kept) = (tmp.path().join("all"), tmp.path().join("kept"));
-    assert!(smooth(&[], run, &all).status.success());
+    let (all, _) = default_smooth();
+    let kept = tmp.path().join("kept");
     let o = smooth(&["--graph-landmarks", "kept"], run, &kept);
     assert!(o.status.success(), "{}", stderr(&o));
     let final_map: Vec<String> = csv_rows(&run.join("map.csv"))

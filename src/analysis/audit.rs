@@ -343,19 +343,19 @@ impl std::fmt::Display for AuditReport {
                 s.mean, s.p50, s.p95, s.p99, s.max, s.total
             )
         };
+        // A wall-time row and, when measured, its CPU-time row.
+        let rows =
+            |f: &mut std::fmt::Formatter<'_>, name: &str, wall: &TimeStats, cpu: Option<&TimeStats>| {
+                row(f, name, wall)?;
+                cpu.map_or(Ok(()), |c| row(f, &format!("{name} cpu"), c))
+            };
         writeln!(
             f,
             "{}: {} steps, budget {} ms",
             self.run, self.steps, self.budget_ms
         )?;
-        row(f, "assoc", &self.assoc_ms)?;
-        if let Some(c) = &self.assoc_cpu_ms {
-            row(f, "assoc cpu", c)?;
-        }
-        row(f, "step", &self.step_ms)?;
-        if let Some(c) = &self.step_cpu_ms {
-            row(f, "step cpu", c)?;
-        }
+        rows(f, "assoc", &self.assoc_ms, self.assoc_cpu_ms.as_ref())?;
+        rows(f, "step", &self.step_ms, self.step_cpu_ms.as_ref())?;
         if let Some(note) = &self.cpu_note {
             writeln!(f, "  no CPU times: {note}")?;
         }
@@ -365,14 +365,8 @@ impl std::fmt::Display for AuditReport {
                 "  compressed EKF: {} local steps, {} with a global update (the whole map brought up to date, inside the step):",
                 c.local_steps, c.global_updates
             )?;
-            row(f, "local", &c.local_step_ms)?;
-            if let Some(s) = &c.local_step_cpu_ms {
-                row(f, "local cpu", s)?;
-            }
-            row(f, "global", &c.global_step_ms)?;
-            if let Some(s) = &c.global_step_cpu_ms {
-                row(f, "global cpu", s)?;
-            }
+            rows(f, "local", &c.local_step_ms, c.local_step_cpu_ms.as_ref())?;
+            rows(f, "global", &c.global_step_ms, c.global_step_cpu_ms.as_ref())?;
         }
         let on = match self.on {
             AuditOn::Assoc => "association",
