@@ -122,7 +122,8 @@ pub struct StepOutcome {
     /// The association call.
     pub assoc: Span,
     /// The update, augmentation, landmark management and health check (and the compressed
-    /// EKF's global update when the step begins by leaving the area).
+    /// EKF's work at the step's start: the global update when it leaves the area, else a
+    /// share of the last one's pending term).
     pub update: Span,
     /// The clock's reading at the end of the step.
     pub end: Reading,
@@ -260,8 +261,8 @@ impl<M: MotionModel> Slam<M> {
         hooks: &mut H,
     ) -> Result<StepOutcome, StepError<H::Error>> {
         let global_before = self.filter.global_updates();
-        // The compressed EKF's global update on leaving the area is part of the step: timed
-        // into its update span.
+        // The compressed EKF's global update on leaving the area, or a share of the last
+        // one's pending term, is part of the step: timed into its update span.
         let leave = match &mut self.filter {
             Filter::Compressed(c) => {
                 let g0 = clock.start();
