@@ -313,6 +313,81 @@ fn non_convergence_keeps_the_best_iterate_and_exits_1() {
     assert!(s["final_cost"]["total"].as_f64() < s["initial_cost"]["total"].as_f64());
 }
 
+/// The factors of a drive along `truth` past `trees`: odometry drawn with
+/// `odometry_sigma` and stated with `information`, a range-bearing factor for every tree
+/// within `max_range`, drawn with σ `sigma` and stated with `stated`; `noise(σ)` draws.
+struct Drive {
+    odometry_sigma: [f64; 3],
+    information: Matrix3<f64>,
+    max_range: f64,
+    sigma: (f64, f64),
+    stated: (f64, f64),
+}
+
+impl Drive {
+    fn factors(
+        &self,
+        truth: &[Vector3<f64>],
+        trees: &[Vector2<f64>],
+        noise: &mut dyn FnMut(f64) -> f64,
+    ) -> (Vec<Between>, Vec<RangeBearing>) {
+        let o = self.odometry_sigma;
+        let between = (1..truth.len())
+            .map(|j| {
+                let n = Vector3::new(noise(o[0]), noise(o[1]), noise(o[2]));
+                Between {
+                    i: j - 1,
+                    j,
+                    z: se2::retract(&se2::between(&truth[j - 1], &truth[j]), &n),
+                    information: self.information,
+                }
+            })
+            .collect();
+        let mut range_bearing = Vec::new();
+        for (p, x) in truth.iter().enumerate() {
+            for (l, t) in trees.iter().enumerate() {
+                if (t - x.xy()).norm() > self.max_range {
+                    continue;
+                }
+                let (h, _, _) = se2::range_bearing(x, t, std::f64::consts::FRAC_PI_2).expect("off the pose");
+                range_bearing.push(RangeBearing {
+                    pose: p,
+                    landmark: l,
+                    range: h.x + noise(self.sigma.0),
+                    bearing: h.y + noise(self.sigma.1),
+                    sigma_range: self.stated.0,
+                    sigma_bearing: self.stated.1,
+                });
+            }
+        }
+        (between, range_bearing)
+    }
+
+    /// The graph of the drive (see [`Drive::factors`]), the first pose fixed, from the
+    /// initial values given.
+    fn graph(
+        &self,
+        truth: &[Vector3<f64>],
+        trees: &[Vector2<f64>],
+        initial: (Vec<Vector3<f64>>, Vec<Vector2<f64>>),
+        noise: &mut dyn FnMut(f64) -> f64,
+    ) -> Graph {
+        let (between, range_bearing) = self.factors(truth, trees, noise);
+        let mut fixed = vec![false; truth.len()];
+        fixed[0] = true;
+        Graph {
+            poses: initial.0,
+            landmarks: initial.1,
+            fixed,
+            between,
+            priors: Vec::new(),
+            range_bearing,
+            bearing_offset: std::f64::consts::FRAC_PI_2,
+            kernel: None,
+        }
+    }
+}
+
 /// A square drive around four trees: odometry and range-bearing measurements without
 /// noise, initial values perturbed.
 fn square(perturb: f64) -> (Graph, Vec<Vector3<f64>>, Vec<Vector2<f64>>) {
@@ -337,29 +412,13 @@ fn square(perturb: f64) -> (Graph, Vec<Vector3<f64>>, Vec<Vector2<f64>>) {
         Vector2::new(7.0, -3.0),
     ];
     let info = Matrix3::from_diagonal(&Vector3::new(400.0, 400.0, 2500.0));
-    let between = (1..truth.len())
-        .map(|j| Between {
-            i: j - 1,
-            j,
-            z: se2::between(&truth[j - 1], &truth[j]),
-            information: info,
-        })
-        .collect();
-    let offset = std::f64::consts::FRAC_PI_2;
-    let mut range_bearing = Vec::new();
-    for (p, x) in truth.iter().enumerate() {
-        for (l, t) in trees.iter().enumerate() {
-            let (h, _, _) = se2::range_bearing(x, t, offset).expect("off the pose");
-            range_bearing.push(RangeBearing {
-                pose: p,
-                landmark: l,
-                range: h.x,
-                bearing: h.y,
-                sigma_range: 0.2,
-                sigma_bearing: 0.01,
-            });
-        }
-    }
+    let drive = Drive {
+        odometry_sigma: [0.0; 3],
+        information: info,
+        max_range: f64::INFINITY,
+        sigma: (0.0, 0.0),
+        stated: (0.2, 0.01),
+    };
     let mut fixed = vec![false; truth.len()];
     fixed[0] = true;
     let poses = truth
@@ -377,16 +436,7 @@ fn square(perturb: f64) -> (Graph, Vec<Vector3<f64>>, Vec<Vector2<f64>>) {
         .iter()
         .map(|t| t + Vector2::new(perturb, -perturb))
         .collect();
-    let g = Graph {
-        poses,
-        landmarks,
-        fixed,
-        between,
-        priors: Vec::new(),
-        range_bearing,
-        bearing_offset: offset,
-        kernel: None,
-    };
+    let g = drive.graph(&truth, &trees, (poses, landmarks), &mut |_| 0.0);
     (g, truth, trees)
 }
 
@@ -620,4 +670,129 @@ fn compare_with_smooth_adds_each_methods_smoothed_run_and_the_table() {
         .output()
         .expect("run");
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}
+
+/// A noisy drive twice around a ring of trees: odometry drawn with σ (0.05 m, 0.05 m,
+/// 0.5°) per step, ranges with 0.1 m and bearings with 0.5°; the graph states those σ
+/// times `model` (odometry, range, bearing), initial values at the truth.
+fn noisy_ring(model: [f64; 3]) -> Graph {
+    use rand::{Rng, SeedableRng};
+    use rand_distr::StandardNormal;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+    let mut n = |s: f64| -> f64 { s * rng.sample::<f64, _>(StandardNormal) };
+    let steps = 400;
+    let truth: Vec<Vector3<f64>> = (0..steps)
+        .map(|k| {
+            let a = k as f64 * 4.0 * std::f64::consts::PI / steps as f64;
+            Vector3::new(
+                30.0 * a.cos(),
+                30.0 * a.sin(),
+                vpslam::geometry::wrap_angle(a + std::f64::consts::FRAC_PI_2),
+            )
+        })
+        .collect();
+    let trees: Vec<Vector2<f64>> = (0..24)
+        .map(|k| {
+            let a = k as f64 * std::f64::consts::TAU / 24.0;
+            let r = if k % 2 == 0 { 22.0 } else { 38.0 };
+            Vector2::new(r * a.cos(), r * a.sin())
+        })
+        .collect();
+    let odo = [0.05, 0.05, 0.5f64.to_radians()];
+    let (sr, sb) = (0.1, 0.5f64.to_radians());
+    let info = Matrix3::from_diagonal(&Vector3::from(odo.map(|s| 1.0 / (s * model[0]).powi(2))));
+    let drive = Drive {
+        odometry_sigma: odo,
+        information: info,
+        max_range: 12.0,
+        sigma: (sr, sb),
+        stated: (sr * model[1], sb * model[2]),
+    };
+    drive.graph(&truth, &trees, (truth.clone(), trees.clone()), &mut n)
+}
+
+#[test]
+fn the_variance_factors_find_the_noise_the_data_were_drawn_with() {
+    // The ranges' σ stated 3× too large, the bearings' 2×, the odometry's right.
+    let g = noisy_ring([1.0, 3.0, 2.0]);
+    let r = solver::solve(&g, &SolverOptions::default()).expect("solves");
+    let fits = solver::group_fits(&g, &r.values, 16).expect("fits");
+    // The redundancies add up to the rows less the unknowns (Hutchinson's estimate of
+    // the traces, which add up to the unknowns exactly).
+    let unknowns = (3 * (g.poses.len() - 1) + 2 * g.landmarks.len()) as f64;
+    let rows: f64 = fits.iter().map(|f| f.rows).sum();
+    let redundancy: f64 = fits.iter().map(|f| f.redundancy).sum();
+    assert_eq!(rows, (3 * g.between.len() + 2 * g.range_bearing.len()) as f64);
+    assert!(
+        (redundancy - (rows - unknowns)).abs() < 0.02 * unknowns,
+        "redundancy {redundancy}, rows − unknowns {}",
+        rows - unknowns
+    );
+    // With the σ right, each factor is 1 within its sampling spread √(2/redundancy).
+    let right = noisy_ring([1.0, 1.0, 1.0]);
+    let r = solver::solve(&right, &SolverOptions::default()).expect("solves");
+    let fits = solver::group_fits(&right, &r.values, 16).expect("fits");
+    for f in fits {
+        let spread = (2.0 / f.redundancy).sqrt();
+        assert!((f.variance_factor() - 1.0).abs() < 3.0 * spread, "{f:?}");
+    }
+
+    // The calibration brings every factor to 1 and recovers the σ drawn.
+    let c = vpslam::smooth::calibrate::calibrate(&g, &Default::default(), &SolverOptions::default())
+        .expect("calibrates");
+    let k = &c.calibration;
+    assert!(k.converged, "{:?}", k.rounds);
+    let last = k.rounds.last().expect("a round");
+    for f in [last.odometry, last.range, last.bearing] {
+        assert!((f.variance_factor() - 1.0).abs() <= 0.01, "{f:?}");
+    }
+    assert!(
+        (k.scale_range - 1.0 / 3.0).abs() < 0.04,
+        "range scale {}",
+        k.scale_range
+    );
+    assert!(
+        (k.scale_bearing - 0.5).abs() < 0.05,
+        "bearing scale {}",
+        k.scale_bearing
+    );
+    assert!(
+        (k.scale_odometry - 1.0).abs() < 0.12,
+        "odometry scale {}",
+        k.scale_odometry
+    );
+    // The calibrated graph states those σ.
+    let f = &c.graph.range_bearing[0];
+    assert!((f.sigma_range - g.range_bearing[0].sigma_range * k.scale_range).abs() < 1e-12);
+}
+
+#[test]
+fn smoothing_with_calibrated_noise_states_the_sigmas_it_used() {
+    let (default_out, _) = default_smooth();
+    let s = json(&default_out.join("summary.json"));
+    assert_eq!(s["noise"]["source"], "run");
+    assert!(s["noise"].get("calibration").is_none());
+    let run_sigma = s["noise"]["sigma_range"].as_f64().expect("σr");
+    for g in ["odometry", "range", "bearing"] {
+        let v = s["noise"]["fit"][g]["variance_factor"].as_f64().expect("factor");
+        assert!(v.is_finite() && v > 0.0, "{g}: {v}");
+    }
+
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("c");
+    let o = smooth(&["--noise", "calibrated"], run_folder(), &out);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("noise  calibrated in"));
+    let s = json(&out.join("summary.json"));
+    let n = &s["noise"];
+    assert_eq!(n["source"], "calibrated");
+    let cal = &n["calibration"];
+    assert_eq!(cal["converged"], true, "{cal}");
+    let scale = cal["scale_range"].as_f64().expect("scale");
+    assert!((n["sigma_range"].as_f64().expect("σr") - run_sigma * scale).abs() < 1e-12);
+    // Converged: at the solution every group's σ match its residuals.
+    for g in ["odometry", "range", "bearing"] {
+        let v = n["fit"][g]["variance_factor"].as_f64().expect("factor");
+        assert!((v - 1.0).abs() <= 0.0100001, "{g}: {v}");
+    }
 }

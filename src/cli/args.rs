@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand};
 
 use crate::analysis::audit::{AuditClock, AuditOn};
-use crate::smooth::{GraphLandmarks, KernelKind, LandmarkInit, Start};
+use crate::smooth::{GraphLandmarks, KernelKind, LandmarkInit, NoiseSource, Start};
 
 /// EKF-SLAM on the Sydney Victoria Park dataset with OCDJCBB, JCBB, SCNN and ICNN data
 /// association; timing audit against the 214 ms laser period; GPS evaluation; the OCDJCBB
@@ -653,6 +653,11 @@ pub struct SmoothArgs {
     /// final map (the pairings with landmarks its management removed left out).
     #[arg(long, value_enum, default_value_t = GraphLandmarks::All)]
     pub graph_landmarks: GraphLandmarks,
+    /// The noise model: the run's σ, or those σ calibrated on the smoother's own
+    /// residuals (variance-component estimation: odometry, range and bearing rescaled
+    /// until each group's variance factor is 1).
+    #[arg(long, value_enum, default_value_t = NoiseSource::Run)]
+    pub noise: NoiseSource,
     /// σ added once per laser interval to the odometry covariance: x (m), y (m), heading
     /// (deg); keeps a stop's rank-one covariance invertible.
     #[arg(long, value_delimiter = ',', default_values_t = [0.001, 0.001, 0.01], value_name = "X,Y,DEG")]

@@ -50,6 +50,7 @@ fn options(a: &SmoothArgs) -> Result<SmoothOptions> {
         );
     }
     Ok(SmoothOptions {
+        calibrate: (a.noise == smooth::NoiseSource::Calibrated).then(smooth::CalibrateOptions::default),
         build: BuildOptions {
             start: a.start,
             prior_sigma: three(&a.prior_sigma, "--prior-sigma", true)?,
@@ -169,6 +170,33 @@ fn print_run(r: &SmoothResult, out: &Path) -> Result<()> {
             k.width,
             s.down_weighted,
             out.join(smooth::DOWN_WEIGHTED).display()
+        );
+    }
+    let f = &s.noise.fit;
+    outln!(
+        "  fit    variance factors at the solution (1 = the σ match the residuals): odometry {:.3}, range {:.3}, bearing {:.3} (redundancy {:.0}, {:.0}, {:.0} of {:.0}, {:.0}, {:.0} rows)",
+        f.odometry.variance_factor,
+        f.range.variance_factor,
+        f.bearing.variance_factor,
+        f.odometry.redundancy,
+        f.range.redundancy,
+        f.bearing.redundancy,
+        f.odometry.rows,
+        f.range.rows,
+        f.bearing.rows
+    );
+    if let Some(c) = &s.noise.calibration {
+        outln!(
+            "  noise  calibrated in {} rounds{}: σv {:.3} m/s, σG {:.3}°, σr {:.3} m, σθ {:.3}° (the run's × {:.3}, {:.3}, {:.3})",
+            c.rounds.len(),
+            if c.converged { "" } else { " (NOT converged)" },
+            s.noise.sigma_speed,
+            s.noise.sigma_steering_deg,
+            s.noise.sigma_range,
+            s.noise.sigma_bearing_deg,
+            c.scale_odometry,
+            c.scale_range,
+            c.scale_bearing
         );
     }
     outln!("  wrote  {}", out.display());

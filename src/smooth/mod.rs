@@ -28,6 +28,7 @@
 //! damping.
 
 pub mod build;
+pub mod calibrate;
 pub mod graph;
 pub mod gtsam_files;
 pub mod robust;
@@ -40,6 +41,7 @@ use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
 pub use build::{BuildOptions, GraphLandmarks, LandmarkInit, Start};
+pub use calibrate::{CalibrateOptions, Calibration};
 pub use graph::{Cost, Graph, Values};
 pub use robust::{Kernel, KernelKind};
 pub use solver::{SolveError, SolveReport, SolverOptions};
@@ -100,7 +102,69 @@ pub struct SmoothOptions {
     pub solver: SolverOptions,
     /// The data folder, instead of the one the run recorded.
     pub data: Option<PathBuf>,
+    /// Calibrate the noise model on the smoother's residuals ([`calibrate`]); `None`: the
+    /// run's σ.
+    pub calibrate: Option<CalibrateOptions>,
 }
+
+/// Which noise model a run was smoothed with.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum NoiseSource {
+    /// The σ the run was replayed with (its config.toml).
+    #[default]
+    Run,
+    /// The run's σ scaled by variance-component estimation on the smoother's own
+    /// residuals ([`calibrate`]).
+    Calibrated,
+}
+
+/// The σ of the smoothing problem (`summary.json`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct NoiseUsed {
+    pub source: NoiseSource,
+    /// The odometry covariance is scaled as a whole: these are the run's σv and σG times
+    /// its scale.
+    pub sigma_speed: f64,
+    pub sigma_steering_deg: f64,
+    pub sigma_range: f64,
+    pub sigma_bearing_deg: f64,
+    /// At the solution, per group of residual rows (odometry, ranges, bearings): the rows,
+    /// the redundancy and the variance factor `Σ w r² / redundancy`, which is 1 when the
+    /// group's σ are right ([`solver::group_fits`]).
+    pub fit: GroupFits,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<Calibration>,
+}
+
+/// [`NoiseUsed::fit`].
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct GroupFits {
+    pub odometry: GroupFitRow,
+    pub range: GroupFitRow,
+    pub bearing: GroupFitRow,
+}
+
+/// One group of [`GroupFits`].
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct GroupFitRow {
+    pub rows: f64,
+    pub redundancy: f64,
+    pub variance_factor: f64,
+}
+
+impl From<solver::GroupFit> for GroupFitRow {
+    fn from(f: solver::GroupFit) -> Self {
+        GroupFitRow {
+            rows: f.rows,
+            redundancy: f.redundancy,
+            variance_factor: f.variance_factor(),
+        }
+    }
+}
+
+/// Hutchinson probes per group for [`NoiseUsed::fit`].
+pub const FIT_PROBES: usize = 16;
 
 /// One smoothed pose of `trajectory.csv`, beside the filter's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -267,6 +331,7 @@ pub struct SmoothSummary {
     pub landmarks: usize,
     pub factors: FactorCounts,
     pub options: BuildOptions,
+    pub noise: NoiseUsed,
     pub solver: SolverOptions,
     pub cost_convention: &'static str,
     pub initial_cost: Cost,
@@ -321,12 +386,47 @@ fn rms_max(v: impl Iterator<Item = (f64, u64)>) -> (f64, f64, Option<u64>) {
 pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result<SmoothResult> {
     let t0 = clock.now();
     let run = build::read_run(dir, opts.data.as_deref())?;
-    let rg = build::build(&run, &opts.build)?;
+    let mut rg = build::build(&run, &opts.build)?;
     let t1 = clock.now();
-    let report = solver::solve(&rg.graph, &opts.solver).map_err(|source| SmoothError::Solve {
+    let solve_error = |source| SmoothError::Solve {
         dir: dir.to_path_buf(),
         source,
-    })?;
+    };
+    let n = &run.cfg.noise;
+    let mut noise = NoiseUsed {
+        source: NoiseSource::Run,
+        sigma_speed: n.sigma_speed,
+        sigma_steering_deg: n.sigma_steering_deg,
+        sigma_range: n.sigma_range,
+        sigma_bearing_deg: n.sigma_bearing_deg,
+        fit: GroupFits::default(),
+        calibration: None,
+    };
+    let report = match &opts.calibrate {
+        None => solver::solve(&rg.graph, &opts.solver).map_err(solve_error)?,
+        Some(c) => {
+            let cal = calibrate::calibrate(&rg.graph, c, &opts.solver).map_err(solve_error)?;
+            let k = &cal.calibration;
+            noise = NoiseUsed {
+                source: NoiseSource::Calibrated,
+                sigma_speed: n.sigma_speed * k.scale_odometry,
+                sigma_steering_deg: n.sigma_steering_deg * k.scale_odometry,
+                sigma_range: n.sigma_range * k.scale_range,
+                sigma_bearing_deg: n.sigma_bearing_deg * k.scale_bearing,
+                fit: GroupFits::default(),
+                calibration: Some(cal.calibration),
+            };
+            rg.graph = cal.graph;
+            cal.report
+        }
+    };
+    let [odometry, range, bearing] =
+        solver::group_fits(&rg.graph, &report.values, FIT_PROBES).map_err(solve_error)?;
+    noise.fit = GroupFits {
+        odometry: odometry.into(),
+        range: range.into(),
+        bearing: bearing.into(),
+    };
     let t2 = clock.now();
     let g = &rg.graph;
     let v = &report.values;
@@ -422,6 +522,7 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
             fixed_poses: g.fixed.iter().filter(|f| **f).count(),
         },
         options: opts.build.clone(),
+        noise,
         solver: opts.solver.clone(),
         cost_convention: COST_CONVENTION,
         initial_cost: report.initial_cost,

@@ -19,7 +19,7 @@
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::{LltError, LltRegularization};
 use faer::sparse::linalg::cholesky::{
-    factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering,
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky, SymmetricOrdering,
 };
 use faer::sparse::{Argsort, Pair, SparseColMat, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
@@ -434,6 +434,23 @@ impl<'g> Solver<'g> {
     /// Solves `(H + λD) δ = −g` at the last linearisation; `Err(unknown)` when the damped
     /// matrix is not positive definite.
     fn solve(&mut self, lambda: f64) -> Result<Vec<f64>, usize> {
+        self.factor(lambda)?;
+        let n = self.layout.n;
+        let llt = LltRef::<usize, f64>::new(&self.chol, &self.l_values);
+        let mut rhs: Vec<f64> = self.sys.g.iter().map(|x| -x).collect();
+        let stack = MemStack::new(&mut self.buffer);
+        llt.solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(&mut rhs, n, 1),
+            Par::Seq,
+            stack,
+        );
+        Ok(rhs)
+    }
+
+    /// Factors `H + λD` at the last linearisation into `l_values`; `Err(unknown)` when it
+    /// is not positive definite.
+    fn factor(&mut self, lambda: f64) -> Result<(), usize> {
         let n = self.layout.n;
         let base = self.sys.vals.len() - n;
         for c in 0..n {
@@ -442,8 +459,7 @@ impl<'g> Solver<'g> {
         let A = SparseColMat::new_from_argsort(self.symbolic.clone(), &self.argsort, &self.sys.vals)
             .map_err(|_| 0usize)?;
         let stack = MemStack::new(&mut self.buffer);
-        let llt = self
-            .chol
+        self.chol
             .factorize_numeric_llt::<f64>(
                 &mut self.l_values,
                 A.as_ref(),
@@ -459,15 +475,7 @@ impl<'g> Solver<'g> {
                     .perm()
                     .map_or(index, |p| p.arrays().0.get(index).copied().unwrap_or(index)),
             })?;
-        let mut rhs: Vec<f64> = self.sys.g.iter().map(|x| -x).collect();
-        let stack = MemStack::new(&mut self.buffer);
-        llt.solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(&mut rhs, n, 1),
-            Par::Seq,
-            stack,
-        );
-        Ok(rhs)
+        Ok(())
     }
 
     /// `D_cc`: the diagonal of `H` clamped to [1e-6, 1e32], or 1.
@@ -494,6 +502,56 @@ impl<'g> Solver<'g> {
     }
 }
 
+/// The whitened residual of between factor `f` (`W`: its whitening) at `v` and its
+/// Jacobians in the retraction's tangent at poses `i` and `j`.
+fn between_whitened(
+    f: &super::graph::Between,
+    W: &Matrix3<f64>,
+    v: &Values,
+) -> (Vector3<f64>, Matrix3<f64>, Matrix3<f64>) {
+    let (r, Ji, Jj) = se2::between_residual(&v.poses[f.i], &v.poses[f.j], &f.z);
+    let Ji = Ji * se2::rotate3(v.poses[f.i].z);
+    let Jj = Jj * se2::rotate3(v.poses[f.j].z);
+    (W * r, W * Ji, W * Jj)
+}
+
+/// The whitened residual of range-bearing factor `f` (number `k`) at `v` and its
+/// Jacobians at the pose and the landmark, all scaled by `√w`, and the robust weight `w`.
+type RangeBearingRows = (Vector2<f64>, SMatrix<f64, 2, 3>, nalgebra::Matrix2<f64>, f64);
+
+fn range_bearing_whitened(
+    g: &Graph,
+    k: usize,
+    f: &super::graph::RangeBearing,
+    v: &Values,
+) -> Result<RangeBearingRows, SolveError> {
+    let Some((h, Hx, Hl)) = se2::range_bearing(&v.poses[f.pose], &v.landmarks[f.landmark], g.bearing_offset)
+    else {
+        return Err(SolveError::LandmarkOnPose {
+            factor: format!(
+                "range-bearing factor {k} (pose {} → landmark {})",
+                f.pose, f.landmark
+            ),
+        });
+    };
+    let s = Vector2::new(1.0 / f.sigma_range, 1.0 / f.sigma_bearing);
+    let mut r = Vector2::new((h.x - f.range) * s.x, wrap_angle(h.y - f.bearing) * s.y);
+    let mut Hx = Hx * se2::rotate3(v.poses[f.pose].z);
+    let mut Hl = Hl;
+    for row in 0..2 {
+        Hx.row_mut(row).scale_mut(s[row]);
+        Hl.row_mut(row).scale_mut(s[row]);
+    }
+    let w = g.kernel.map_or(1.0, |kern| kern.weight(r.norm()));
+    if w != 1.0 {
+        let sw = w.sqrt();
+        r *= sw;
+        Hx *= sw;
+        Hl *= sw;
+    }
+    Ok((r, Hx, Hl, w))
+}
+
 /// Fills the system at `v` (`record`: also the pattern, on the first call).
 #[allow(clippy::too_many_arguments)]
 fn linearize(
@@ -509,10 +567,7 @@ fn linearize(
     sys.g.iter_mut().for_each(|x| *x = 0.0);
     sys.weights.clear();
     for (f, W) in g.between.iter().zip(between_w) {
-        let (r, Ji, Jj) = se2::between_residual(&v.poses[f.i], &v.poses[f.j], &f.z);
-        let Ji = Ji * se2::rotate3(v.poses[f.i].z);
-        let Jj = Jj * se2::rotate3(v.poses[f.j].z);
-        let (r, Ji, Jj) = (W * r, W * Ji, W * Jj);
+        let (r, Ji, Jj) = between_whitened(f, W, v);
         let (oi, oj) = (lay.pose[f.i], lay.pose[f.j]);
         if let Some(oi) = oi {
             sys.add_block(record, oi, &Ji, oi, &Ji);
@@ -536,32 +591,8 @@ fn linearize(
         }
     }
     for (k, f) in g.range_bearing.iter().enumerate() {
-        let Some((h, Hx, Hl)) =
-            se2::range_bearing(&v.poses[f.pose], &v.landmarks[f.landmark], g.bearing_offset)
-        else {
-            return Err(SolveError::LandmarkOnPose {
-                factor: format!(
-                    "range-bearing factor {k} (pose {} → landmark {})",
-                    f.pose, f.landmark
-                ),
-            });
-        };
-        let s = Vector2::new(1.0 / f.sigma_range, 1.0 / f.sigma_bearing);
-        let mut r = Vector2::new((h.x - f.range) * s.x, wrap_angle(h.y - f.bearing) * s.y);
-        let mut Hx = Hx * se2::rotate3(v.poses[f.pose].z);
-        let mut Hl = Hl;
-        for row in 0..2 {
-            Hx.row_mut(row).scale_mut(s[row]);
-            Hl.row_mut(row).scale_mut(s[row]);
-        }
-        let w = g.kernel.map_or(1.0, |kern| kern.weight(r.norm()));
+        let (r, Hx, Hl, w) = range_bearing_whitened(g, k, f, v)?;
         sys.weights.push(w);
-        if w != 1.0 {
-            let sw = w.sqrt();
-            r *= sw;
-            Hx *= sw;
-            Hl *= sw;
-        }
         let ol = lay.landmark[f.landmark];
         let op = lay.pose[f.pose];
         sys.add_block(record, ol, &Hl, ol, &Hl);
@@ -594,7 +625,22 @@ fn linearize(
 /// singular or malformed ([`check`]); non-convergence is not an error (see
 /// [`SolveReport::converged`]).
 pub fn solve(g: &Graph, opts: &SolverOptions) -> Result<SolveReport, SolveError> {
-    let mut v = g.values();
+    solve_from(g, g.values(), opts)
+}
+
+/// [`solve`] started from `v0` instead of the graph's own values (`initial_cost` is the
+/// cost at `v0`).
+pub fn solve_from(g: &Graph, v0: Values, opts: &SolverOptions) -> Result<SolveReport, SolveError> {
+    if v0.poses.len() != g.poses.len() || v0.landmarks.len() != g.landmarks.len() {
+        return Err(SolveError::Linear(format!(
+            "starting values for {} poses and {} landmarks, the graph has {} and {}",
+            v0.poses.len(),
+            v0.landmarks.len(),
+            g.poses.len(),
+            g.landmarks.len()
+        )));
+    }
+    let mut v = v0;
     let mut s = Solver::new(g, &v, opts.diagonal_damping)?;
     let n = s.layout.n;
     // A singular problem shows at λ = 0 at the start: name the unknown.
@@ -684,4 +730,125 @@ pub fn solve(g: &Graph, opts: &SolverOptions) -> Result<SolveReport, SolveError>
         unknowns: n,
         factor_nonzeros: s.l_values.len(),
     })
+}
+
+/// One group of residual rows at a solution: the odometry factors (three rows each), the
+/// range rows or the bearing rows of the range-bearing factors.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct GroupFit {
+    /// Residual rows, each counted with its robust weight (`Σ w`).
+    pub rows: f64,
+    /// `Σ w r²` of the whitened rows.
+    pub weighted_sq: f64,
+    /// `rows − tr(J_g H⁻¹ J_gᵀ)`: the rows less the unknowns they determine.
+    pub redundancy: f64,
+}
+
+impl GroupFit {
+    /// The variance factor `Σ w r² / redundancy`: 1 when the group's σ are right.
+    pub fn variance_factor(&self) -> f64 {
+        self.weighted_sq / self.redundancy
+    }
+}
+
+/// A Rademacher sign per (probe column, residual row), from SplitMix64: the same on
+/// every run.
+fn rademacher(col: usize, row: usize) -> f64 {
+    let mut z =
+        (col as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (row as u64).wrapping_add(0xD1B5_4A32_D192_ED03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    if (z ^ (z >> 31)) & 1 == 0 {
+        1.0
+    } else {
+        -1.0
+    }
+}
+
+/// Adds `Jᵀz` of one factor's rows (`J` over unknowns starting at `o`) to `x`.
+fn add_tr<const R: usize, const C: usize>(
+    x: &mut [f64],
+    o: Option<usize>,
+    J: &SMatrix<f64, R, C>,
+    z: &SMatrix<f64, R, 1>,
+) {
+    if let Some(o) = o {
+        let jz = J.transpose() * z;
+        for a in 0..C {
+            x[o + a] += jz[a];
+        }
+    }
+}
+
+/// The odometry, range and bearing rows of `g` at `v` ([`GroupFit`]), the trace of each
+/// group's hat matrix `J_g H⁻¹ J_gᵀ` estimated by Hutchinson's method: `probes`
+/// Rademacher vectors `z` per group, `tr ≈ mean (J_gᵀz)ᵀ H⁻¹ (J_gᵀz)`, solved as one
+/// block of right-hand sides on one Cholesky factorisation. Its relative error is about
+/// `√(2/(probes·tr))`: a fraction of a percent with 16 probes on Victoria Park.
+pub fn group_fits(g: &Graph, v: &Values, probes: usize) -> Result<[GroupFit; 3], SolveError> {
+    let mut s = Solver::new(g, v, false)?;
+    s.factor(0.0).map_err(|col| SolveError::Singular {
+        variable: s.layout.name(col),
+    })?;
+    let n = s.layout.n;
+    let probes = probes.max(1);
+    let k = 3 * probes;
+    let mut fits = [GroupFit::default(); 3];
+    let mut b = vec![0.0; n * k];
+    for (kf, (f, W)) in g.between.iter().zip(&s.between_w).enumerate() {
+        let (r, Ji, Jj) = between_whitened(f, W, v);
+        fits[0].rows += 3.0;
+        fits[0].weighted_sq += r.norm_squared();
+        for col in 0..probes {
+            let z = Vector3::from_fn(|a, _| rademacher(col, 3 * kf + a));
+            let x = &mut b[col * n..(col + 1) * n];
+            add_tr(x, s.layout.pose[f.i], &Ji, &z);
+            add_tr(x, s.layout.pose[f.j], &Jj, &z);
+        }
+    }
+    for (kf, f) in g.range_bearing.iter().enumerate() {
+        let (r, Hx, Hl, w) = range_bearing_whitened(g, kf, f, v)?;
+        for row in 0..2 {
+            let fit = &mut fits[1 + row];
+            fit.rows += w;
+            fit.weighted_sq += r[row] * r[row];
+            for p in 0..probes {
+                let col = (1 + row) * probes + p;
+                let z = SMatrix::<f64, 1, 1>::new(rademacher(col, kf));
+                let x = &mut b[col * n..(col + 1) * n];
+                add_tr(
+                    x,
+                    Some(s.layout.landmark[f.landmark]),
+                    &Hl.fixed_rows::<1>(row).into_owned(),
+                    &z,
+                );
+                add_tr(
+                    x,
+                    s.layout.pose[f.pose],
+                    &Hx.fixed_rows::<1>(row).into_owned(),
+                    &z,
+                );
+            }
+        }
+    }
+    let mut xs = b.clone();
+    let llt = LltRef::<usize, f64>::new(&s.chol, &s.l_values);
+    let mut buffer = MemBuffer::try_new(s.chol.solve_in_place_scratch::<f64>(k, Par::Seq))
+        .map_err(|e| SolveError::Linear(format!("{e:?}")))?;
+    llt.solve_in_place_with_conj(
+        Conj::No,
+        MatMut::from_column_major_slice_mut(&mut xs, n, k),
+        Par::Seq,
+        MemStack::new(&mut buffer),
+    );
+    for (gi, fit) in fits.iter_mut().enumerate() {
+        let trace: f64 = (gi * probes..(gi + 1) * probes)
+            .map(|col| {
+                let (bc, xc) = (&b[col * n..(col + 1) * n], &xs[col * n..(col + 1) * n]);
+                bc.iter().zip(xc).map(|(u, w)| u * w).sum::<f64>()
+            })
+            .sum();
+        fit.redundancy = fit.rows - trace / probes as f64;
+    }
+    Ok(fits)
 }
