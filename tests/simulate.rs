@@ -200,3 +200,52 @@ fn simulate_reads_bailey_maps_and_checks_health() {
     assert_eq!(s["landmarks"], 135);
     assert_eq!(s["map"], "densemap");
 }
+
+#[test]
+fn simulate_reads_the_divergence_table_and_reports_the_pairings_nis() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let alarms = |out: &Path| -> (usize, Vec<f64>) {
+        let mut rdr = csv::Reader::from_path(out.join("runs.csv")).expect("runs.csv");
+        let header = rdr.headers().expect("header").clone();
+        let col = |name: &str| header.iter().position(|h| h == name).expect(name);
+        let (alarm, nis) = (col("alarm_at_step"), col("max_nis_per_dof"));
+        let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.expect("row")).collect();
+        (
+            rows.iter().filter(|r| !r[alarm].is_empty()).count(),
+            rows.iter().map(|r| r[nis].parse().expect("number")).collect(),
+        )
+    };
+    let plain = dir.path().join("plain");
+    simulate(&plain, "2", &["--no-jc"]);
+    let (none, nis) = alarms(&plain);
+    assert_eq!(
+        none, 0,
+        "the default detector raises nothing on the clean embedded map"
+    );
+    // The filter is consistent here: its pairings' windowed NIS per degree of freedom
+    // stays near 1 (a window's mean over ≥ 20 pairings peaks a little above).
+    for v in &nis {
+        assert!(*v > 0.8 && *v < 2.0, "{nis:?}");
+    }
+    // The NIS test at a confidence of 0.5 fails about every other window of a
+    // consistent filter: every run alarms.
+    let cfg = dir.path().join("d.toml");
+    fs::write(&cfg, "[divergence]\nnis_confidence = 0.5\n").expect("write");
+    let on = dir.path().join("on");
+    simulate(&on, "2", &["--no-jc", "--config", cfg.to_str().expect("utf-8")]);
+    let (alarmed, nis_on) = alarms(&on);
+    assert_eq!(alarmed, nis_on.len());
+    assert_eq!(nis_on, nis, "the test does not change the filter");
+
+    fs::write(&cfg, "[divergence]\nnis_confidence = 1.5\n").expect("write");
+    Command::cargo_bin("vpslam")
+        .expect("bin")
+        .args(["simulate", "--map", "embedded", "--runs", "1", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.path().join("bad"))
+        .assert()
+        .code(2)
+        .stderr(predicate::str::contains("divergence.nis_confidence"));
+    assert!(!dir.path().join("bad").exists());
+}

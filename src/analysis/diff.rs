@@ -9,7 +9,7 @@ use serde::Serialize;
 
 use crate::assoc::cdt::{self, CdtConfig, CovarianceMode};
 use crate::assoc::gating::{self, chi2_quantile};
-use crate::assoc::{Associator, Decision, Frame};
+use crate::assoc::{Associator, Frame};
 use crate::eval::gps::GpsResidual;
 use crate::model::RangeBearing;
 use crate::replay::{DecisionKind, DecisionRow, Observer, TrajectoryRow};
@@ -238,15 +238,7 @@ impl<'a> CovarianceCheck<'a> {
 
     fn row(&self, index: usize, time: f64, frame: &Frame<'_>) -> Result<CovarianceRow, String> {
         let a = self.associator.associate(frame).map_err(|e| e.to_string())?;
-        let pairs: Vec<(usize, usize)> = a
-            .decisions
-            .iter()
-            .enumerate()
-            .filter_map(|(i, d)| match d {
-                Decision::Matched(j) => Some((i, *j)),
-                _ => None,
-            })
-            .collect();
+        let pairs = crate::assoc::matched_pairs(&a.decisions);
         let feats: Vec<usize> = pairs.iter().map(|&(_, j)| j).collect();
         let cfg = |covariance| CdtConfig {
             covariance,

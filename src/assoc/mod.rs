@@ -142,6 +142,18 @@ pub struct Association {
     pub diag: Diagnostics,
 }
 
+/// The pairings `(measurement, feature)` among `decisions`, in measurement order.
+pub fn matched_pairs(decisions: &[Decision]) -> Vec<(usize, usize)> {
+    decisions
+        .iter()
+        .enumerate()
+        .filter_map(|(i, d)| match d {
+            Decision::Matched(j) => Some((i, *j)),
+            _ => None,
+        })
+        .collect()
+}
+
 /// A state-form association problem: the predicted EKF-SLAM state at a laser frame.
 #[derive(Clone, Copy, Debug)]
 pub struct Frame<'a> {

@@ -400,7 +400,7 @@ pub struct SimulateArgs {
     /// Worker threads (0: one per core). Results do not depend on it.
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Configuration (TOML) with optional tables [sim], [assoc], [eval] and [landmarks].
+    /// Configuration (TOML) with optional tables [sim], [assoc], [eval], [landmarks], [ekf] and [divergence].
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Mean number of clutter detections per scan (Poisson; overrides the config).

@@ -28,6 +28,7 @@ pub(super) struct SimulateFile {
     pub eval: EvalConfig,
     pub landmarks: LandmarkConfig,
     pub ekf: crate::ekf::compressed::EkfConfig,
+    pub divergence: crate::slam::divergence::DivergenceConfig,
 }
 
 impl SimulateFile {
@@ -41,6 +42,9 @@ impl SimulateFile {
             bail!("assoc.{field}: {message}");
         }
         if let Err((field, message)) = self.ekf.check() {
+            bail!("{field}: {message}");
+        }
+        if let Err((field, message)) = self.divergence.check() {
             bail!("{field}: {message}");
         }
         self.sim.validate()?;
@@ -150,6 +154,7 @@ pub fn cmd_simulate(mut a: SimulateArgs) -> Result<Outcome> {
         threads: a.threads,
         landmarks: file.landmarks.clone(),
         ekf: file.ekf,
+        divergence: file.divergence.clone(),
         ..StudyConfig::default()
     };
     let methods: Vec<(&str, AssocConfig)> =

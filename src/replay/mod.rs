@@ -591,6 +591,8 @@ impl<'a> Run<'a> {
                     onset_time: d.onset_frame.and_then(|k| steps.get(k)).map(|s| s.time),
                     frames_alarmed: d.frames_alarmed,
                     max_miss_share: d.max_miss_share,
+                    nis_onset_frame: d.nis_onset_frame,
+                    max_nis_per_dof: d.max_nis_per_dof,
                 }
             },
             perturbation: None,

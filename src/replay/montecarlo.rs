@@ -95,6 +95,9 @@ pub struct RunRow {
     /// The detector's largest windowed miss share.
     #[serde(default)]
     pub max_miss_share: f64,
+    /// The detector's largest windowed NIS per degree of freedom.
+    #[serde(default)]
+    pub max_nis_per_dof: f64,
     /// Clutter injected, inside the range limits, and what became of it.
     pub clutter_injected: usize,
     pub clutter_used: usize,
@@ -140,6 +143,7 @@ impl RunRow {
             alarm: s.divergence.alarmed,
             alarm_at_s: s.divergence.onset_time,
             max_miss_share: s.divergence.max_miss_share,
+            max_nis_per_dof: s.divergence.max_nis_per_dof,
             clutter_injected: p.injected,
             clutter_used: p.clutter_used,
             clutter_matched: p.clutter_matched,
@@ -529,6 +533,7 @@ mod tests {
             alarm: rmse > 10.0 || run == 0,
             alarm_at_s: None,
             max_miss_share: 0.0,
+            max_nis_per_dof: 0.0,
             clutter_injected: 0,
             clutter_used: 0,
             clutter_matched: 0,

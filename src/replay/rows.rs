@@ -266,6 +266,12 @@ pub struct DivergenceSummary {
     pub onset_time: Option<f64>,
     pub frames_alarmed: usize,
     pub max_miss_share: f64,
+    /// The first frame the NIS test alarmed, and the largest windowed NIS per degree of
+    /// freedom (about 1 for a consistent filter).
+    #[serde(default)]
+    pub nis_onset_frame: Option<usize>,
+    #[serde(default)]
+    pub max_nis_per_dof: f64,
 }
 
 /// What a run's perturbation of the log did, and what became of the injected clutter.

@@ -50,6 +50,9 @@ pub struct StudyConfig {
     /// The full or the compressed EKF (`[ekf]`). Default full.
     #[serde(default)]
     pub ekf: crate::ekf::compressed::EkfConfig,
+    /// The divergence detector (`[divergence]`, as the replay's).
+    #[serde(default)]
+    pub divergence: crate::slam::divergence::DivergenceConfig,
 }
 
 impl Default for StudyConfig {
@@ -63,6 +66,7 @@ impl Default for StudyConfig {
             example_run: 0,
             landmarks: crate::landmarks::LandmarkConfig::default(),
             ekf: crate::ekf::compressed::EkfConfig::default(),
+            divergence: crate::slam::divergence::DivergenceConfig::default(),
         }
     }
 }
@@ -287,6 +291,8 @@ pub struct RunRow {
     pub alarm_at: Option<usize>,
     /// The detector's largest windowed miss share.
     pub max_miss_share: f64,
+    /// The detector's largest windowed NIS per degree of freedom.
+    pub max_nis_per_dof: f64,
     /// Filter wall time of the run (s); not reproducible.
     pub slam_wall_s: f64,
     /// Association wall time of the run (s); not reproducible.
@@ -390,6 +396,9 @@ pub fn monte_carlo_with(
     progress: &(dyn Fn(&Progress<'_>) + Sync),
 ) -> Result<StudyResult, SimError> {
     cfg.sim.validate()?;
+    cfg.divergence
+        .check()
+        .map_err(|(field, message)| SimError::InvalidConfig(format!("{field}: {message}")))?;
     map.validate()?;
     let slam: Vec<SlamParams> = methods
         .iter()
@@ -397,6 +406,7 @@ pub fn monte_carlo_with(
             time_limit: m.time_limit,
             landmarks: cfg.landmarks.clone(),
             ekf: cfg.ekf,
+            divergence: cfg.divergence.clone(),
             ..SlamParams::from_sim(&cfg.sim)
         })
         .collect();
@@ -520,6 +530,7 @@ fn run_row(method: &str, run: usize, res: &RunResult, bands: &NeesBands) -> RunR
         diverged_at: res.diverged_at,
         alarm_at: alarm_step(res),
         max_miss_share: res.detector.max_miss_share,
+        max_nis_per_dof: res.detector.max_nis_per_dof,
         slam_wall_s: res.slam_time.as_secs_f64(),
         assoc_wall_s: res.assoc_time.as_secs_f64(),
         slam_cpu_s: res.slam_cpu.map(|d| d.as_secs_f64()),
@@ -697,6 +708,7 @@ struct RunCsvRow<'a> {
     diverged_at_step: Option<usize>,
     alarm_at_step: Option<usize>,
     max_miss_share: f64,
+    max_nis_per_dof: f64,
     slam_wall_s: f64,
     assoc_wall_s: f64,
     slam_cpu_s: Option<f64>,
@@ -737,6 +749,7 @@ impl<'a> RunCsvRow<'a> {
             diverged_at_step: r.diverged_at,
             alarm_at_step: r.alarm_at,
             max_miss_share: r.max_miss_share,
+            max_nis_per_dof: r.max_nis_per_dof,
             slam_wall_s: r.slam_wall_s,
             assoc_wall_s: r.assoc_wall_s,
             slam_cpu_s: r.slam_cpu_s,

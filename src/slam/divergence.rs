@@ -31,6 +31,16 @@ pub struct DivergenceConfig {
     pub miss_share: f64,
     /// A landmark counts once matched this many times. Default 3.
     pub min_hits: u32,
+    /// The second test, on the pairings' NIS: over the same window, with at least
+    /// `min_pairings` pairings, the alarm is raised when the sum of their individual NIS
+    /// (EKF model, predicted state) exceeds `χ²(2N, nis_confidence)` for N pairings — the
+    /// filter's consistency test. Default 1: the test is off (measured on the simulator's
+    /// clutter runs, docs/methods.md, at 0.999 it alarmed 3 of 43 diverged runs and 27 of
+    /// 207 healthy ones); the largest windowed NIS per degree of freedom is reported
+    /// either way.
+    pub nis_confidence: f64,
+    /// Fewest pairings in the window for the NIS test. Default 20.
+    pub min_pairings: u32,
 }
 
 impl Default for DivergenceConfig {
@@ -40,6 +50,8 @@ impl Default for DivergenceConfig {
             min_chances: 10,
             miss_share: 0.85,
             min_hits: 3,
+            nis_confidence: 1.0,
+            min_pairings: 20,
         }
     }
 }
@@ -56,8 +68,25 @@ impl DivergenceConfig {
                 format!("must lie in (0, 1], found {}", self.miss_share),
             ));
         }
+        if !(self.nis_confidence > 0.0 && self.nis_confidence <= 1.0) {
+            return Err((
+                "divergence.nis_confidence",
+                format!("must lie in (0, 1], found {}", self.nis_confidence),
+            ));
+        }
         Ok(())
     }
+}
+
+/// One scan's evidence.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Evidence {
+    /// Established landmarks predicted visible in a conclusive scan, and of those missed.
+    pub chances: u32,
+    pub misses: u32,
+    /// The sum of the pairings' individual NIS, and their number.
+    pub nis_sum: f64,
+    pub pairings: u32,
 }
 
 /// What the detector said about a run.
@@ -69,6 +98,27 @@ pub struct DivergenceReport {
     pub frames_alarmed: usize,
     /// The largest windowed miss share with enough chances.
     pub max_miss_share: f64,
+    /// The first scan the NIS test alarmed (also counted in `onset_frame`).
+    #[serde(default)]
+    pub nis_onset_frame: Option<usize>,
+    /// The largest windowed NIS per degree of freedom (`Σ NIS / 2N`) with enough pairings:
+    /// about 1 for a consistent filter.
+    #[serde(default)]
+    pub max_nis_per_dof: f64,
+}
+
+/// `into += sign · e`.
+fn add(into: &mut Evidence, e: &Evidence, sign: f64) {
+    if sign > 0.0 {
+        into.chances += e.chances;
+        into.misses += e.misses;
+        into.pairings += e.pairings;
+    } else {
+        into.chances -= e.chances;
+        into.misses -= e.misses;
+        into.pairings -= e.pairings;
+    }
+    into.nis_sum += sign * e.nis_sum;
 }
 
 impl DivergenceReport {
@@ -81,9 +131,10 @@ impl DivergenceReport {
 #[derive(Clone, Debug, Default)]
 pub struct Monitor {
     cfg: DivergenceConfig,
-    window: VecDeque<(u32, u32)>,
-    chances: u32,
-    misses: u32,
+    window: VecDeque<Evidence>,
+    sum: Evidence,
+    /// `χ²(2N, nis_confidence)` by N, filled as needed.
+    nis_gate: Vec<f64>,
     report: DivergenceReport,
 }
 
@@ -95,28 +146,59 @@ impl Monitor {
         }
     }
 
-    /// Scan `index` with its `chances` and `misses`; whether the alarm is up.
-    pub fn frame(&mut self, index: usize, chances: u32, misses: u32) -> bool {
-        self.window.push_back((chances, misses));
-        self.chances += chances;
-        self.misses += misses;
+    /// Scan `index` with its evidence; whether the alarm is up.
+    pub fn frame(&mut self, index: usize, e: Evidence) -> bool {
+        self.window.push_back(e);
+        add(&mut self.sum, &e, 1.0);
         while self.window.len() > self.cfg.window_frames {
-            if let Some((c, m)) = self.window.pop_front() {
-                self.chances -= c;
-                self.misses -= m;
+            if let Some(old) = self.window.pop_front() {
+                add(&mut self.sum, &old, -1.0);
             }
         }
-        if self.chances < self.cfg.min_chances.max(1) {
-            return false;
+        let misses = self.misses_alarm();
+        let nis = self.nis_alarm();
+        if nis {
+            self.report.nis_onset_frame.get_or_insert(index);
         }
-        let share = f64::from(self.misses) / f64::from(self.chances);
-        self.report.max_miss_share = self.report.max_miss_share.max(share);
-        let alarm = share >= self.cfg.miss_share;
+        let alarm = misses || nis;
         if alarm {
             self.report.frames_alarmed += 1;
             self.report.onset_frame.get_or_insert(index);
         }
         alarm
+    }
+
+    fn misses_alarm(&mut self) -> bool {
+        let s = &self.sum;
+        if s.chances < self.cfg.min_chances.max(1) {
+            return false;
+        }
+        let share = f64::from(s.misses) / f64::from(s.chances);
+        self.report.max_miss_share = self.report.max_miss_share.max(share);
+        share >= self.cfg.miss_share
+    }
+
+    fn nis_alarm(&mut self) -> bool {
+        let n = self.sum.pairings;
+        if n < self.cfg.min_pairings.max(1) {
+            return false;
+        }
+        // The running sum can drift below 0 by rounding when the window empties.
+        let sum = self.sum.nis_sum.max(0.0);
+        let per_dof = sum / (2.0 * f64::from(n));
+        self.report.max_nis_per_dof = self.report.max_nis_per_dof.max(per_dof);
+        if self.cfg.nis_confidence >= 1.0 {
+            return false;
+        }
+        let n = n as usize;
+        while self.nis_gate.len() <= n {
+            let k = self.nis_gate.len();
+            self.nis_gate.push(crate::assoc::gating::chi2_quantile(
+                self.cfg.nis_confidence,
+                2 * k,
+            ));
+        }
+        sum > self.nis_gate[n]
     }
 
     pub fn report(&self) -> DivergenceReport {
@@ -128,16 +210,24 @@ impl Monitor {
 mod tests {
     use super::*;
 
+    fn misses(chances: u32, misses: u32) -> Evidence {
+        Evidence {
+            chances,
+            misses,
+            ..Evidence::default()
+        }
+    }
+
     #[test]
     fn a_healthy_share_of_misses_raises_nothing_nearly_all_missed_does() {
         let mut m = Monitor::new(&DivergenceConfig::default());
         // Four chances a scan, a third missed.
         for k in 0..100 {
-            assert!(!m.frame(k, 3, u32::from(k % 3 == 0)));
+            assert!(!m.frame(k, misses(3, u32::from(k % 3 == 0))));
         }
         assert!(!m.report().alarmed());
         for k in 100..130 {
-            m.frame(k, 3, 3);
+            m.frame(k, misses(3, 3));
         }
         let r = m.report();
         assert!(r.alarmed());
@@ -146,15 +236,53 @@ mod tests {
         assert!(onset > 100 && onset < 125, "{onset}");
     }
 
+    fn pairings(pairings: u32, nis_sum: f64) -> Evidence {
+        Evidence {
+            pairings,
+            nis_sum,
+            ..Evidence::default()
+        }
+    }
+
+    #[test]
+    fn the_nis_test_alarms_on_inconsistent_pairings_when_it_is_on() {
+        let on = DivergenceConfig {
+            nis_confidence: 0.999,
+            ..DivergenceConfig::default()
+        };
+        for cfg in [DivergenceConfig::default(), on.clone()] {
+            let mut m = Monitor::new(&cfg);
+            // Four pairings a scan with their expected NIS, 2 each.
+            for k in 0..100 {
+                assert!(!m.frame(k, pairings(4, 8.0)));
+            }
+            assert!((m.report().max_nis_per_dof - 1.0).abs() < 1e-9);
+            // Then three times the expected NIS.
+            for k in 100..140 {
+                m.frame(k, pairings(4, 24.0));
+            }
+            let r = m.report();
+            assert!((r.max_nis_per_dof - 3.0).abs() < 1e-9, "{r:?}");
+            if cfg == on {
+                // χ²(200, 0.999) ≈ 267: the window's sum passes it some scans in.
+                let onset = r.nis_onset_frame.expect("alarmed");
+                assert!(onset > 100 && onset < 115, "{onset}");
+                assert_eq!(r.onset_frame, Some(onset));
+            } else {
+                assert!(!r.alarmed(), "{r:?}");
+            }
+        }
+    }
+
     #[test]
     fn too_few_chances_give_no_verdict() {
         let mut m = Monitor::new(&DivergenceConfig::default());
         for k in 0..100 {
-            assert!(!m.frame(k, u32::from(k % 10 == 0), 0));
+            assert!(!m.frame(k, misses(u32::from(k % 10 == 0), 0)));
         }
         for k in 100..200 {
             // Unmapped ground: nothing expected, nothing missed.
-            assert!(!m.frame(k, 0, 0));
+            assert!(!m.frame(k, misses(0, 0)));
         }
         assert_eq!(m.report(), DivergenceReport::default());
     }

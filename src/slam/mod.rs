@@ -285,6 +285,7 @@ impl<M: MotionModel> Slam<M> {
         );
         let mut association = association.map_err(StepError::Assoc)?;
         check_answer(&association, z.len(), self.filter.ekf().n_landmarks()).map_err(StepError::Answer)?;
+        let pairing_nis = pairing_nis(&frame, &association.decisions);
 
         // Existence: the association's new landmarks are born as candidates first, and the
         // matched landmarks' likelihoods are taken at the predicted state (timed as part of
@@ -309,7 +310,8 @@ impl<M: MotionModel> Slam<M> {
         let u0 = clock.start();
         let update_n = self.filter.ekf().n_landmarks();
         let measurement_ids = self.update_and_augment(z, &association.decisions)?;
-        let (removed, alarm) = self.manage_landmarks(z, &association.decisions, update_n, &likelihoods);
+        let (removed, alarm) =
+            self.manage_landmarks(z, &association.decisions, update_n, &likelihoods, pairing_nis);
         self.steps += 1;
         if self.params.check_health {
             if let Filter::Compressed(c) = &mut self.filter {
@@ -392,6 +394,7 @@ impl<M: MotionModel> Slam<M> {
         decisions: &[Decision],
         old: usize,
         likelihoods: &[(usize, f64)],
+        pairing_nis: (f64, u32),
     ) -> (Vec<RemovedLandmark>, bool) {
         let frame = self.filter.ekf().frame(z, &self.params.sensor);
         let missed = landmarks::missed(
@@ -401,7 +404,7 @@ impl<M: MotionModel> Slam<M> {
             self.params.min_range,
             &self.params.landmarks,
         );
-        let alarm = self.divergence_evidence(decisions, &missed);
+        let alarm = self.divergence_evidence(decisions, &missed, pairing_nis);
         let likelihood = |j: usize| likelihoods.iter().find(|(k, _)| *k == j).map_or(0.0, |(_, g)| *g);
         let remove = self.manager.frame_with(
             self.steps,
@@ -433,8 +436,14 @@ impl<M: MotionModel> Slam<M> {
         (gone, alarm)
     }
 
-    /// The scan's chances and misses of established landmarks, into the detector.
-    fn divergence_evidence(&mut self, decisions: &[Decision], missed: &[bool]) -> bool {
+    /// The scan's chances and misses of established landmarks and its pairings' NIS, into
+    /// the detector.
+    fn divergence_evidence(
+        &mut self,
+        decisions: &[Decision],
+        missed: &[bool],
+        pairing_nis: (f64, u32),
+    ) -> bool {
         let mut matched = vec![false; missed.len()];
         for d in decisions {
             if let Decision::Matched(j) = *d {
@@ -450,7 +459,15 @@ impl<M: MotionModel> Slam<M> {
                 misses += u32::from(!matched[j]);
             }
         }
-        self.monitor.frame(self.steps, chances, misses)
+        self.monitor.frame(
+            self.steps,
+            divergence::Evidence {
+                chances,
+                misses,
+                nis_sum: pairing_nis.0,
+                pairings: pairing_nis.1,
+            },
+        )
     }
 
     /// What the divergence detector said so far.
@@ -522,16 +539,7 @@ fn births<M>(
 /// Per matched feature `j`, the likelihood `N(z; ẑ_j, S_j)` of its measurement at the
 /// predicted state (the individual EKF model).
 fn match_likelihoods(frame: &Frame<'_>, decisions: &[Decision]) -> Vec<(usize, f64)> {
-    let pairs: Vec<(usize, usize)> = decisions
-        .iter()
-        .enumerate()
-        .filter_map(|(i, d)| match d {
-            Decision::Matched(j) => Some((i, *j)),
-            _ => None,
-        })
-        .collect();
-    let features: Vec<usize> = pairs.iter().map(|p| p.1).collect();
-    let Ok(model) = EkfModel::new(frame, &features) else {
+    let Some((pairs, model)) = matched_model(frame, decisions) else {
         return Vec::new();
     };
     pairs
@@ -542,6 +550,19 @@ fn match_likelihoods(frame: &Frame<'_>, decisions: &[Decision]) -> Vec<(usize, f
             (j, existence::likelihood(&v, &model.s_block(l, l)))
         })
         .collect()
+}
+
+/// The frame's pairings and the individual EKF model of their features at the predicted
+/// state (feature `l` of the model is the `l`-th pairing's; a hypothesis pairs each
+/// feature once). `None` when the model cannot be built.
+fn matched_model<'a>(
+    frame: &Frame<'a>,
+    decisions: &[Decision],
+) -> Option<(Vec<(usize, usize)>, EkfModel<'a>)> {
+    let pairs = crate::assoc::matched_pairs(decisions);
+    let features: Vec<usize> = pairs.iter().map(|p| p.1).collect();
+    let model = EkfModel::new(frame, &features).ok()?;
+    Some((pairs, model))
 }
 
 /// `[σxx, σxy, σyy]` of landmark `j` in `P`.
@@ -591,4 +612,22 @@ pub fn check_answer(a: &Association, m: usize, n: usize) -> Result<(), String> {
         }
     }
     Ok(())
+}
+
+/// The sum of the individual NIS of the frame's pairings under the EKF model at the
+/// predicted state, and their number (for the divergence detector; a pairing whose NIS
+/// cannot be computed is left out).
+fn pairing_nis(frame: &Frame<'_>, decisions: &[Decision]) -> (f64, u32) {
+    let Some((pairs, model)) = matched_model(frame, decisions) else {
+        return (0.0, 0);
+    };
+    let (mut sum, mut n) = (0.0, 0u32);
+    for (l, &(i, _)) in pairs.iter().enumerate() {
+        let nis = crate::assoc::gating::nis2(&model.innovation(&frame.z[i], l), &model.s_block(l, l));
+        if let Some(v) = nis.ok().filter(|v| v.is_finite()) {
+            sum += v;
+            n += 1;
+        }
+    }
+    (sum, n)
 }
