@@ -323,6 +323,14 @@ pub struct AssocConfig {
     /// `time_budget_ms` is still read.)
     #[serde(alias = "time_budget_ms")]
     pub time_limit_ms: Option<f64>,
+    /// The filter's own gate on the method's answer: before the update, a pairing whose
+    /// individual NIS under the EKF model at the predicted state exceeds `χ²(2, this)` is
+    /// rejected instead (the EKF update is linear, and a pairing beyond its gate corrects
+    /// the state by more than the model can carry). `None` (the default, the paper's
+    /// protocol): every pairing the method makes is applied. Only methods whose own model
+    /// differs from the update's are affected: OCDJCBB's central-difference test admits
+    /// pairings the EKF finds far outside its gate.
+    pub update_gate: Option<f64>,
     /// OCDJCBB's own parameters.
     pub ocdjcbb: ocdjcbb::OcdjcbbConfig,
     /// The scene `jcbb-lr` and `gnn-lr` assume when the landmark policy does not estimate
@@ -341,6 +349,7 @@ impl Default for AssocConfig {
             jcbb_bound: jcbb::Bound::default(),
             jcbb_order: jcbb::Order::default(),
             time_limit_ms: None,
+            update_gate: None,
             ocdjcbb: ocdjcbb::OcdjcbbConfig::default(),
             lr: lr::LrConfig::default(),
         }
@@ -370,6 +379,11 @@ impl AssocConfig {
                 "jcbb_max_nodes",
                 "must be at least 1 (omit it for an exhaustive search)".to_string(),
             ));
+        }
+        if let Some(c) = self.update_gate {
+            if !(c > 0.0 && c < 1.0) {
+                return Err(("update_gate", format!("must lie in (0, 1), found {c}")));
+            }
         }
         if let Some(t) = self.time_limit_ms {
             if !(t.is_finite() && t > 0.0) {

@@ -111,6 +111,11 @@ pub struct FilterArgs {
     /// estimate). Overrides the config's `[ekf] mode`.
     #[arg(long, value_enum, value_name = "MODE")]
     pub ekf: Option<crate::ekf::compressed::EkfMode>,
+    /// Reject, before the update, a pairing whose NIS under the EKF model is beyond
+    /// χ²(2, CONFIDENCE) (e.g. 0.99). Overrides the config's `[assoc] update_gate`; default:
+    /// every pairing the method makes is applied (the paper's protocol).
+    #[arg(long, value_name = "CONFIDENCE")]
+    pub update_gate: Option<f64>,
     /// Process only the first N laser frames.
     #[arg(long)]
     pub max_frames: Option<usize>,
@@ -422,6 +427,10 @@ pub struct SimulateArgs {
     /// estimate). Overrides the config's `[ekf] mode`.
     #[arg(long, value_enum, value_name = "MODE")]
     pub ekf: Option<crate::ekf::compressed::EkfMode>,
+    /// The update gate (as for `replay`): reject a pairing beyond χ²(2, CONFIDENCE) of the
+    /// EKF model before the update. Overrides the config's `[assoc] update_gate`.
+    #[arg(long, value_name = "CONFIDENCE")]
+    pub update_gate: Option<f64>,
     /// Skip the joint-compatibility calibration checks (faster).
     #[arg(long)]
     pub no_jc: bool,

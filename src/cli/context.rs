@@ -110,6 +110,10 @@ pub(super) fn load_config(f: &FilterArgs) -> Result<Config> {
         cfg.ekf.mode = mode;
         cfg.validate("--ekf")?;
     }
+    if let Some(c) = f.update_gate {
+        cfg.assoc.update_gate = Some(c);
+        cfg.validate("--update-gate")?;
+    }
     if f.max_frames == Some(0) {
         bail!("--max-frames must be at least 1 (the number of laser frames to replay)");
     }

@@ -141,6 +141,9 @@ pub fn cmd_simulate(mut a: SimulateArgs) -> Result<Outcome> {
     if let Some(mode) = a.ekf {
         file.ekf.mode = mode;
     }
+    if let Some(c) = a.update_gate {
+        file.assoc.update_gate = Some(c);
+    }
     if a.runs == 0 {
         bail!("--runs must be at least 1");
     }

@@ -329,6 +329,8 @@ pub struct Method<'a> {
     /// Anytime limit of each association, on the study's clock (`None`: no limit; see
     /// [`AssocConfig::time_limit_ms`]).
     pub time_limit: Option<Duration>,
+    /// The update gate's NIS ([`AssocConfig::update_gate`]; `None`: none).
+    pub update_gate: Option<f64>,
 }
 
 impl<'a> Method<'a> {
@@ -338,6 +340,7 @@ impl<'a> Method<'a> {
             name: associator.name(),
             associator,
             time_limit: None,
+            update_gate: None,
         }
     }
 }
@@ -377,6 +380,7 @@ pub fn monte_carlo(
             name,
             associator: a.as_ref(),
             time_limit: c.time_limit_ms.map(|ms| Duration::from_secs_f64(ms / 1e3)),
+            update_gate: c.update_gate.map(|c| crate::assoc::gating::chi2_quantile(c, 2)),
         })
         .collect();
     monte_carlo_with(map, cfg, &with, clock, progress)
@@ -404,6 +408,7 @@ pub fn monte_carlo_with(
         .iter()
         .map(|m| SlamParams {
             time_limit: m.time_limit,
+            update_gate: m.update_gate,
             landmarks: cfg.landmarks.clone(),
             ekf: cfg.ekf,
             divergence: cfg.divergence.clone(),

@@ -48,6 +48,7 @@ impl Params<Bicycle> {
             ),
             P0: Matrix3::zeros(),
             time_limit: None,
+            update_gate: None,
             landmarks: LandmarkConfig::paper(),
             min_range: 0.0,
             check_health: false,

@@ -50,6 +50,9 @@ pub struct Params<M> {
     pub P0: Matrix3<f64>,
     /// Anytime limit of each association, on the step's clock. `None`: no limit.
     pub time_limit: Option<Duration>,
+    /// The NIS beyond which a pairing is rejected before the update
+    /// ([`crate::assoc::AssocConfig::update_gate`], as `χ²(2, ·)`). `None`: none is.
+    pub update_gate: Option<f64>,
     /// Landmark management.
     pub landmarks: LandmarkConfig,
     /// Measurements closer than this (m) are not used, so a feature predicted closer is
@@ -285,7 +288,11 @@ impl<M: MotionModel> Slam<M> {
         );
         let mut association = association.map_err(StepError::Assoc)?;
         check_answer(&association, z.len(), self.filter.ekf().n_landmarks()).map_err(StepError::Answer)?;
-        let pairing_nis = pairing_nis(&frame, &association.decisions);
+        let pairing_nis = pairing_nis(&frame, &association.decisions, self.params.update_gate);
+        for &i in &pairing_nis.beyond_gate {
+            association.decisions[i] = Decision::Rejected;
+        }
+        let pairing_nis = (pairing_nis.sum, pairing_nis.pairings);
 
         // Existence: the association's new landmarks are born as candidates first, and the
         // matched landmarks' likelihoods are taken at the predicted state (timed as part of
@@ -614,20 +621,32 @@ pub fn check_answer(a: &Association, m: usize, n: usize) -> Result<(), String> {
     Ok(())
 }
 
-/// The sum of the individual NIS of the frame's pairings under the EKF model at the
-/// predicted state, and their number (for the divergence detector; a pairing whose NIS
+/// The individual NIS of the frame's pairings under the EKF model at the predicted state
+/// (for the divergence detector, and the update gate `gate` if any; a pairing whose NIS
 /// cannot be computed is left out).
-fn pairing_nis(frame: &Frame<'_>, decisions: &[Decision]) -> (f64, u32) {
+fn pairing_nis(frame: &Frame<'_>, decisions: &[Decision], gate: Option<f64>) -> PairingNis {
+    let mut out = PairingNis::default();
     let Some((pairs, model)) = matched_model(frame, decisions) else {
-        return (0.0, 0);
+        return out;
     };
-    let (mut sum, mut n) = (0.0, 0u32);
     for (l, &(i, _)) in pairs.iter().enumerate() {
         let nis = crate::assoc::gating::nis2(&model.innovation(&frame.z[i], l), &model.s_block(l, l));
         if let Some(v) = nis.ok().filter(|v| v.is_finite()) {
-            sum += v;
-            n += 1;
+            out.sum += v;
+            out.pairings += 1;
+            if gate.is_some_and(|g| v > g) {
+                out.beyond_gate.push(i);
+            }
         }
     }
-    (sum, n)
+    out
+}
+
+/// [`pairing_nis`]: the sum of the pairings' NIS, their number, and the measurements whose
+/// pairing is beyond the update gate.
+#[derive(Default)]
+struct PairingNis {
+    sum: f64,
+    pairings: u32,
+    beyond_gate: Vec<usize>,
 }

@@ -1,0 +1,78 @@
+//! The SLAM step's own policies, whatever the association method: the update gate
+//! (`[assoc] update_gate`), which rejects a pairing beyond the EKF's gate before the
+//! update.
+
+use nalgebra::{Vector2, Vector3};
+use vpslam::assoc::{AssocError, Association, Associator, Decision, Diagnostics, Frame, Never};
+use vpslam::clock::MonotonicClock;
+use vpslam::sim::run::SlamParams;
+use vpslam::sim::SimConfig;
+use vpslam::slam::Slam;
+
+/// Answers every measurement with the same decision, whatever the frame.
+struct Always(Decision);
+
+impl Associator for Always {
+    fn name(&self) -> &str {
+        "always"
+    }
+    fn associate(&self, frame: &Frame<'_>) -> Result<Association, AssocError> {
+        Ok(Association {
+            decisions: vec![self.0; frame.z.len()],
+            diag: Diagnostics::default(),
+        })
+    }
+}
+
+/// A filter with one landmark 10 m ahead, created by a first step.
+fn one_landmark(update_gate: Option<f64>) -> Slam<vpslam::model::Bicycle> {
+    let params = SlamParams {
+        update_gate,
+        ..SlamParams::from_sim(&SimConfig::default())
+    };
+    let mut slam = Slam::new(params, Vector3::zeros());
+    slam.step(
+        &[Vector2::new(10.0, 0.0)],
+        &Always(Decision::New),
+        &MonotonicClock::new(),
+        &Never,
+        &mut (),
+    )
+    .expect("step");
+    slam
+}
+
+#[test]
+fn the_update_gate_rejects_a_pairing_beyond_the_ekfs_gate_and_applies_the_others() {
+    let gate = vpslam::assoc::gating::chi2_quantile(0.99, 2);
+    let clock = MonotonicClock::new();
+    // 10 m at 17°: about 3 m from the landmark, with σr 0.1 m and σb 1° far outside the gate.
+    let far = [Vector2::new(10.0, 0.3)];
+    let near = [Vector2::new(10.05, 0.005)];
+    for (z, beyond) in [(far, true), (near, false)] {
+        let mut plain = one_landmark(None);
+        let mut gated = one_landmark(Some(gate));
+        let before: Vec<f64> = gated.ekf().x().iter().copied().collect();
+        let p = plain
+            .step(&z, &Always(Decision::Matched(0)), &clock, &Never, &mut ())
+            .expect("step");
+        let g = gated
+            .step(&z, &Always(Decision::Matched(0)), &clock, &Never, &mut ())
+            .expect("step");
+        // Without the gate the pairing is applied as the method made it.
+        assert_eq!(p.association.decisions, vec![Decision::Matched(0)]);
+        let after: Vec<f64> = gated.ekf().x().iter().copied().collect();
+        if beyond {
+            assert_eq!(g.association.decisions, vec![Decision::Rejected]);
+            assert_eq!(before, after, "a rejected pairing leaves the state as it was");
+            assert!((plain.ekf().landmark(0) - gated.ekf().landmark(0)).norm() > 0.1);
+        } else {
+            assert_eq!(g.association.decisions, vec![Decision::Matched(0)]);
+            assert_eq!(
+                plain.ekf().x().iter().copied().collect::<Vec<f64>>(),
+                after,
+                "a pairing inside the gate is applied as without it"
+            );
+        }
+    }
+}
