@@ -2,6 +2,8 @@
 //! (`[assoc] update_gate`), which rejects a pairing beyond the EKF's gate before the
 //! update.
 
+mod common;
+
 use nalgebra::{Vector2, Vector3};
 use vpslam::assoc::{AssocError, Association, Associator, Decision, Diagnostics, Frame, Never};
 use vpslam::clock::MonotonicClock;
@@ -75,4 +77,38 @@ fn the_update_gate_rejects_a_pairing_beyond_the_ekfs_gate_and_applies_the_others
             );
         }
     }
+}
+
+/// `vpslam replay` of the first 50 frames with `--update-gate GATE` into `out`.
+fn replay_gated(gate: &str, out: &std::path::Path) -> assert_cmd::assert::Assert {
+    common::vpslam()
+        .args([
+            "replay",
+            "--quiet",
+            "--max-frames",
+            "50",
+            "--update-gate",
+            gate,
+            "--data",
+        ])
+        .arg(common::victoria_park_dir())
+        .arg("--out")
+        .arg(out)
+        .assert()
+}
+
+#[test]
+fn replay_takes_the_update_gate_from_the_command_line_and_refuses_a_bad_one() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let out = tmp.path().join("g");
+    replay_gated("0.99", &out).success();
+    let cfg: toml::Value =
+        toml::from_str(&std::fs::read_to_string(out.join("config.toml")).expect("config.toml"))
+            .expect("toml");
+    assert_eq!(cfg["assoc"]["update_gate"].as_float(), Some(0.99));
+    let bad = tmp.path().join("bad");
+    replay_gated("1.5", &bad)
+        .code(2)
+        .stderr(predicates::str::contains("--update-gate: assoc.update_gate"));
+    assert!(!bad.exists(), "nothing is written");
 }

@@ -327,9 +327,10 @@ pub struct AssocConfig {
     /// individual NIS under the EKF model at the predicted state exceeds `χ²(2, this)` is
     /// rejected instead (the EKF update is linear, and a pairing beyond its gate corrects
     /// the state by more than the model can carry). `None` (the default, the paper's
-    /// protocol): every pairing the method makes is applied. Only methods whose own model
-    /// differs from the update's are affected: OCDJCBB's central-difference test admits
-    /// pairings the EKF finds far outside its gate.
+    /// protocol): every pairing the method makes is applied. At `individual_confidence`
+    /// (0.99) it affects only methods whose own model differs from the update's:
+    /// OCDJCBB's central-difference test admits pairings the EKF finds far outside its
+    /// gate; below it, every method's pairings near the gate are rejected too.
     pub update_gate: Option<f64>,
     /// OCDJCBB's own parameters.
     pub ocdjcbb: ocdjcbb::OcdjcbbConfig,

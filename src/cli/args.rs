@@ -665,7 +665,7 @@ pub struct SmoothArgs {
     /// The noise model: the run's σ, or those σ calibrated on the smoother's own
     /// residuals (variance-component estimation: odometry, range and bearing rescaled
     /// until each group's variance factor is 1).
-    #[arg(long, value_enum, default_value_t = NoiseSource::Run)]
+    #[arg(long, value_enum, default_value_t = NoiseSource::Run, conflicts_with = "gtsam_dataset")]
     pub noise: NoiseSource,
     /// σ added once per laser interval to the odometry covariance: x (m), y (m), heading
     /// (deg); keeps a stop's rank-one covariance invertible.

@@ -172,19 +172,24 @@ fn print_run(r: &SmoothResult, out: &Path) -> Result<()> {
             out.join(smooth::DOWN_WEIGHTED).display()
         );
     }
-    let f = &s.noise.fit;
-    outln!(
-        "  fit    variance factors at the solution (1 = the σ match the residuals): odometry {:.3}, range {:.3}, bearing {:.3} (redundancy {:.0}, {:.0}, {:.0} of {:.0}, {:.0}, {:.0} rows)",
-        f.odometry.variance_factor,
-        f.range.variance_factor,
-        f.bearing.variance_factor,
-        f.odometry.redundancy,
-        f.range.redundancy,
-        f.bearing.redundancy,
-        f.odometry.rows,
-        f.range.rows,
-        f.bearing.rows
-    );
+    match (&s.noise.fit, &s.noise.fit_error) {
+        (Some(f), _) => outln!(
+            "  fit    variance factors at the solution (1 = the σ match the residuals): odometry {:.3}, range {:.3}, bearing {:.3} (redundancy {:.0}, {:.0}, {:.0} of {:.0}, {:.0}, {:.0} rows)",
+            f.odometry.variance_factor,
+            f.range.variance_factor,
+            f.bearing.variance_factor,
+            f.odometry.redundancy,
+            f.range.redundancy,
+            f.bearing.redundancy,
+            f.odometry.rows,
+            f.range.rows,
+            f.bearing.rows
+        ),
+        (None, e) => outln!(
+            "  fit    no variance factors: {}",
+            e.as_deref().unwrap_or("not computed")
+        ),
+    }
     if let Some(c) = &s.noise.calibration {
         outln!(
             "  noise  calibrated in {} rounds{}: σv {:.3} m/s, σG {:.3}°, σr {:.3} m, σθ {:.3}° (the run's × {:.3}, {:.3}, {:.3})",

@@ -66,6 +66,7 @@ pub fn cmd_stress(mut a: StressArgs) -> Result<Outcome> {
         sim: file.sim,
         landmarks: file.landmarks,
         ekf: file.ekf,
+        divergence: file.divergence,
         runs: a.runs,
         seed: a.seed,
         budget_ms: a.budget_ms,

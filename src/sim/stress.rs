@@ -166,6 +166,9 @@ pub struct StressConfig {
     /// The full or the compressed EKF (`[ekf]`). Default full.
     #[serde(default)]
     pub ekf: crate::ekf::compressed::EkfConfig,
+    /// The divergence detector (`[divergence]`).
+    #[serde(default)]
+    pub divergence: crate::slam::divergence::DivergenceConfig,
     pub runs: usize,
     pub seed: u64,
     /// The real-time budget a step is judged against (ms). Default 214.
@@ -540,6 +543,7 @@ pub fn run_shard(
                         .map(|c| crate::assoc::gating::chi2_quantile(c, 2)),
                     landmarks: cfg.landmarks.clone(),
                     ekf: cfg.ekf,
+                    divergence: cfg.divergence.clone(),
                     ..SlamParams::from_sim(sim)
                 };
                 let t0 = clock.now();

@@ -10,10 +10,15 @@
 //! `miss_share`; the onset is the first alarmed scan. Driving into unmapped ground gives no
 //! chances, so it raises none.
 //!
+//! A second test, off by default, is the filter's consistency test on the pairings: over
+//! the same window, the sum of their individual NIS against `χ²(2N, nis_confidence)`; the
+//! largest windowed NIS per degree of freedom is reported either way.
+//!
 //! The thresholds are set a priori (no GPS, no ground truth was used to choose them) and
 //! judged against ground truth in the simulator's study tables and against the divergence
-//! verdict of `vpslam compare --runs`. As measured (docs/methods.md) the statistic raises
-//! no false alarm but misses the divergences of dense and clutter-filled maps.
+//! verdict of `vpslam compare --runs`. As measured (docs/methods.md) the miss test raises
+//! no false alarm but misses the divergences of dense and clutter-filled maps, and the NIS
+//! test does not separate them either.
 
 use std::collections::VecDeque;
 
@@ -34,7 +39,8 @@ pub struct DivergenceConfig {
     /// The second test, on the pairings' NIS: over the same window, with at least
     /// `min_pairings` pairings, the alarm is raised when the sum of their individual NIS
     /// (EKF model, predicted state) exceeds `χ²(2N, nis_confidence)` for N pairings — the
-    /// filter's consistency test. Default 1: the test is off (measured on the simulator's
+    /// filter's consistency test. The pairings are the method's, those the update gate
+    /// then rejects included. Default 1: the test is off (measured on the simulator's
     /// clutter runs, docs/methods.md, at 0.999 it alarmed 3 of 43 diverged runs and 27 of
     /// 207 healthy ones); the largest windowed NIS per degree of freedom is reported
     /// either way.

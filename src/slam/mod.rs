@@ -120,8 +120,12 @@ pub struct RemovedLandmark {
 /// What one step did.
 #[derive(Clone, Debug)]
 pub struct StepOutcome {
-    /// The associator's answer, at the predicted state.
+    /// The associator's answer, at the predicted state, with the update gate's rejections
+    /// ([`Params::update_gate`]: those pairings are `Rejected` and left out of
+    /// `diag.pairings`; `diag.joint_nis` is still the method's).
     pub association: Association,
+    /// Pairings the update gate rejected.
+    pub gate_rejected: usize,
     /// The association call.
     pub assoc: Span,
     /// The update, augmentation, landmark management and health check (and the compressed
@@ -288,11 +292,6 @@ impl<M: MotionModel> Slam<M> {
         );
         let mut association = association.map_err(StepError::Assoc)?;
         check_answer(&association, z.len(), self.filter.ekf().n_landmarks()).map_err(StepError::Answer)?;
-        let pairing_nis = pairing_nis(&frame, &association.decisions, self.params.update_gate);
-        for &i in &pairing_nis.beyond_gate {
-            association.decisions[i] = Decision::Rejected;
-        }
-        let pairing_nis = (pairing_nis.sum, pairing_nis.pairings);
 
         // Existence: the association's new landmarks are born as candidates first, and the
         // matched landmarks' likelihoods are taken at the predicted state (timed as part of
@@ -315,6 +314,19 @@ impl<M: MotionModel> Slam<M> {
         hooks.associated(&frame, &association).map_err(StepError::Hook)?;
 
         let u0 = clock.start();
+        // The pairings' NIS (the detector's evidence) and the update gate, at the predicted
+        // state, as the update's first work (the hooks above saw the method's answer).
+        let frame = self.filter.ekf().frame(z, &self.params.sensor);
+        let pairing_nis = pairing_nis(&frame, &association.decisions, self.params.update_gate);
+        for &i in &pairing_nis.beyond_gate {
+            association.decisions[i] = Decision::Rejected;
+        }
+        association.diag.pairings = association
+            .diag
+            .pairings
+            .saturating_sub(pairing_nis.beyond_gate.len());
+        let gate_rejected = pairing_nis.beyond_gate.len();
+        let pairing_nis = (pairing_nis.sum, pairing_nis.pairings);
         let update_n = self.filter.ekf().n_landmarks();
         let measurement_ids = self.update_and_augment(z, &association.decisions)?;
         let (removed, alarm) =
@@ -348,6 +360,7 @@ impl<M: MotionModel> Slam<M> {
             removed,
             alarm,
             global_update,
+            gate_rejected,
         })
     }
 

@@ -55,6 +55,8 @@ pub struct Round {
     pub scale_bearing: f64,
     /// The cost of the solve that followed, or of the last one when the round ended it.
     pub cost: f64,
+    /// Whether that solve converged.
+    pub converged: bool,
 }
 
 /// What the calibration found.
@@ -139,6 +141,7 @@ pub fn calibrate(
             scale_range: sr,
             scale_bearing: sb,
             cost: report.final_cost.total,
+            converged: report.converged,
         });
         if converged {
             break;

@@ -131,14 +131,17 @@ pub struct NoiseUsed {
     pub sigma_bearing_deg: f64,
     /// At the solution, per group of residual rows (odometry, ranges, bearings): the rows,
     /// the redundancy and the variance factor `Σ w r² / redundancy`, which is 1 when the
-    /// group's σ are right ([`solver::group_fits`]).
-    pub fit: GroupFits,
+    /// group's σ are right ([`solver::group_fits`]). `None` when they cannot be computed
+    /// at the solution (`fit_error` says why); the smoothing stands without them.
+    pub fit: Option<GroupFits>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fit_error: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub calibration: Option<Calibration>,
 }
 
 /// [`NoiseUsed::fit`].
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct GroupFits {
     pub odometry: GroupFitRow,
     pub range: GroupFitRow,
@@ -399,7 +402,8 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
         sigma_steering_deg: n.sigma_steering_deg,
         sigma_range: n.sigma_range,
         sigma_bearing_deg: n.sigma_bearing_deg,
-        fit: GroupFits::default(),
+        fit: None,
+        fit_error: None,
         calibration: None,
     };
     let report = match &opts.calibrate {
@@ -413,20 +417,24 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
                 sigma_steering_deg: n.sigma_steering_deg * k.scale_odometry,
                 sigma_range: n.sigma_range * k.scale_range,
                 sigma_bearing_deg: n.sigma_bearing_deg * k.scale_bearing,
-                fit: GroupFits::default(),
+                fit: None,
+                fit_error: None,
                 calibration: Some(cal.calibration),
             };
             rg.graph = cal.graph;
             cal.report
         }
     };
-    let [odometry, range, bearing] =
-        solver::group_fits(&rg.graph, &report.values, FIT_PROBES).map_err(solve_error)?;
-    noise.fit = GroupFits {
-        odometry: odometry.into(),
-        range: range.into(),
-        bearing: bearing.into(),
-    };
+    match solver::group_fits(&rg.graph, &report.values, FIT_PROBES) {
+        Ok([odometry, range, bearing]) => {
+            noise.fit = Some(GroupFits {
+                odometry: odometry.into(),
+                range: range.into(),
+                bearing: bearing.into(),
+            })
+        }
+        Err(e) => noise.fit_error = Some(e.to_string()),
+    }
     let t2 = clock.now();
     let g = &rg.graph;
     let v = &report.values;
