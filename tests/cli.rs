@@ -122,7 +122,8 @@ fn replay_writes_a_consistent_run_folder() {
             "update_k",
             "update_n",
             "divergence_alarm",
-            "global_update"
+            "global_update",
+            "gate_rejected"
         ]
     );
     assert_eq!(steps.len() as u64, s["scans"].as_u64().expect("scans"));

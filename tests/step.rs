@@ -112,3 +112,49 @@ fn replay_takes_the_update_gate_from_the_command_line_and_refuses_a_bad_one() {
         .stderr(predicates::str::contains("--update-gate: assoc.update_gate"));
     assert!(!bad.exists(), "nothing is written");
 }
+
+#[test]
+fn steps_csv_counts_the_pairings_the_gate_rejected_under_clutter() {
+    // PHD-SLAM 3.0's clutter, seed 3: OCDJCBB's central-difference test pairs detections
+    // with features predicted next to the laser that the EKF finds far outside its gate
+    // (docs/protocols.md); JCBB gates with the EKF's own model, so the gate leaves it alone.
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let rejected_by_gate = |method: &str| -> u64 {
+        let out = tmp.path().join(method);
+        common::vpslam()
+            .args([
+                "replay",
+                "--quiet",
+                "--protocol",
+                "phd-slam-3",
+                "--landmarks",
+                "quality",
+            ])
+            .args([
+                "--seed",
+                "3",
+                "--update-gate",
+                "0.99",
+                "--assoc",
+                method,
+                "--data",
+            ])
+            .arg(common::victoria_park_dir())
+            .arg("--out")
+            .arg(&out)
+            .assert()
+            .success();
+        let mut rdr = csv::Reader::from_path(out.join("steps.csv")).expect("steps.csv");
+        let col = rdr
+            .headers()
+            .expect("header")
+            .iter()
+            .position(|h| h == "gate_rejected")
+            .expect("gate_rejected column");
+        rdr.records()
+            .map(|r| r.expect("row")[col].parse::<u64>().expect("count"))
+            .sum()
+    };
+    assert!(rejected_by_gate("ocdjcbb") > 0);
+    assert_eq!(rejected_by_gate("jcbb"), 0);
+}

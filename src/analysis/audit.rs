@@ -470,6 +470,7 @@ mod tests {
             search_stopped: false,
             divergence_alarm: false,
             global_update: false,
+            gate_rejected: 0,
             gating_tests: 30,
             nodes: 2,
             tree_nodes: 4,

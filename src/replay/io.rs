@@ -89,6 +89,7 @@ pub const RUN_FILES: &[FileDoc] = &[
             ("update_n", "landmarks in the state at the update (n; the update costs O(k·n²))"),
             ("divergence_alarm", "the divergence detector's alarm is up after this frame (true/false)"),
             ("global_update", "the compressed EKF brought the whole map up to date in this frame, inside its step time (true/false; always false for the full EKF)"),
+            ("gate_rejected", "pairings the update gate rejected before the update (0 without `[assoc] update_gate`)"),
         ],
     },
     FileDoc {

@@ -490,6 +490,7 @@ impl<'a> Run<'a> {
         );
         row.divergence_alarm = out.alarm;
         row.global_update = out.global_update;
+        row.gate_rejected = out.gate_rejected;
         observer.updated(&FrameOutcome {
             index: k,
             time: t,
@@ -816,6 +817,7 @@ fn step_row(
         update_n,
         divergence_alarm: false,
         global_update: false,
+        gate_rejected: 0,
     }
 }
 

@@ -77,6 +77,10 @@ pub struct StepRow {
     /// this step; its time is part of the step's. Always false for the full EKF.
     #[serde(default)]
     pub global_update: bool,
+    /// Pairings the update gate (`[assoc] update_gate`) rejected before the update; 0
+    /// without the gate.
+    #[serde(default)]
+    pub gate_rejected: usize,
 }
 
 /// One measurement of `decisions.csv`: what became of it.
