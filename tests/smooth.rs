@@ -734,7 +734,7 @@ fn the_variance_factors_find_the_noise_the_data_were_drawn_with() {
     let fits = solver::group_fits(&right, &r.values, 16).expect("fits");
     for f in fits {
         let spread = (2.0 / f.redundancy).sqrt();
-        assert!((f.variance_factor() - 1.0).abs() < 3.0 * spread, "{f:?}");
+        assert!((f.variance_factor - 1.0).abs() < 3.0 * spread, "{f:?}");
     }
 
     // The calibration brings every factor to 1 and recovers the σ drawn.
@@ -744,7 +744,7 @@ fn the_variance_factors_find_the_noise_the_data_were_drawn_with() {
     assert!(k.converged, "{:?}", k.rounds);
     let last = k.rounds.last().expect("a round");
     for f in [last.odometry, last.range, last.bearing] {
-        assert!((f.variance_factor() - 1.0).abs() <= 0.01, "{f:?}");
+        assert!((f.variance_factor - 1.0).abs() <= 0.01, "{f:?}");
     }
     assert!(
         (k.scale_range - 1.0 / 3.0).abs() < 0.04,

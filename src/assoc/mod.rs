@@ -358,6 +358,11 @@ impl Default for AssocConfig {
 }
 
 impl AssocConfig {
+    /// [`AssocConfig::update_gate`] as the NIS it admits, `χ²(2, update_gate)`.
+    pub fn update_gate_nis(&self) -> Option<f64> {
+        self.update_gate.map(|c| gating::chi2_quantile(c, 2))
+    }
+
     /// Checks every value is in range; on failure returns the field (as in TOML/JSON,
     /// e.g. `joint_confidence`, `ocdjcbb.compensation_distance`) and what is wrong.
     /// Used by the TOML configuration and by the JSON problems' overrides.

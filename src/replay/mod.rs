@@ -343,10 +343,7 @@ pub fn slam_params(cfg: &Config, check_health: bool) -> Params<VictoriaPark> {
             .assoc
             .time_limit_ms
             .map(|ms| std::time::Duration::from_secs_f64(ms / 1e3)),
-        update_gate: cfg
-            .assoc
-            .update_gate
-            .map(|c| crate::assoc::gating::chi2_quantile(c, 2)),
+        update_gate: cfg.assoc.update_gate_nis(),
         landmarks: cfg.landmarks.clone(),
         min_range: cfg.sensor.min_range,
         check_health,

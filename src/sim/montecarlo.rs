@@ -380,7 +380,7 @@ pub fn monte_carlo(
             name,
             associator: a.as_ref(),
             time_limit: c.time_limit_ms.map(|ms| Duration::from_secs_f64(ms / 1e3)),
-            update_gate: c.update_gate.map(|c| crate::assoc::gating::chi2_quantile(c, 2)),
+            update_gate: c.update_gate_nis(),
         })
         .collect();
     monte_carlo_with(map, cfg, &with, clock, progress)

@@ -537,10 +537,7 @@ pub fn run_shard(
                 };
                 let slam = |budget: Option<f64>| SlamParams {
                     time_limit: budget.map(|ms| Duration::from_secs_f64(ms / 1e3)),
-                    update_gate: cfg
-                        .assoc
-                        .update_gate
-                        .map(|c| crate::assoc::gating::chi2_quantile(c, 2)),
+                    update_gate: cfg.assoc.update_gate_nis(),
                     landmarks: cfg.landmarks.clone(),
                     ekf: cfg.ekf,
                     divergence: cfg.divergence.clone(),

@@ -113,18 +113,22 @@ pub struct DivergenceReport {
     pub max_nis_per_dof: f64,
 }
 
-/// `into += sign · e`.
-fn add(into: &mut Evidence, e: &Evidence, sign: f64) {
-    if sign > 0.0 {
-        into.chances += e.chances;
-        into.misses += e.misses;
-        into.pairings += e.pairings;
-    } else {
-        into.chances -= e.chances;
-        into.misses -= e.misses;
-        into.pairings -= e.pairings;
+impl std::ops::AddAssign for Evidence {
+    fn add_assign(&mut self, e: Evidence) {
+        self.chances += e.chances;
+        self.misses += e.misses;
+        self.nis_sum += e.nis_sum;
+        self.pairings += e.pairings;
     }
-    into.nis_sum += sign * e.nis_sum;
+}
+
+impl std::ops::SubAssign for Evidence {
+    fn sub_assign(&mut self, e: Evidence) {
+        self.chances -= e.chances;
+        self.misses -= e.misses;
+        self.nis_sum -= e.nis_sum;
+        self.pairings -= e.pairings;
+    }
 }
 
 impl DivergenceReport {
@@ -155,10 +159,10 @@ impl Monitor {
     /// Scan `index` with its evidence; whether the alarm is up.
     pub fn frame(&mut self, index: usize, e: Evidence) -> bool {
         self.window.push_back(e);
-        add(&mut self.sum, &e, 1.0);
+        self.sum += e;
         while self.window.len() > self.cfg.window_frames {
             if let Some(old) = self.window.pop_front() {
-                add(&mut self.sum, &old, -1.0);
+                self.sum -= old;
             }
         }
         let misses = self.misses_alarm();

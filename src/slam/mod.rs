@@ -316,21 +316,16 @@ impl<M: MotionModel> Slam<M> {
         let u0 = clock.start();
         // The pairings' NIS (the detector's evidence) and the update gate, at the predicted
         // state, as the update's first work (the hooks above saw the method's answer).
-        let frame = self.filter.ekf().frame(z, &self.params.sensor);
         let pairing_nis = pairing_nis(&frame, &association.decisions, self.params.update_gate);
         for &i in &pairing_nis.beyond_gate {
             association.decisions[i] = Decision::Rejected;
         }
-        association.diag.pairings = association
-            .diag
-            .pairings
-            .saturating_sub(pairing_nis.beyond_gate.len());
         let gate_rejected = pairing_nis.beyond_gate.len();
-        let pairing_nis = (pairing_nis.sum, pairing_nis.pairings);
+        association.diag.pairings = association.diag.pairings.saturating_sub(gate_rejected);
         let update_n = self.filter.ekf().n_landmarks();
         let measurement_ids = self.update_and_augment(z, &association.decisions)?;
         let (removed, alarm) =
-            self.manage_landmarks(z, &association.decisions, update_n, &likelihoods, pairing_nis);
+            self.manage_landmarks(z, &association.decisions, update_n, &likelihoods, &pairing_nis);
         self.steps += 1;
         if self.params.check_health {
             if let Filter::Compressed(c) = &mut self.filter {
@@ -414,7 +409,7 @@ impl<M: MotionModel> Slam<M> {
         decisions: &[Decision],
         old: usize,
         likelihoods: &[(usize, f64)],
-        pairing_nis: (f64, u32),
+        pairing_nis: &PairingNis,
     ) -> (Vec<RemovedLandmark>, bool) {
         let frame = self.filter.ekf().frame(z, &self.params.sensor);
         let missed = landmarks::missed(
@@ -462,7 +457,7 @@ impl<M: MotionModel> Slam<M> {
         &mut self,
         decisions: &[Decision],
         missed: &[bool],
-        pairing_nis: (f64, u32),
+        pairing_nis: &PairingNis,
     ) -> bool {
         let mut matched = vec![false; missed.len()];
         for d in decisions {
@@ -484,8 +479,8 @@ impl<M: MotionModel> Slam<M> {
             divergence::Evidence {
                 chances,
                 misses,
-                nis_sum: pairing_nis.0,
-                pairings: pairing_nis.1,
+                nis_sum: pairing_nis.sum,
+                pairings: pairing_nis.pairings,
             },
         )
     }

@@ -117,7 +117,7 @@ pub fn calibrate(
     let mut converged = false;
     for _ in 0..opts.max_rounds {
         let [odometry, range, bearing] = solver::group_fits(&graph, &report.values, opts.probes)?;
-        let factors = [odometry, range, bearing].map(|f| f.variance_factor());
+        let factors = [odometry, range, bearing].map(|f| f.variance_factor);
         if !factors.iter().all(|f| f.is_finite() && *f > 0.0) {
             return Err(SolveError::Linear(format!(
                 "noise calibration: variance factors {factors:?} (a group without redundancy)"

@@ -143,27 +143,9 @@ pub struct NoiseUsed {
 /// [`NoiseUsed::fit`].
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct GroupFits {
-    pub odometry: GroupFitRow,
-    pub range: GroupFitRow,
-    pub bearing: GroupFitRow,
-}
-
-/// One group of [`GroupFits`].
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
-pub struct GroupFitRow {
-    pub rows: f64,
-    pub redundancy: f64,
-    pub variance_factor: f64,
-}
-
-impl From<solver::GroupFit> for GroupFitRow {
-    fn from(f: solver::GroupFit) -> Self {
-        GroupFitRow {
-            rows: f.rows,
-            redundancy: f.redundancy,
-            variance_factor: f.variance_factor(),
-        }
-    }
+    pub odometry: solver::GroupFit,
+    pub range: solver::GroupFit,
+    pub bearing: solver::GroupFit,
 }
 
 /// Hutchinson probes per group for [`NoiseUsed::fit`].
@@ -395,46 +377,43 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
         dir: dir.to_path_buf(),
         source,
     };
-    let n = &run.cfg.noise;
-    let mut noise = NoiseUsed {
-        source: NoiseSource::Run,
-        sigma_speed: n.sigma_speed,
-        sigma_steering_deg: n.sigma_steering_deg,
-        sigma_range: n.sigma_range,
-        sigma_bearing_deg: n.sigma_bearing_deg,
-        fit: None,
-        fit_error: None,
-        calibration: None,
-    };
-    let report = match &opts.calibrate {
-        None => solver::solve(&rg.graph, &opts.solver).map_err(solve_error)?,
+    let (report, calibration) = match &opts.calibrate {
+        None => (solver::solve(&rg.graph, &opts.solver).map_err(solve_error)?, None),
         Some(c) => {
             let cal = calibrate::calibrate(&rg.graph, c, &opts.solver).map_err(solve_error)?;
-            let k = &cal.calibration;
-            noise = NoiseUsed {
-                source: NoiseSource::Calibrated,
-                sigma_speed: n.sigma_speed * k.scale_odometry,
-                sigma_steering_deg: n.sigma_steering_deg * k.scale_odometry,
-                sigma_range: n.sigma_range * k.scale_range,
-                sigma_bearing_deg: n.sigma_bearing_deg * k.scale_bearing,
-                fit: None,
-                fit_error: None,
-                calibration: Some(cal.calibration),
-            };
             rg.graph = cal.graph;
-            cal.report
+            (cal.report, Some(cal.calibration))
         }
     };
-    match solver::group_fits(&rg.graph, &report.values, FIT_PROBES) {
-        Ok([odometry, range, bearing]) => {
-            noise.fit = Some(GroupFits {
-                odometry: odometry.into(),
-                range: range.into(),
-                bearing: bearing.into(),
-            })
-        }
-        Err(e) => noise.fit_error = Some(e.to_string()),
-    }
+    let (fit, fit_error) = match solver::group_fits(&rg.graph, &report.values, FIT_PROBES) {
+        Ok([odometry, range, bearing]) => (
+            Some(GroupFits {
+                odometry,
+                range,
+                bearing,
+            }),
+            None,
+        ),
+        Err(e) => (None, Some(e.to_string())),
+    };
+    let n = &run.cfg.noise;
+    let (so, sr, sb) = calibration.as_ref().map_or((1.0, 1.0, 1.0), |k| {
+        (k.scale_odometry, k.scale_range, k.scale_bearing)
+    });
+    let noise = NoiseUsed {
+        source: if calibration.is_some() {
+            NoiseSource::Calibrated
+        } else {
+            NoiseSource::Run
+        },
+        sigma_speed: n.sigma_speed * so,
+        sigma_steering_deg: n.sigma_steering_deg * so,
+        sigma_range: n.sigma_range * sr,
+        sigma_bearing_deg: n.sigma_bearing_deg * sb,
+        fit,
+        fit_error,
+        calibration,
+    };
     let t2 = clock.now();
     let g = &rg.graph;
     let v = &report.values;

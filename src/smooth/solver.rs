@@ -363,6 +363,9 @@ struct Solver<'g> {
     chol: SymbolicCholesky<usize>,
     l_values: Vec<f64>,
     buffer: MemBuffer,
+    /// Right-hand-side columns `buffer` can solve for at once (it holds the factorisation's
+    /// scratch too).
+    scratch_columns: usize,
     diagonal_damping: bool,
 }
 
@@ -415,6 +418,7 @@ impl<'g> Solver<'g> {
             chol,
             l_values,
             buffer,
+            scratch_columns: 1,
             diagonal_damping,
         })
     }
@@ -435,17 +439,28 @@ impl<'g> Solver<'g> {
     /// matrix is not positive definite.
     fn solve(&mut self, lambda: f64) -> Result<Vec<f64>, usize> {
         self.factor(lambda)?;
-        let n = self.layout.n;
-        let llt = LltRef::<usize, f64>::new(&self.chol, &self.l_values);
         let mut rhs: Vec<f64> = self.sys.g.iter().map(|x| -x).collect();
-        let stack = MemStack::new(&mut self.buffer);
-        llt.solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(&mut rhs, n, 1),
-            Par::Seq,
-            stack,
-        );
+        self.solve_factored(&mut rhs, 1);
         Ok(rhs)
+    }
+
+    /// Solves the last factorisation for the `k` columns of `x` (column-major, `n` rows
+    /// each), in place; the scratch grows to `k` columns when it must.
+    fn solve_factored(&mut self, x: &mut [f64], k: usize) {
+        if k > self.scratch_columns {
+            let req = self
+                .chol
+                .factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default())
+                .or(self.chol.solve_in_place_scratch::<f64>(k, Par::Seq));
+            self.buffer = MemBuffer::new(req);
+            self.scratch_columns = k;
+        }
+        LltRef::<usize, f64>::new(&self.chol, &self.l_values).solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(x, self.layout.n, k),
+            Par::Seq,
+            MemStack::new(&mut self.buffer),
+        );
     }
 
     /// Factors `H + λD` at the last linearisation into `l_values`; `Err(unknown)` when it
@@ -742,13 +757,8 @@ pub struct GroupFit {
     pub weighted_sq: f64,
     /// `rows − tr(J_g H⁻¹ J_gᵀ)`: the rows less the unknowns they determine.
     pub redundancy: f64,
-}
-
-impl GroupFit {
     /// The variance factor `Σ w r² / redundancy`: 1 when the group's σ are right.
-    pub fn variance_factor(&self) -> f64 {
-        self.weighted_sq / self.redundancy
-    }
+    pub variance_factor: f64,
 }
 
 /// A Rademacher sign per (probe column, residual row), from SplitMix64: the same on
@@ -832,15 +842,7 @@ pub fn group_fits(g: &Graph, v: &Values, probes: usize) -> Result<[GroupFit; 3],
         }
     }
     let mut xs = b.clone();
-    let llt = LltRef::<usize, f64>::new(&s.chol, &s.l_values);
-    let mut buffer = MemBuffer::try_new(s.chol.solve_in_place_scratch::<f64>(k, Par::Seq))
-        .map_err(|e| SolveError::Linear(format!("{e:?}")))?;
-    llt.solve_in_place_with_conj(
-        Conj::No,
-        MatMut::from_column_major_slice_mut(&mut xs, n, k),
-        Par::Seq,
-        MemStack::new(&mut buffer),
-    );
+    s.solve_factored(&mut xs, k);
     for (gi, fit) in fits.iter_mut().enumerate() {
         let trace: f64 = (gi * probes..(gi + 1) * probes)
             .map(|col| {
@@ -849,6 +851,7 @@ pub fn group_fits(g: &Graph, v: &Values, probes: usize) -> Result<[GroupFit; 3],
             })
             .sum();
         fit.redundancy = fit.rows - trace / probes as f64;
+        fit.variance_factor = fit.weighted_sq / fit.redundancy;
     }
     Ok(fits)
 }
