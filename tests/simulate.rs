@@ -249,3 +249,68 @@ fn simulate_reads_the_divergence_table_and_reports_the_pairings_nis() {
         .stderr(predicate::str::contains("divergence.nis_confidence"));
     assert!(!dir.path().join("bad").exists());
 }
+
+/// A study's `config.toml` holds every table it ran with — the command line's overrides and
+/// the methods' `[assoc]` among them — and, passed back with `--config`, reproduces it.
+#[test]
+fn simulate_config_record_reproduces_the_study() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let given = dir.path().join("given.toml");
+    fs::write(
+        &given,
+        "[assoc]\njoint_confidence = 0.95\n\n[assoc.ocdjcbb]\nrear_margin = 1.5\n",
+    )
+    .expect("write");
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let given_arg = given.to_str().expect("utf-8");
+    simulate(
+        &a,
+        "2",
+        &[
+            "--config",
+            given_arg,
+            "--clutter",
+            "1",
+            "--update-gate",
+            "0.99",
+            "--landmarks",
+            "misses",
+        ],
+    );
+    let record = a.join("config.toml");
+    let text = fs::read_to_string(&record).expect("config.toml");
+    let t: toml::Table = text.parse().expect("config.toml is TOML");
+    assert_eq!(t["assoc"]["joint_confidence"].as_float(), Some(0.95));
+    assert_eq!(t["assoc"]["ocdjcbb"]["rear_margin"].as_float(), Some(1.5));
+    assert_eq!(t["assoc"]["update_gate"].as_float(), Some(0.99));
+    assert_eq!(t["sim"]["clutter_mean"].as_float(), Some(1.0));
+    assert_eq!(t["landmarks"]["policy"].as_str(), Some("misses"));
+    for table in ["eval", "ekf", "divergence"] {
+        assert!(t.contains_key(table), "config.toml lacks [{table}]");
+    }
+    assert!(text.starts_with("# "), "the header names the command");
+    assert!(text.contains("runs 3, seed 1"), "the header names runs and seed");
+    simulate(&b, "1", &["--config", record.to_str().expect("utf-8")]);
+    for f in ["runs.csv", "steps.csv"] {
+        let ta = fs::read_to_string(a.join(f)).expect("a");
+        let tb = fs::read_to_string(b.join(f)).expect("b");
+        assert_eq!(
+            strip_times(&ta),
+            strip_times(&tb),
+            "{f} differs when replayed from config.toml"
+        );
+    }
+    let body = |p: &Path| {
+        fs::read_to_string(p)
+            .expect("config.toml")
+            .lines()
+            .filter(|l| !l.starts_with('#'))
+            .collect::<Vec<_>>()
+            .join("\n")
+    };
+    assert_eq!(
+        body(&record),
+        body(&b.join("config.toml")),
+        "the record is a fixed point"
+    );
+}

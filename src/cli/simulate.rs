@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::args::SimulateArgs;
 use super::Outcome;
@@ -19,8 +19,9 @@ use crate::sim::report::{tables_markdown, StudyReport};
 use crate::sim::run::EvalConfig;
 use crate::sim::{SimConfig, SimMap};
 
-/// The `--config` file of `simulate`.
-#[derive(Debug, Default, Deserialize)]
+/// The `--config` file of `simulate`; a study writes the one it ran with as its
+/// `config.toml`, which `--config` reads back.
+#[derive(Debug, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub(super) struct SimulateFile {
     pub sim: SimConfig,
@@ -190,7 +191,7 @@ pub fn cmd_simulate(mut a: SimulateArgs) -> Result<Outcome> {
     o.add("steps.csv", result.steps_csv()?.into_bytes());
     o.add(
         "config.toml",
-        toml::to_string_pretty(&cfg).unwrap_or_default().into_bytes(),
+        config_record(&file, &cfg, &a, &command)?.into_bytes(),
     );
     for (name, bytes) in crate::plot::sim::study(&result)? {
         o.add(PathBuf::from("plots").join(name), bytes);
@@ -203,4 +204,20 @@ pub fn cmd_simulate(mut a: SimulateArgs) -> Result<Outcome> {
         println!("written to {}", out.display());
     }
     Ok(Outcome::Success)
+}
+
+/// The study's `config.toml`: every table it ran with (the command line's overrides
+/// applied, the methods' `[assoc]` among them), readable back with `--config`; the study's
+/// own settings, which are the command line's, in the header.
+fn config_record(file: &SimulateFile, cfg: &StudyConfig, a: &SimulateArgs, command: &str) -> Result<String> {
+    let tables = toml::to_string_pretty(file).context("config.toml: cannot serialise the configuration")?;
+    Ok(format!(
+        "# {command}\n# map {}, methods {}, runs {}, seed {}, threads {}, example run {}: pass the\n# file back with `vpslam simulate --config` and these on the command line.\n\n{tables}",
+        a.map,
+        a.assoc.join(","),
+        cfg.runs,
+        cfg.seed,
+        cfg.threads,
+        cfg.example_run
+    ))
 }
