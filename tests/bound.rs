@@ -1,6 +1,7 @@
-//! The matching bound of JCBB's search (`assoc.jcbb_bound`): it prunes, and the answer is
-//! exactly the one the count bound gives — the same pairings, the same joint NIS bit for
-//! bit — on dense synthetic frames, on every frame of the real log and under clutter.
+//! The matching bound of JCBB's search (`assoc.jcbb_bound`), with the joint NIS the private
+//! measurements force on a tie: it prunes, and the answer is exactly the one the count bound
+//! gives — the same pairings, the same joint NIS bit for bit — on dense, clustered and tied
+//! synthetic frames, on every frame of the real log and under clutter.
 
 mod common;
 
@@ -71,6 +72,18 @@ proptest! {
         seed in 0u64..10_000,
     ) {
         same_answer_no_more_nodes(&synthetic::clustered(clusters, copies, clutter, seed))?;
+    }
+
+    /// Frames that tie on pairings (pairs of close landmarks, measurements between them,
+    /// [`synthetic::paired`]), where the private measurements' bound prunes: the same.
+    #[test]
+    fn where_hypotheses_tie_on_pairings_too(
+        isolated in 0usize..30,
+        pairs in 0usize..6,
+        extra in 0usize..3,
+        seed in 0u64..10_000,
+    ) {
+        same_answer_no_more_nodes(&synthetic::paired(isolated, pairs, extra, seed))?;
     }
 }
 
@@ -173,5 +186,42 @@ fn on_the_real_log_the_bounds_agree_frame_by_frame() {
             fewer += na.iter().zip(&nb).filter(|(x, y)| x < y).count();
         }
         assert!(fewer > 0, "{label}: the matching never pruned");
+    }
+}
+
+/// Where hypotheses tie on pairings, as densemap's copies make them (pairs of landmarks
+/// 0.6 m apart, a measurement between two of them), the search with the matching bound
+/// prunes the ties by the joint NIS the private measurements' pairings force on them: the
+/// same answer as the count bound's, bit for bit, in a small share of its nodes.
+#[test]
+fn ties_on_pairings_are_pruned_by_the_private_measurements() {
+    for seed in 0..3 {
+        let s = synthetic::paired(40, 8, 2, seed);
+        assert_eq!(s.z.len(), 40 + 16 + 2);
+        for name in ["jcbb", "ocdjcbb"] {
+            let count = associate(name, Bound::Count, &s);
+            let matching = associate(name, Bound::Matching, &s);
+            assert_eq!(matching.decisions, count.decisions, "{name}, seed {seed}");
+            assert_eq!(matching.diag.joint_nis.to_bits(), count.diag.joint_nis.to_bits());
+            assert_eq!(
+                matching.diag.pairings, 56,
+                "{name}, seed {seed}: two measurements left unpaired"
+            );
+            assert!(matching.diag.nodes <= count.diag.nodes);
+            if name == "jcbb" {
+                // The premise: the count bound explores the ties (2⁸ ways to pair the pairs).
+                assert!(
+                    count.diag.nodes > 10_000,
+                    "seed {seed}: {} nodes",
+                    count.diag.nodes
+                );
+                assert!(
+                    100 * matching.diag.nodes < count.diag.nodes,
+                    "seed {seed}: {} nodes with the matching, {} with the count",
+                    matching.diag.nodes,
+                    count.diag.nodes
+                );
+            }
+        }
     }
 }

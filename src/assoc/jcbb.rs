@@ -55,7 +55,8 @@ impl Hypothesis {
 ///
 /// `bound` says how "at most this many more pairings" is computed ([`Bound`]): both
 /// bounds are exact upper bounds, so the answer is the same with either; the matching prunes
-/// where measurements compete for the same features.
+/// where measurements compete for the same features, and bounds the joint NIS of the
+/// branches that tie on pairings (see [`Bound::Matching`]).
 ///
 /// `nodes` counts joint-compatibility tests. With `max_nodes = Some(c)` the search stops
 /// after `c` tests and returns the best hypothesis found so far; so it does when `stop`
@@ -100,7 +101,11 @@ pub enum Bound {
     /// A maximum bipartite matching between the later measurements and the candidate
     /// features not yet used on the branch (augmenting paths on the individually compatible
     /// graph, computed only where it can prune and only as far as it must), which is never
-    /// larger than `count` and is the most pairings the individual gate allows.
+    /// larger than `count` and is the most pairings the individual gate allows. A branch
+    /// that can at best tie the best on pairings is also bounded on its joint NIS: it must
+    /// pair every *private* measurement (one candidate, which no other measurement has), so
+    /// its end has at least the joint NIS of those pairings with its own, and it is pruned
+    /// when that is above the best's.
     #[default]
     Matching,
 }
@@ -156,6 +161,9 @@ pub struct SearchScratch {
     used: Vec<bool>,
     cur: Vec<Option<usize>>,
     matcher: Matcher,
+    private: Vec<bool>,
+    feature_rows: Vec<u32>,
+    forced: Option<JointNis>,
     /// With [`Order::FewestCandidates`]: search position → measurement, and the
     /// measurements and their candidates in that order.
     perm: Vec<usize>,
@@ -238,6 +246,7 @@ pub fn search_with(
     scratch.cur.clear();
     scratch.cur.resize(m, None);
     scratch.matcher.reset(model.len());
+    let forced = forced_pairings(model, z, compat, limits.bound, scratch);
     let mut s = Search {
         model,
         z,
@@ -251,6 +260,9 @@ pub fn search_with(
         used: &mut scratch.used,
         cur: &mut scratch.cur,
         matcher: &mut scratch.matcher,
+        private: &scratch.private,
+        forced,
+        skipped_private: 0,
         best: vec![None; m],
         best_k: 0,
         best_d: 0.0,
@@ -262,6 +274,7 @@ pub fn search_with(
     let (best, best_d, nodes, tree_nodes, stopped) =
         (s.best, s.best_d, s.nodes, s.tree_nodes + s.nodes, s.stopped);
     scratch.jn = Some(s.jn);
+    scratch.forced = s.forced;
     r?;
     Ok(Hypothesis {
         pairs: best,
@@ -295,6 +308,58 @@ pub(crate) fn check_compat(
     Ok(())
 }
 
+/// Relative margin of [`Search::tie_pruned`]: a tie is pruned only when the bound passes
+/// the best joint NIS by more than the rounding of two Cholesky extensions can explain.
+const TIE_MARGIN: f64 = 1e-7;
+
+/// Marks the private measurements of `compat` in `scratch.private` (one candidate, which no
+/// other measurement has) and, with [`Bound::Matching`] and a measurement that is not
+/// private, returns the joint NIS of their pairings, pushed in measurement order
+/// ([`Search::forced`]); `None` when there is nothing to prune with or a pairing does not fit.
+fn forced_pairings(
+    model: &dyn JointModel,
+    z: &[Vector2<f64>],
+    compat: &Compat,
+    bound: Bound,
+    scratch: &mut SearchScratch,
+) -> Option<JointNis> {
+    let rows = &mut scratch.feature_rows;
+    rows.clear();
+    rows.resize(model.len(), 0);
+    for c in compat.candidates.iter().flatten() {
+        rows[c.j] = rows[c.j].saturating_add(1);
+    }
+    scratch.private.clear();
+    scratch.private.extend(
+        compat
+            .candidates
+            .iter()
+            .map(|cands| cands.len() == 1 && rows[cands[0].j] == 1),
+    );
+    let branching = compat
+        .candidates
+        .iter()
+        .zip(&scratch.private)
+        .any(|(c, &p)| !c.is_empty() && !p);
+    if bound != Bound::Matching || !branching {
+        return None;
+    }
+    let mut f = match scratch.forced.take() {
+        Some(mut f) if f.capacity() >= z.len() => {
+            f.clear();
+            f
+        }
+        _ => JointNis::new(z.len()),
+    };
+    for (i, cands) in compat.candidates.iter().enumerate() {
+        if scratch.private[i] {
+            let j = cands[0].j;
+            f.push(model, &model.innovation(&z[i], j), j).ok()?;
+        }
+    }
+    Some(f)
+}
+
 /// State of one search; every buffer is allocated once, before the search.
 struct Search<'m> {
     model: &'m dyn JointModel,
@@ -311,6 +376,14 @@ struct Search<'m> {
     used: &'m mut [bool],
     cur: &'m mut [Option<usize>],
     matcher: &'m mut Matcher,
+    /// Per measurement: it has one candidate, and no other measurement has that feature
+    /// as a candidate ([`forced_pairings`]).
+    private: &'m [bool],
+    /// With [`Bound::Matching`]: the joint NIS of every private measurement's pairing and
+    /// the branch's other pairings (`None`: not kept).
+    forced: Option<JointNis>,
+    /// Private measurements the branch left unpaired.
+    skipped_private: usize,
     best: Vec<Option<usize>>,
     best_k: usize,
     best_d: f64,
@@ -324,7 +397,20 @@ impl Search<'_> {
     /// still beat the best hypothesis?
     fn promising(&self, k: usize, extra: usize, d: f64) -> bool {
         let bound = k + extra;
-        bound > self.best_k || (bound == self.best_k && d < self.best_d)
+        bound > self.best_k || (bound == self.best_k && d < self.best_d && !self.tie_pruned())
+    }
+
+    /// Whether a branch that can only tie the best on pairings is sure to end with a
+    /// larger joint NIS. Such a branch must pair every later measurement in a maximum
+    /// matching, and every private measurement is in each one (its feature is no other's
+    /// and unused), so its final pairings hold those of [`Search::forced`]; the joint NIS
+    /// of a superset is never smaller. The margin keeps a branch whose end would tie the
+    /// best within rounding.
+    fn tie_pruned(&self) -> bool {
+        match &self.forced {
+            Some(f) if self.skipped_private == 0 => f.nis() > self.best_d * (1.0 + TIE_MARGIN),
+            _ => false,
+        }
     }
 
     /// At most how many pairings the measurements after `i` can still add to a branch
@@ -377,6 +463,7 @@ impl Search<'_> {
                 let d = self.jn.push(self.model, &nu, cand.j)?;
                 if d <= self.thresholds[k + 1] {
                     let extra = self.extra(i, k, &mut cached);
+                    let forced = self.push_forced(i, &nu, cand.j);
                     if self.promising(k + 1, extra, d) {
                         self.used[cand.j] = true;
                         self.cur[i] = Some(cand.j);
@@ -385,19 +472,49 @@ impl Search<'_> {
                         self.cur[i] = None;
                         r?;
                     }
+                    if forced {
+                        if let Some(f) = &mut self.forced {
+                            f.pop();
+                        }
+                    }
                 }
                 self.jn.pop();
             }
         }
         if !self.stopped {
             let extra = self.extra(i, k, &mut cached);
+            let skips = usize::from(self.private[i]);
+            self.skipped_private += skips;
             if self.promising(k, extra, self.jn.nis()) {
                 // The "unpaired" branch: a node of the tree without a joint test.
                 self.tree_nodes += 1;
-                self.descend(i + 1)?;
+                let r = self.descend(i + 1);
+                self.skipped_private -= skips;
+                r?;
+            } else {
+                self.skipped_private -= skips;
             }
         }
         Ok(())
+    }
+
+    /// Adds the pairing of measurement `i` (not private: a private one is there already)
+    /// with feature `j` to [`Search::forced`] while the branch keeps it; true if it did.
+    /// A pairing it cannot take (its `S` not positive definite with the others) drops the
+    /// bound for the rest of the search: the bound only prunes, the answer is the same.
+    fn push_forced(&mut self, i: usize, nu: &Vector2<f64>, j: usize) -> bool {
+        if self.private[i] || self.skipped_private > 0 {
+            return false;
+        }
+        let Some(f) = &mut self.forced else {
+            return false;
+        };
+        if f.push(self.model, nu, j).is_ok() {
+            true
+        } else {
+            self.forced = None;
+            false
+        }
     }
 }
 
