@@ -48,6 +48,15 @@ fn strip_times(csv_text: &str) -> Vec<String> {
         .collect()
 }
 
+/// Two studies' `runs.csv` and `steps.csv` agree in everything but measured times.
+fn assert_same_results(a: &Path, b: &Path, why: &str) {
+    for f in ["runs.csv", "steps.csv"] {
+        let ta = fs::read_to_string(a.join(f)).expect("a");
+        let tb = fs::read_to_string(b.join(f)).expect("b");
+        assert_eq!(strip_times(&ta), strip_times(&tb), "{f} {why}");
+    }
+}
+
 #[test]
 fn simulate_writes_tables_plots_and_is_thread_independent() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -123,15 +132,7 @@ fn simulate_writes_tables_plots_and_is_thread_independent() {
         }
     }
     // Everything but measured times is identical whatever the thread count.
-    for f in ["runs.csv", "steps.csv"] {
-        let ta = fs::read_to_string(a.join(f)).expect("a");
-        let tb = fs::read_to_string(b.join(f)).expect("b");
-        assert_eq!(
-            strip_times(&ta),
-            strip_times(&tb),
-            "{f} depends on the thread count"
-        );
-    }
+    assert_same_results(&a, &b, "depends on the thread count");
 }
 
 #[test]
@@ -291,15 +292,7 @@ fn simulate_config_record_reproduces_the_study() {
     assert!(text.starts_with("# "), "the header names the command");
     assert!(text.contains("runs 3, seed 1"), "the header names runs and seed");
     simulate(&b, "1", &["--config", record.to_str().expect("utf-8")]);
-    for f in ["runs.csv", "steps.csv"] {
-        let ta = fs::read_to_string(a.join(f)).expect("a");
-        let tb = fs::read_to_string(b.join(f)).expect("b");
-        assert_eq!(
-            strip_times(&ta),
-            strip_times(&tb),
-            "{f} differs when replayed from config.toml"
-        );
-    }
+    assert_same_results(&a, &b, "differs when replayed from config.toml");
     let body = |p: &Path| {
         fs::read_to_string(p)
             .expect("config.toml")

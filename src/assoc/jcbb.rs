@@ -485,15 +485,15 @@ impl Search<'_> {
             let extra = self.extra(i, k, &mut cached);
             let skips = usize::from(self.private[i]);
             self.skipped_private += skips;
-            if self.promising(k, extra, self.jn.nis()) {
+            let r = if self.promising(k, extra, self.jn.nis()) {
                 // The "unpaired" branch: a node of the tree without a joint test.
                 self.tree_nodes += 1;
-                let r = self.descend(i + 1);
-                self.skipped_private -= skips;
-                r?;
+                self.descend(i + 1)
             } else {
-                self.skipped_private -= skips;
-            }
+                Ok(())
+            };
+            self.skipped_private -= skips;
+            r?;
         }
         Ok(())
     }
