@@ -6,7 +6,8 @@
 //! used is tried; a node is kept only if the extended hypothesis is jointly compatible,
 //! `D = νᵀ S⁻¹ ν ≤ χ²(2k, joint confidence)` (Eq. 3 of the OCDJCBB paper). The null
 //! branch (measurement `i` unpaired) is explored last. `D` is extended incrementally with
-//! [`JointNis`] (O(k²) per node).
+//! [`JointNis`] (O(k²) per node, less where the node's pairing is met again under the same
+//! first pairings: [`JointNis::push_keyed`]).
 
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
@@ -163,6 +164,7 @@ pub struct SearchScratch {
     matcher: Matcher,
     private: Vec<bool>,
     feature_rows: Vec<u32>,
+    keys: Vec<usize>,
     forced: Option<JointNis>,
     /// With [`Order::FewestCandidates`]: search position → measurement, and the
     /// measurements and their candidates in that order.
@@ -234,6 +236,13 @@ pub fn search_with(
     }
     scratch.thresholds.clear();
     scratch.thresholds.extend((0..=m).map(|k| chi2.get(2 * k)));
+    // Each candidate pairing's key for `JointNis::push_keyed`: its position in the table.
+    scratch.keys.clear();
+    scratch.keys.extend(compat.candidates.iter().scan(0, |next, c| {
+        let first = *next;
+        *next += c.len();
+        Some(first)
+    }));
     let jn = match scratch.jn.take() {
         Some(mut jn) if jn.capacity() >= m => {
             jn.clear();
@@ -261,6 +270,7 @@ pub fn search_with(
         cur: &mut scratch.cur,
         matcher: &mut scratch.matcher,
         private: &scratch.private,
+        keys: &scratch.keys,
         forced,
         skipped_private: 0,
         best: vec![None; m],
@@ -379,6 +389,9 @@ struct Search<'m> {
     /// Per measurement: it has one candidate, and no other measurement has that feature
     /// as a candidate ([`forced_pairings`]).
     private: &'m [bool],
+    /// Per measurement, the key of its first candidate pairing: rows of `L` are kept per
+    /// pairing ([`JointNis::push_keyed`]).
+    keys: &'m [usize],
     /// With [`Bound::Matching`]: the joint NIS of every private measurement's pairing and
     /// the branch's other pairings (`None`: not kept).
     forced: Option<JointNis>,
@@ -450,7 +463,8 @@ impl Search<'_> {
         let mut cached = None;
         let compat = self.compat;
         if !compat.candidates[i].is_empty() && k + 1 + self.extra(i, k, &mut cached) >= self.best_k {
-            for cand in &compat.candidates[i] {
+            for (c, cand) in compat.candidates[i].iter().enumerate() {
+                let key = self.keys[i] + c;
                 if self.used[cand.j] {
                     continue;
                 }
@@ -460,10 +474,10 @@ impl Search<'_> {
                 }
                 self.nodes += 1;
                 let nu = self.model.innovation(&self.z[i], cand.j);
-                let d = self.jn.push(self.model, &nu, cand.j)?;
+                let d = self.jn.push_keyed(self.model, &nu, cand.j, key)?;
                 if d <= self.thresholds[k + 1] {
                     let extra = self.extra(i, k, &mut cached);
-                    let forced = self.push_forced(i, &nu, cand.j);
+                    let forced = self.push_forced(i, &nu, cand.j, key);
                     if self.promising(k + 1, extra, d) {
                         self.used[cand.j] = true;
                         self.cur[i] = Some(cand.j);
@@ -502,14 +516,14 @@ impl Search<'_> {
     /// with feature `j` to [`Search::forced`] while the branch keeps it; true if it did.
     /// A pairing it cannot take (its `S` not positive definite with the others) drops the
     /// bound for the rest of the search: the bound only prunes, the answer is the same.
-    fn push_forced(&mut self, i: usize, nu: &Vector2<f64>, j: usize) -> bool {
+    fn push_forced(&mut self, i: usize, nu: &Vector2<f64>, j: usize, key: usize) -> bool {
         if self.private[i] || self.skipped_private > 0 {
             return false;
         }
         let Some(f) = &mut self.forced else {
             return false;
         };
-        if f.push(self.model, nu, j).is_ok() {
+        if f.push_keyed(self.model, nu, j, key).is_ok() {
             true
         } else {
             self.forced = None;

@@ -180,6 +180,13 @@ impl JointModel for EkfModel<'_> {
 /// against the existing factor, then a 2×2 Cholesky of the Schur complement);
 /// [`JointNis::pop`] removes the last pairing in O(1). All buffers are allocated once, for
 /// up to `capacity` pairings.
+///
+/// [`JointNis::push_keyed`] keeps each pairing's two rows of `L` between pushes: entry `c`
+/// of a pairing's row depends only on the pairings at positions up to `c / 2`, so when the
+/// same pairing is pushed again after a depth-first search has changed only the pairings
+/// from position `p` on, the entries before `2p` are reused and the rest computed as
+/// [`JointNis::push`] computes them, in the same order: the result is the same to the bit,
+/// in O(k·(k − p)) instead of O(k²).
 #[derive(Clone, Debug)]
 pub struct JointNis {
     cap: usize,
@@ -192,7 +199,33 @@ pub struct JointNis {
     feats: Vec<usize>,
     /// Scratch: the two new rows of `S` against the existing pairings.
     row: Vec<f64>,
+    /// Pushes so far (never reset), and the value it had when each position was pushed.
+    clock: u64,
+    pushed_at: Vec<u64>,
+    /// The rows of [`JointNis::push_keyed`]'s pairings.
+    cache: RowCache,
 }
+
+/// Per key of [`JointNis::push_keyed`]: the pairing's two rows of `L`, and the running
+/// Schur-complement and `L⁻¹ν` sums at each position, as last computed.
+#[derive(Clone, Debug, Default)]
+struct RowCache {
+    /// The clock when the rows were computed.
+    stamp: Vec<u64>,
+    /// The number of pairings they were computed against (0: nothing kept).
+    len: Vec<usize>,
+    /// The pairing's feature and innovation: a key pushed with others is not reused.
+    feat: Vec<usize>,
+    nu: Vec<Vector2<f64>>,
+    /// `2·(2·cap)` per key: the entries of row a, then those of row b.
+    rows: Vec<f64>,
+    /// `5·(cap + 1)` per key: `(s00, s10, s11, ya, yb)` before position `p`'s columns.
+    sums: Vec<f64>,
+}
+
+/// The running sums of [`JointNis::push`]: the Schur complement's three entries and `L⁻¹ν`'s
+/// two, before any column is subtracted.
+const SUMS: usize = 5;
 
 impl JointNis {
     /// An empty hypothesis with room for `capacity` pairings.
@@ -205,6 +238,9 @@ impl JointNis {
             D: vec![0.0; capacity + 1],
             feats: Vec::with_capacity(capacity),
             row: vec![0.0; 2 * d],
+            clock: 0,
+            pushed_at: vec![0; capacity],
+            cache: RowCache::default(),
         }
     }
 
@@ -248,6 +284,60 @@ impl JointNis {
     /// Errors: the capacity is exhausted, or the extended `S` is not positive definite
     /// (the Schur complement of the new 2×2 block is not PD or not finite).
     pub fn push(&mut self, model: &dyn JointModel, nu: &Vector2<f64>, j: usize) -> Result<f64, AssocError> {
+        self.extend(model, nu, j, None)
+    }
+
+    /// [`JointNis::push`], keeping the pairing's rows under `key` for its next push: the
+    /// same pairing (feature `j`, innovation `nu`) must come with the same key within one
+    /// search of one `model`, and keys may be any small integers (storage grows to the
+    /// largest). Rows kept under a key are reused only as far as the pairings they were
+    /// computed against are still in place, and only for the same `j` and `nu`; the answer
+    /// is [`JointNis::push`]'s to the bit.
+    pub fn push_keyed(
+        &mut self,
+        model: &dyn JointModel,
+        nu: &Vector2<f64>,
+        j: usize,
+        key: usize,
+    ) -> Result<f64, AssocError> {
+        self.extend(model, nu, j, Some(key))
+    }
+
+    /// Positions of the current hypothesis whose entries of `key`'s rows are still valid.
+    fn reusable(&self, key: usize, nu: &Vector2<f64>, j: usize) -> usize {
+        let c = &self.cache;
+        if key >= c.len.len() || c.feat[key] != j || c.nu[key] != *nu {
+            return 0;
+        }
+        // `pushed_at` increases along the stack: a position pushed after the rows were
+        // computed holds another pairing, and so may every position after it.
+        let upto = c.len[key].min(self.feats.len());
+        let stamp = c.stamp[key];
+        self.pushed_at[..upto].partition_point(|&t| t <= stamp)
+    }
+
+    fn grow_cache(&mut self, key: usize) {
+        let c = &mut self.cache;
+        if key < c.len.len() {
+            return;
+        }
+        let keys = (key + 1).max(2 * c.len.len());
+        let stride = 2 * self.cap;
+        c.stamp.resize(keys, 0);
+        c.len.resize(keys, 0);
+        c.feat.resize(keys, usize::MAX);
+        c.nu.resize(keys, Vector2::zeros());
+        c.rows.resize(keys * 2 * stride, 0.0);
+        c.sums.resize(keys * SUMS * (self.cap + 1), 0.0);
+    }
+
+    fn extend(
+        &mut self,
+        model: &dyn JointModel,
+        nu: &Vector2<f64>,
+        j: usize,
+        key: Option<usize>,
+    ) -> Result<f64, AssocError> {
         let k = self.feats.len();
         if k >= self.cap {
             return Err(AssocError::Invalid(format!(
@@ -258,8 +348,20 @@ impl JointNis {
         let stride = 2 * self.cap;
         let n = 2 * k;
         let (a, b) = (n, n + 1);
-        // New rows of S against the existing pairings: row[0][c], row[1][c] for c < n.
-        for (t, &f) in self.feats.iter().enumerate() {
+        // Positions whose columns are kept, and where the key's storage is.
+        let keep = key.map_or(0, |key| self.reusable(key, nu, j));
+        if let Some(key) = key {
+            self.grow_cache(key);
+        }
+        let (ra, rb) = (a * stride, b * stride);
+        let n0 = 2 * keep;
+        if let Some(key) = key {
+            let kept = &self.cache.rows[key * 2 * stride..(key + 1) * 2 * stride];
+            self.L[ra..ra + n0].copy_from_slice(&kept[..n0]);
+            self.L[rb..rb + n0].copy_from_slice(&kept[stride..stride + n0]);
+        }
+        // New rows of S against the existing pairings: row[0][c], row[1][c] for c ≥ n0.
+        for (t, &f) in self.feats.iter().enumerate().skip(keep) {
             let blk = model.s_block(j, f);
             self.row[2 * t] = blk[(0, 0)];
             self.row[2 * t + 1] = blk[(0, 1)];
@@ -271,7 +373,7 @@ impl JointNis {
             let (top, bottom) = self.L.split_at_mut(a * stride);
             let (row_a, rest) = bottom.split_at_mut(stride);
             let row_b = &mut rest[..stride];
-            for c in 0..n {
+            for c in n0..n {
                 let lc = &top[c * stride..c * stride + c + 1];
                 let (mut sa, mut sb) = (self.row[c], self.row[stride + c]);
                 for ((la, lb), l) in row_a[..c].iter().zip(&row_b[..c]).zip(&lc[..c]) {
@@ -282,18 +384,55 @@ impl JointNis {
                 row_b[c] = sb / lc[c];
             }
         }
-        // Schur complement of the new 2×2 block and its Cholesky factor.
-        let S22 = model.s_block(j, j);
-        let (ra, rb) = (a * stride, b * stride);
-        let (mut s00, mut s10, mut s11) = (S22[(0, 0)], 0.5 * (S22[(1, 0)] + S22[(0, 1)]), S22[(1, 1)]);
-        let (mut ya, mut yb) = (nu.x, nu.y);
-        for t in 0..n {
+        // Schur complement of the new 2×2 block and its Cholesky factor, and L⁻¹ν: running
+        // sums over the columns, resumed where the kept ones end.
+        let sums_at = |key: usize, p: usize| (key * (self.cap + 1) + p) * SUMS;
+        let [mut s00, mut s10, mut s11, mut ya, mut yb] = match key {
+            Some(key) if keep > 0 => {
+                let o = sums_at(key, keep);
+                let v = &self.cache.sums[o..o + SUMS];
+                [v[0], v[1], v[2], v[3], v[4]]
+            }
+            _ => {
+                let S22 = model.s_block(j, j);
+                [
+                    S22[(0, 0)],
+                    0.5 * (S22[(1, 0)] + S22[(0, 1)]),
+                    S22[(1, 1)],
+                    nu.x,
+                    nu.y,
+                ]
+            }
+        };
+        if let Some(key) = key {
+            if keep == 0 {
+                let o = sums_at(key, 0);
+                self.cache.sums[o..o + SUMS].copy_from_slice(&[s00, s10, s11, ya, yb]);
+            }
+        }
+        for t in n0..n {
             let (la, lb) = (self.L[ra + t], self.L[rb + t]);
             s00 -= la * la;
             s10 -= lb * la;
             s11 -= lb * lb;
             ya -= la * self.y[t];
             yb -= lb * self.y[t];
+            if let Some(key) = key {
+                if t % 2 == 1 {
+                    let o = sums_at(key, t / 2 + 1);
+                    self.cache.sums[o..o + SUMS].copy_from_slice(&[s00, s10, s11, ya, yb]);
+                }
+            }
+        }
+        if let Some(key) = key {
+            let kept = &mut self.cache.rows[key * 2 * stride..(key + 1) * 2 * stride];
+            kept[n0..n].copy_from_slice(&self.L[ra + n0..ra + n]);
+            kept[stride + n0..stride + n].copy_from_slice(&self.L[rb + n0..rb + n]);
+            let c = &mut self.cache;
+            c.stamp[key] = self.clock;
+            c.len[key] = k;
+            c.feat[key] = j;
+            c.nu[key] = *nu;
         }
         if !(s00 > 0.0 && s00.is_finite()) {
             return Err(not_pd(k, j, s00));
@@ -319,6 +458,8 @@ impl JointNis {
         self.y[b] = y1;
         self.D[k + 1] = self.D[k] + y0 * y0 + y1 * y1;
         self.feats.push(j);
+        self.clock += 1;
+        self.pushed_at[k] = self.clock;
         Ok(self.D[k + 1])
     }
 }
@@ -544,6 +685,58 @@ mod tests {
             EkfModel::new(&frame, &[0, 0]),
             Err(AssocError::Invalid(_))
         ));
+    }
+
+    proptest::proptest! {
+        /// `push_keyed` gives `push`'s answers to the bit over any depth-first-like sequence
+        /// of pushes and pops, across a `clear` and a change of model (the rows kept from
+        /// the first model must not be reused), and with a key reused for another pairing.
+        #[test]
+        fn keyed_push_is_push_to_the_bit(
+            ops in proptest::collection::vec((0usize..8, 0usize..10, 0u8..4), 1..120),
+            split in 0usize..120,
+        ) {
+            let n = 10;
+            let x = state(n);
+            let sensor = RangeBearing::new(BearingConvention::Laser, 0.3, 0.03, 50.0);
+            let z: Vec<Vector2<f64>> = (0..8)
+                .map(|i| Vector2::new(4.0 + i as f64, 0.25 * i as f64 - 0.9))
+                .collect();
+            let (P1, P2) = (spd(n, 5), spd(n, 6));
+            let f1 = Frame {
+                x: x.rows(0, x.len()),
+                P: P1.view((0, 0), (P1.nrows(), P1.ncols())),
+                z: &z,
+                sensor: &sensor,
+            };
+            let f2 = Frame {
+                P: P2.view((0, 0), (P2.nrows(), P2.ncols())),
+                ..f1
+            };
+            let m1 = EkfModel::all(&f1).expect("valid frame");
+            let m2 = EkfModel::all(&f2).expect("valid frame");
+            let (mut plain, mut keyed) = (JointNis::new(6), JointNis::new(6));
+            for (step, &(i, j, op)) in ops.iter().enumerate() {
+                let m = if step < split { &m1 } else { &m2 };
+                if step == split {
+                    plain.clear();
+                    keyed.clear();
+                }
+                if op == 0 {
+                    plain.pop();
+                    keyed.pop();
+                } else {
+                    let nu = m.innovation(&z[i], j);
+                    // op 3: the key of another pairing (a misuse the cache must survive).
+                    let key = if op == 3 { 3 } else { i * n + j };
+                    let a = plain.push(m, &nu, j).map(f64::to_bits).map_err(|e| e.to_string());
+                    let b = keyed.push_keyed(m, &nu, j, key).map(f64::to_bits).map_err(|e| e.to_string());
+                    proptest::prop_assert_eq!(a, b);
+                }
+                proptest::prop_assert_eq!(plain.nis().to_bits(), keyed.nis().to_bits());
+                proptest::prop_assert_eq!(plain.features(), keyed.features());
+            }
+        }
     }
 
     #[test]
