@@ -373,16 +373,15 @@ impl JointNis {
             let (top, bottom) = self.L.split_at_mut(a * stride);
             let (row_a, rest) = bottom.split_at_mut(stride);
             let row_b = &mut rest[..stride];
-            for c in n0..n {
-                let lc = &top[c * stride..c * stride + c + 1];
-                let (mut sa, mut sb) = (self.row[c], self.row[stride + c]);
-                for ((la, lb), l) in row_a[..c].iter().zip(&row_b[..c]).zip(&lc[..c]) {
-                    sa -= la * l;
-                    sb -= lb * l;
-                }
-                row_a[c] = sa / lc[c];
-                row_b[c] = sb / lc[c];
-            }
+            forward_rows(
+                top,
+                stride,
+                &self.row[..n],
+                &self.row[stride..stride + n],
+                row_a,
+                row_b,
+                n0,
+            );
         }
         // Schur complement of the new 2×2 block and its Cholesky factor, and L⁻¹ν: running
         // sums over the columns, resumed where the kept ones end.
@@ -461,6 +460,75 @@ impl JointNis {
         self.clock += 1;
         self.pushed_at[k] = self.clock;
         Ok(self.D[k + 1])
+    }
+}
+
+/// Entries `n0..n` (`n = s_a.len()`) of the two rows `x` solving `x L11ᵀ = s` for the
+/// lower-triangular `L11` held in the rows of `l` (row `c` from `c·stride`), with entries
+/// `..n0` of `x_a` and `x_b` given. Entry `c` is `(s[c] − Σ_{t<c} x[t]·L[c][t]) / L[c][c]`,
+/// its terms subtracted in the order `t = 0, 1, …`. Four columns are taken at once so that
+/// eight running sums, not two, share the loop over `t`: the same operations on every
+/// entry, in the same order, so the same bits as one column at a time, without waiting on
+/// one subtraction's latency per term.
+fn forward_rows(
+    l: &[f64],
+    stride: usize,
+    s_a: &[f64],
+    s_b: &[f64],
+    x_a: &mut [f64],
+    x_b: &mut [f64],
+    n0: usize,
+) {
+    const W: usize = 4;
+    let n = s_a.len();
+    let mut c0 = n0;
+    while c0 + W <= n {
+        let rows: [&[f64]; W] =
+            std::array::from_fn(|q| &l[(c0 + q) * stride..(c0 + q) * stride + c0 + q + 1]);
+        let mut sa: [f64; W] = std::array::from_fn(|q| s_a[c0 + q]);
+        let mut sb: [f64; W] = std::array::from_fn(|q| s_b[c0 + q]);
+        {
+            let [mut a0, mut a1, mut a2, mut a3] = sa;
+            let [mut b0, mut b1, mut b2, mut b3] = sb;
+            let x = x_a[..c0].iter().zip(&x_b[..c0]);
+            let r = rows[0][..c0]
+                .iter()
+                .zip(&rows[1][..c0])
+                .zip(rows[2][..c0].iter().zip(&rows[3][..c0]));
+            for ((&xa, &xb), ((&l0, &l1), (&l2, &l3))) in x.zip(r) {
+                a0 -= xa * l0;
+                b0 -= xb * l0;
+                a1 -= xa * l1;
+                b1 -= xb * l1;
+                a2 -= xa * l2;
+                b2 -= xb * l2;
+                a3 -= xa * l3;
+                b3 -= xb * l3;
+            }
+            sa = [a0, a1, a2, a3];
+            sb = [b0, b1, b2, b3];
+        }
+        for q in 0..W {
+            for t in c0..c0 + q {
+                let lq = rows[q][t];
+                sa[q] -= x_a[t] * lq;
+                sb[q] -= x_b[t] * lq;
+            }
+            let d = rows[q][c0 + q];
+            x_a[c0 + q] = sa[q] / d;
+            x_b[c0 + q] = sb[q] / d;
+        }
+        c0 += W;
+    }
+    for c in c0..n {
+        let lc = &l[c * stride..c * stride + c + 1];
+        let (mut sa, mut sb) = (s_a[c], s_b[c]);
+        for ((xa, xb), l) in x_a[..c].iter().zip(&x_b[..c]).zip(&lc[..c]) {
+            sa -= xa * l;
+            sb -= xb * l;
+        }
+        x_a[c] = sa / lc[c];
+        x_b[c] = sb / lc[c];
     }
 }
 
@@ -688,6 +756,44 @@ mod tests {
     }
 
     proptest::proptest! {
+        /// The blocked forward substitution gives the one-column-at-a-time loop's entries to
+        /// the bit, whatever the size, the entries given and the block remainder.
+        #[test]
+        fn forward_rows_is_the_plain_loop_to_the_bit(n in 0usize..23, given in 0usize..23, seed in 0u64..1000) {
+            let n0 = given.min(n);
+            let stride = 24;
+            let mut s = seed.wrapping_add(1);
+            let mut next = || {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+            };
+            let mut l = vec![0.0; stride * stride];
+            for r in 0..n {
+                for c in 0..r {
+                    l[r * stride + c] = next();
+                }
+                l[r * stride + r] = 0.5 + next().abs();
+            }
+            let s_a: Vec<f64> = (0..n).map(|_| next()).collect();
+            let s_b: Vec<f64> = (0..n).map(|_| next()).collect();
+            let start: Vec<f64> = (0..stride).map(|_| next()).collect();
+            let (mut xa, mut xb) = (start.clone(), start.clone());
+            forward_rows(&l, stride, &s_a, &s_b, &mut xa, &mut xb, n0);
+            let (mut ya, mut yb) = (start.clone(), start);
+            for c in n0..n {
+                let (mut sa, mut sb) = (s_a[c], s_b[c]);
+                for t in 0..c {
+                    sa -= ya[t] * l[c * stride + t];
+                    sb -= yb[t] * l[c * stride + t];
+                }
+                ya[c] = sa / l[c * stride + c];
+                yb[c] = sb / l[c * stride + c];
+            }
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            proptest::prop_assert_eq!(bits(&xa), bits(&ya));
+            proptest::prop_assert_eq!(bits(&xb), bits(&yb));
+        }
+
         /// `push_keyed` gives `push`'s answers to the bit over any depth-first-like sequence
         /// of pushes and pops, across a `clear` and a change of model (the rows kept from
         /// the first model must not be reused), and with a key reused for another pairing.
