@@ -9,7 +9,7 @@
 //! [`JointNis`] (O(k²) per node, less where the node's pairing is met again under the same
 //! first pairings: [`JointNis::push_keyed`]).
 
-use nalgebra::Vector2;
+use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
 use super::gating::{self, CachedQuantile, Chi2Table, Compat};
@@ -165,6 +165,7 @@ pub struct SearchScratch {
     private: Vec<bool>,
     feature_rows: Vec<u32>,
     keys: Vec<usize>,
+    blocks: BlockStore,
     forced: Option<JointNis>,
     /// With [`Order::FewestCandidates`]: search position → measurement, and the
     /// measurements and their candidates in that order.
@@ -227,6 +228,23 @@ pub fn search_with(
         (scratch.z, scratch.compat, scratch.perm) = (zp, cp, perm);
         return r;
     }
+    let mut store = std::mem::take(&mut scratch.blocks);
+    let cached = CachedBlocks::new(model, compat, &mut store);
+    let r = search_blocks(&cached, z, compat, chi2, limits, stop, scratch);
+    scratch.blocks = cached.into_store();
+    r
+}
+
+/// [`search_with`] over the model the search reads (its blocks cached), in the given order.
+fn search_blocks(
+    model: &dyn JointModel,
+    z: &[Vector2<f64>],
+    compat: &Compat,
+    chi2: &Chi2Table,
+    limits: Limits,
+    stop: &dyn Stop,
+    scratch: &mut SearchScratch,
+) -> Result<Hypothesis, AssocError> {
     let m = z.len();
     let rem = &mut scratch.rem;
     rem.clear();
@@ -293,6 +311,97 @@ pub fn search_with(
         tree_nodes,
         stopped,
     })
+}
+
+/// Buffers of [`CachedBlocks`], kept between searches.
+#[derive(Clone, Debug, Default)]
+struct BlockStore {
+    /// Per local feature of the model: its index among the candidate features, or `NO_SLOT`.
+    slot: Vec<u32>,
+    /// `width²` blocks, row-major by slot pair, and the search that wrote each.
+    blocks: Vec<Matrix2<f64>>,
+    stamps: Vec<u32>,
+    search: u32,
+}
+
+const NO_SLOT: u32 = u32::MAX;
+
+/// The model as one search reads it: each off-diagonal block `S_jl` between two candidate
+/// features is computed once, on first use, and then read from a table of the candidates
+/// alone. The search reads the same block many times, and on a large map the model's
+/// covariance is far bigger than the cache. The block kept is the model's own value, so
+/// the search's arithmetic, and its answer, are the same to the bit.
+struct CachedBlocks<'m> {
+    model: &'m dyn JointModel,
+    width: usize,
+    store: std::cell::RefCell<&'m mut BlockStore>,
+}
+
+impl<'m> CachedBlocks<'m> {
+    fn new(model: &'m dyn JointModel, compat: &Compat, store: &'m mut BlockStore) -> Self {
+        store.slot.clear();
+        store.slot.resize(model.len(), NO_SLOT);
+        let mut width = 0u32;
+        for c in compat.candidates.iter().flatten() {
+            if store.slot[c.j] == NO_SLOT {
+                store.slot[c.j] = width;
+                width += 1;
+            }
+        }
+        let width = width as usize;
+        if store.stamps.len() < width * width {
+            store.stamps.resize(width * width, 0);
+            store.blocks.resize(width * width, Matrix2::zeros());
+        }
+        if store.search == u32::MAX {
+            store.stamps.fill(0);
+            store.search = 0;
+        }
+        store.search += 1;
+        CachedBlocks {
+            model,
+            width,
+            store: std::cell::RefCell::new(store),
+        }
+    }
+
+    fn into_store(self) -> BlockStore {
+        std::mem::take(self.store.into_inner())
+    }
+}
+
+impl JointModel for CachedBlocks<'_> {
+    fn len(&self) -> usize {
+        self.model.len()
+    }
+    fn feature(&self, j: usize) -> usize {
+        self.model.feature(j)
+    }
+    fn zhat(&self, j: usize) -> Vector2<f64> {
+        self.model.zhat(j)
+    }
+    fn s_block(&self, j: usize, l: usize) -> Matrix2<f64> {
+        if j == l {
+            return self.model.s_block(j, l);
+        }
+        let mut store = self.store.borrow_mut();
+        let (a, b) = (store.slot[j], store.slot[l]);
+        if a == NO_SLOT || b == NO_SLOT {
+            return self.model.s_block(j, l);
+        }
+        let e = a as usize * self.width + b as usize;
+        if store.stamps[e] != store.search {
+            store.blocks[e] = self.model.s_block(j, l);
+            store.stamps[e] = store.search;
+        }
+        store.blocks[e]
+    }
+    fn angular(&self) -> [bool; 2] {
+        self.model.angular()
+    }
+    fn innovation(&self, z: &Vector2<f64>, j: usize) -> Vector2<f64> {
+        self.model.innovation(z, j)
+    }
 }
 
 /// Checks that `compat` was built for `z` against `model`.
@@ -750,6 +859,32 @@ mod tests {
         assert_eq!(a.diag.local_features, 4);
         assert_eq!(a.diag.individual_nis, compat.min_nis);
         assert!(a.diag.nodes >= 2);
+    }
+
+    /// The cached model gives the model's own blocks, bit for bit, for every pair, in two
+    /// searches in a row over different candidate sets sharing one store (a block kept from
+    /// the first must not answer for the second).
+    #[test]
+    fn cached_blocks_are_the_models_blocks() {
+        let o = fixtures::ambiguous();
+        let frame = o.frame();
+        let model = EkfModel::all(&frame).expect("valid");
+        let compat = gating::individual(&model, &o.z, gating::chi2_quantile(0.99, 2)).expect("PD");
+        let mut narrow = compat.clone();
+        narrow.candidates[1].clear();
+        let mut store = BlockStore::default();
+        for c in [&compat, &narrow, &compat] {
+            let cached = CachedBlocks::new(&model, c, &mut store);
+            for _ in 0..2 {
+                for j in 0..model.len() {
+                    for l in 0..model.len() {
+                        let (a, b) = (cached.s_block(j, l), model.s_block(j, l));
+                        assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits), "block ({j}, {l})");
+                    }
+                }
+            }
+            store = cached.into_store();
+        }
     }
 
     #[test]
