@@ -228,8 +228,7 @@ pub fn search_with(
         (scratch.z, scratch.compat, scratch.perm) = (zp, cp, perm);
         return r;
     }
-    let mut store = std::mem::take(&mut scratch.blocks);
-    let cached = CachedBlocks::new(model, compat, &mut store);
+    let cached = CachedBlocks::new(model, compat, std::mem::take(&mut scratch.blocks));
     let r = search_blocks(&cached, z, compat, chi2, limits, stop, scratch);
     scratch.blocks = cached.into_store();
     r
@@ -334,11 +333,11 @@ const NO_SLOT: u32 = u32::MAX;
 struct CachedBlocks<'m> {
     model: &'m dyn JointModel,
     width: usize,
-    store: std::cell::RefCell<&'m mut BlockStore>,
+    store: std::cell::RefCell<BlockStore>,
 }
 
 impl<'m> CachedBlocks<'m> {
-    fn new(model: &'m dyn JointModel, compat: &Compat, store: &'m mut BlockStore) -> Self {
+    fn new(model: &'m dyn JointModel, compat: &Compat, mut store: BlockStore) -> Self {
         store.slot.clear();
         store.slot.resize(model.len(), NO_SLOT);
         let mut width = 0u32;
@@ -366,7 +365,7 @@ impl<'m> CachedBlocks<'m> {
     }
 
     fn into_store(self) -> BlockStore {
-        std::mem::take(self.store.into_inner())
+        self.store.into_inner()
     }
 }
 
@@ -874,7 +873,7 @@ mod tests {
         narrow.candidates[1].clear();
         let mut store = BlockStore::default();
         for c in [&compat, &narrow, &compat] {
-            let cached = CachedBlocks::new(&model, c, &mut store);
+            let cached = CachedBlocks::new(&model, c, store);
             for _ in 0..2 {
                 for j in 0..model.len() {
                     for l in 0..model.len() {
