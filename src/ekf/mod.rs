@@ -441,8 +441,10 @@ impl Ekf {
         self.remove_landmarks(&[j]);
     }
 
-    /// Removes the landmarks `js` (strictly ascending) in one O(n²) pass over `P`; the
-    /// others keep their order and shift down.
+    /// Removes the landmarks `js` (strictly ascending) in one pass over `P` from the first
+    /// removed entry on, moving runs of kept entries in place (block copies: O(n²) bytes
+    /// moved, nothing before the first removed landmark touched); the others keep their
+    /// order and shift down.
     ///
     /// # Panics
     /// If `js` is not strictly ascending or holds an index `>= n_landmarks()`.
@@ -456,28 +458,50 @@ impl Ekf {
             "landmarks to remove {js:?} must be ascending and below {n}"
         );
         let d = self.dim;
-        // Kept state indices, in order.
-        let mut keep: Vec<usize> = Vec::with_capacity(d - 2 * js.len());
-        keep.extend(0..3);
-        let mut r = js.iter().peekable();
-        for l in 0..n {
-            if r.peek() == Some(&&l) {
-                r.next();
-            } else {
-                keep.extend([3 + 2 * l, 4 + 2 * l]);
+        // Kept state indices, in order, as runs `(to, from, len)` of consecutive entries;
+        // everything before the first removed entry stays where it is.
+        let first = 3 + 2 * js[0];
+        let mut runs: Vec<(usize, usize, usize)> = Vec::with_capacity(js.len() + 1);
+        let mut to = first;
+        let mut from = first;
+        for &j in js {
+            let gap = 3 + 2 * j;
+            if gap > from {
+                runs.push((to, from, gap - from));
+                to += gap - from;
+            }
+            from = gap + 2;
+        }
+        if d > from {
+            runs.push((to, from, d - from));
+            to += d - from;
+        }
+        let kept = to;
+        // Column-major with stride `cap`: a source is never behind its destination (in a
+        // column's rows, and across columns), so moving columns in ascending order, each
+        // by runs, is an in-place forward copy. Columns before `first` keep their rows
+        // before `first`; a moved column takes them whole from its source column.
+        let cap = self.P.nrows();
+        let P = self.P.as_mut_slice();
+        for c in 0..first {
+            for &(to, from, len) in &runs {
+                P.copy_within(c * cap + from..c * cap + from + len, c * cap + to);
             }
         }
-        // Sources are never behind their destinations (keep[i] ≥ i), so an in-place
-        // forward copy, column by column, is safe.
-        for (c, &sc) in keep.iter().enumerate() {
-            for (r, &sr) in keep.iter().enumerate() {
-                self.P[(r, c)] = self.P[(sr, sc)];
+        for &(tc, fc, len) in &runs {
+            for k in 0..len {
+                let (c, sc) = (tc + k, fc + k);
+                P.copy_within(sc * cap..sc * cap + first, c * cap);
+                for &(to, from, len) in &runs {
+                    P.copy_within(sc * cap + from..sc * cap + from + len, c * cap + to);
+                }
             }
         }
-        for (r, &sr) in keep.iter().enumerate() {
-            self.x[r] = self.x[sr];
+        let x = self.x.as_mut_slice();
+        for &(to, from, len) in &runs {
+            x.copy_within(from..from + len, to);
         }
-        self.dim = keep.len();
+        self.dim = kept;
     }
 
     /// Checks the filter: every number finite, `P` symmetric (`|P_ij − P_ji| ≤ tol · s_ij`
@@ -762,6 +786,35 @@ mod tests {
         e.remove_landmark(2);
         assert_eq!(e.n_landmarks(), 2);
         assert_eq!(e.landmark(1), Vector2::new(xb[7], xb[8]));
+    }
+
+    proptest::proptest! {
+        /// Removal by runs in place keeps exactly the kept entries, in order, whatever the
+        /// landmarks removed and however far the storage reaches beyond the state.
+        #[test]
+        fn removal_keeps_exactly_the_kept_entries(
+            n in 1usize..40,
+            mask in proptest::collection::vec(proptest::bool::weighted(0.3), 40),
+        ) {
+            let mut e = filter_with(n);
+            let d = e.dim;
+            for c in 0..d {
+                e.x[c] = c as f64;
+                for r in 0..d {
+                    e.P[(r, c)] = (r * 1000 + c) as f64;
+                }
+            }
+            let js: Vec<usize> = (0..n).filter(|&j| mask[j]).collect();
+            let keep: Vec<usize> = (0..d).filter(|&i| i < 3 || !mask[(i - 3) / 2]).collect();
+            e.remove_landmarks(&js);
+            proptest::prop_assert_eq!(e.dim, keep.len());
+            for (c, &sc) in keep.iter().enumerate() {
+                proptest::prop_assert_eq!(e.x[c], sc as f64);
+                for (r, &sr) in keep.iter().enumerate() {
+                    proptest::prop_assert_eq!(e.P[(r, c)], (sr * 1000 + sc) as f64);
+                }
+            }
+        }
     }
 
     #[test]
