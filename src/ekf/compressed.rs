@@ -19,25 +19,40 @@
 //! to date, done when the vehicle leaves the area (then a new one begins around it), when a
 //! pairing reaches outside the area, and on [`Compressed::sync`] (before any output that
 //! needs the whole map). Removing a landmark of `B` needs none: no other entry's formula
-//! reads it, and what is recorded of it (its estimate and 2×2 block) is kept current.
+//! reads it, and what is recorded of it (its estimate and 2×2 block) is current or, for the
+//! block, brought up to date first ([`Compressed::refresh`]).
 //! A global update does `x_B` and `P_AB` (O(n_{A⁰}²·n_B)) at once, and of `P_BB`'s
 //! O(n_{A⁰}·n_B²) term the rows of the landmarks entering the new area; the rest — between
-//! two landmarks that stay outside, read by nothing before the next global update — is
-//! applied in shares over the steps after it ([`Compressed::keep_area`]).
+//! two landmarks that stay outside, and their own blocks, which the next area reads only
+//! through [`Compressed::refresh`] — is applied in shares over the steps after it
+//! ([`Compressed::keep_area`]).
 //!
 //! Between global updates [`Compressed::global`] holds the whole state with every entry an
-//! individual compatibility test reads kept current — the pose, `x_B`, `P_vB` and the 2×2
-//! blocks `P_jj` of `B`'s landmarks (`x_B += Gᵀ e`, `P_vB −= W_vᵀ G`, `P_jj −= G_jᵀ G_j`
-//! with `G = W_φ P_{A⁰B}`: O(k·n_{A⁰}·n_B) an update; the prediction turns `P_vB` as the
-//! full EKF does) — and the area's entries current; only the covariances between two
-//! landmarks not both in the area (`P_AB` off the pose, `P_BB` off the diagonal blocks)
-//! are as of the last global update.
+//! individual compatibility test reads current or, for a landmark of `B` no test can pair,
+//! a bound: the pose, `x_B` and `P_vB` are current (`x_B += P_{BA⁰} W_φᵀ e`,
+//! `P_vB −= (W_v W_φ) P_{A⁰B}`: O(n_{A⁰}·n_B) an update; the prediction turns `P_vB` as the
+//! full EKF does), and so are the area's entries. The 2×2 blocks `P_jj` of `B`'s landmarks
+//! are brought up to date on demand, `P_jj = P⁰_jj − P_{jA⁰} ψ P_{A⁰j}` (O(n_{A⁰}²) each,
+//! [`Compressed::refresh`]); until then a block holds an older value, which the updates
+//! since can only have lowered, so its NIS is a lower bound of the current one.
+//! [`Compressed::prepare_tests`], before each association, refreshes every block whose bound
+//! could make it a candidate or a measurement's nearest feature, and the landmarks near the
+//! vehicle — by the area's construction, seldom any: keeping every block current instead
+//! cost O(k·n_{A⁰}·n_B) an update, the largest product of a local step. Only the covariances
+//! between two landmarks not both in the area (`P_AB` off the pose, `P_BB` off the diagonal
+//! blocks) are otherwise as of the last global update.
 
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
 use super::{Ekf, EkfError};
+use crate::assoc::linear::EkfModel;
+use crate::assoc::{gating, JointModel};
 use crate::model::{MotionModel, RangeBearing};
+
+/// The largest individual gate a confidence below 1 gives: `χ²(2, 1 − 2⁻⁵³) = 106 ln 2`
+/// (about 73.5), the χ² quantile of the largest `f64` below 1.
+pub const WIDEST_GATE: f64 = 106.0 * std::f64::consts::LN_2;
 
 /// How the filter keeps its covariance.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -123,6 +138,13 @@ pub struct Compressed {
     dirty: bool,
     /// The last global update's `P_BB` term, applied over the steps after it.
     pending: Option<Pending>,
+    /// Per landmark (global index), for those outside the area: `P_jj` when the area began,
+    /// if known (`base_ok`; otherwise the pending term still holds it), and whether the
+    /// whole state's block is current (`current`; otherwise it is an older value, never
+    /// smaller: see [`Compressed::prepare_tests`]).
+    base: Vec<Matrix2<f64>>,
+    base_ok: Vec<bool>,
+    current: Vec<bool>,
     /// Steps (calls of [`Compressed::keep_area`]) in the current area and the last one.
     area_steps: usize,
     last_area_steps: usize,
@@ -151,6 +173,9 @@ impl Compressed {
             theta: DVector::zeros(0),
             dirty: false,
             pending: None,
+            base: Vec::new(),
+            base_ok: Vec::new(),
+            current: Vec::new(),
             area_steps: 0,
             last_area_steps: 0,
             centre: Vector2::zeros(),
@@ -214,7 +239,7 @@ impl Compressed {
     /// One share of the pending `P_BB` term (see [`Compressed::keep_area`]).
     fn advance_pending(&mut self) {
         if let Some(p) = &mut self.pending {
-            if p.advance(&mut self.global, false) {
+            if p.advance(&mut self.global, &mut self.base, &mut self.base_ok, false) {
                 self.pending = None;
             }
         }
@@ -223,7 +248,7 @@ impl Compressed {
     /// All that is left of the pending `P_BB` term: the whole state is then current.
     fn finish_pending(&mut self) {
         if let Some(mut p) = self.pending.take() {
-            p.advance(&mut self.global, true);
+            p.advance(&mut self.global, &mut self.base, &mut self.base_ok, true);
         }
     }
 
@@ -282,22 +307,20 @@ impl Compressed {
         }
         let Wphi = &Linv * Hphi;
         let Wt = nalgebra::DMatrixView::from_slice(Wt, d, K);
-        // What an individual test reads of B, kept current: G = W_φ P_{A⁰B}.
+        // What an individual test reads of B, kept current: `x_B += P_{BA⁰} W_φᵀ e` and
+        // `P_vB −= (W_v W_φ) P_{A⁰B}`, O(k·n_{A⁰}·(k + 3) + n_{A⁰}·n_B). B's own blocks
+        // `P_jj` fall behind (older values, never smaller): [`Compressed::refresh`] brings
+        // one up to date when a test could read it.
         if !self.outside.is_empty() {
-            let G = &Wphi * &self.pab0;
-            let dxb = G.tr_mul(&e);
-            let dPvb = Wt.rows(0, 3) * &G;
+            let v = Wphi.tr_mul(&e);
+            let dxb = self.pab0.tr_mul(&v);
+            let Wv = Wt.rows(0, 3) * &Wphi;
+            let dPvb = super::dense::mul(&Wv, &self.pab0);
             for (l, &j) in self.outside.iter().enumerate() {
                 let g = 3 + 2 * j;
                 self.global.x[g] += dxb[2 * l];
                 self.global.x[g + 1] += dxb[2 * l + 1];
-                let Gj = G.columns(2 * l, 2);
-                let dPjj = Gj.tr_mul(&Gj);
-                for r in 0..2 {
-                    for c in 0..2 {
-                        self.global.P[(g + r, g + c)] -= dPjj[(r, c)];
-                    }
-                }
+                self.current[j] = false;
                 for r in 0..3 {
                     for c in 0..2 {
                         self.global.P[(r, g + c)] -= dPvb[(r, 2 * l + c)];
@@ -311,7 +334,107 @@ impl Compressed {
         self.theta.gemv_tr(1.0, &Wphi, &e, 1.0);
         self.dirty = true;
         self.sync_all();
+        self.refresh_near();
         Ok(())
+    }
+
+    /// Brings the blocks `P_jj` of the landmarks `js` (global indices) outside the area up to
+    /// date, `P_jj = P⁰_jj − P_jA⁰ ψ P_A⁰j` (O(n_A⁰²) each; the term pending from the last
+    /// global update first, where it still holds the base). Landmarks in the area, and
+    /// blocks already current, are left as they are.
+    pub fn refresh(&mut self, js: &[usize]) {
+        for &j in js {
+            let Ok(l) = self.outside.binary_search(&j) else {
+                continue;
+            };
+            if self.current[j] {
+                continue;
+            }
+            if !self.base_ok[j] {
+                let p = self.pending.as_mut().expect("an unknown base is pending");
+                self.base[j] = p.take_diag(j);
+                self.base_ok[j] = true;
+            }
+            let cols = self.pab0.columns(2 * l, 2);
+            let D = cols.tr_mul(&(&self.psi * cols));
+            let b = &self.base[j];
+            let off = b[(1, 0)] - D[(1, 0)];
+            let block = Matrix2::new(b[(0, 0)] - D[(0, 0)], off, off, b[(1, 1)] - D[(1, 1)]);
+            let g = 3 + 2 * j;
+            self.global.P.fixed_view_mut::<2, 2>(g, g).copy_from(&block);
+            self.current[j] = true;
+        }
+    }
+
+    /// Refreshes the blocks of the landmarks outside the area whose estimate lies within
+    /// `reach + margin` of the vehicle (what a test of visibility or a local region reads;
+    /// by the area's construction, seldom any).
+    fn refresh_near(&mut self) {
+        let p = self.global.pose().xy();
+        let r = self.reach + self.margin;
+        let near: Vec<usize> = self
+            .outside
+            .iter()
+            .copied()
+            .filter(|&j| !self.current[j] && (self.global.landmark(j) - p).norm() <= r)
+            .collect();
+        self.refresh(&near);
+    }
+
+    /// Before a frame's association: makes current every block outside the area that an
+    /// individual compatibility test of measurements `z` could read.
+    ///
+    /// A block outside the area that is not current is an older value: the updates since
+    /// only subtracted positive semi-definite terms from it, so its innovation covariance
+    /// `S` is at least the current one and its NIS at most the current NIS — a lower bound.
+    /// Refreshed are the landmarks within `reach + margin` of the vehicle, and every one
+    /// whose lower bound, for some measurement, is within `max(gate, WIDEST_GATE, m_i)`,
+    /// where `m_i` is the smallest (exact) NIS of measurement `i` over the area. Every pair
+    /// left stale then has a NIS above any individual gate and above the measurement's
+    /// smallest NIS: no test's candidates, smallest NIS or nearest feature depend on it.
+    /// When a model cannot be formed (a feature on the sensor), everything is refreshed and
+    /// the association reports the error. Deterministic: it depends only on the state.
+    pub fn prepare_tests(&mut self, z: &[Vector2<f64>], sensor: &RangeBearing, gate: f64) {
+        self.refresh_near();
+        let stale: Vec<usize> = self
+            .outside
+            .iter()
+            .copied()
+            .filter(|&j| !self.current[j])
+            .collect();
+        if stale.is_empty() || z.is_empty() {
+            return;
+        }
+        let frame = self.global.frame(z, sensor);
+        let (Ok(inside), Ok(outside)) = (EkfModel::new(&frame, &self.area), EkfModel::new(&frame, &stale))
+        else {
+            self.refresh(&stale);
+            return;
+        };
+        let floor = gate.max(WIDEST_GATE);
+        let mut limit: Vec<f64> = Vec::with_capacity(z.len());
+        for zi in z {
+            // A block that is not positive definite fails the association anyway: refresh
+            // all (an infinite limit).
+            let m = (0..inside.len())
+                .map(|l| {
+                    gating::nis2(&inside.innovation(zi, l), &inside.s_block(l, l)).unwrap_or(f64::INFINITY)
+                })
+                .try_fold(f64::INFINITY, |m, d| (d < f64::INFINITY).then_some(m.min(d)))
+                .unwrap_or(f64::INFINITY);
+            // Rounding: the bound is computed with other operands than the exact NIS.
+            limit.push(m.max(floor) * (1.0 + 1e-9) + 1e-9);
+        }
+        let wanted: Vec<usize> = (0..outside.len())
+            .filter(|&l| {
+                let S = outside.s_block(l, l);
+                z.iter()
+                    .zip(&limit)
+                    .any(|(zi, &lim)| gating::nis2(&outside.innovation(zi, l), &S).map_or(true, |d| d <= lim))
+            })
+            .map(|l| stale[l])
+            .collect();
+        self.refresh(&wanted);
     }
 
     /// Adds a landmark from measurement `z` (it joins the area); its global index.
@@ -320,6 +443,9 @@ impl Compressed {
         self.local.augment(sensor, z);
         let j = self.global.augment(sensor, z);
         self.area.push(j);
+        self.base.push(Matrix2::zeros());
+        self.base_ok.push(true);
+        self.current.push(true);
         let rows = Gx * self.phi.rows(0, 3);
         let r = self.phi.nrows();
         self.phi = std::mem::replace(&mut self.phi, DMatrix::zeros(0, 0)).insert_rows(r, 2, 0.0);
@@ -359,6 +485,11 @@ impl Compressed {
         self.global.remove_landmarks(js);
         if let Some(p) = &mut self.pending {
             p.remove_landmarks(js);
+        }
+        for &j in js.iter().rev() {
+            self.base.remove(j);
+            self.base_ok.remove(j);
+            self.current.remove(j);
         }
         let shift = |list: &mut Vec<usize>| {
             list.retain(|j| js.binary_search(j).is_err());
@@ -436,10 +567,20 @@ impl Compressed {
                 }
             }
             let shares = (self.last_area_steps.max(self.area_steps) / 2).clamp(1, SPREAD_MAX);
+            let bases = self
+                .outside
+                .iter()
+                .map(|&j| {
+                    debug_assert!(self.base_ok[j], "a closing area's bases are known");
+                    self.current[j] = false;
+                    self.base[j]
+                })
+                .collect();
             self.pending = Some(Pending::new(
                 std::mem::replace(&mut self.pab0, DMatrix::zeros(0, 0)),
                 std::mem::replace(&mut self.psi, DMatrix::zeros(0, 0)),
                 self.outside.iter().map(|&j| Some(j)).collect(),
+                bases,
                 shares,
             ));
         }
@@ -471,6 +612,19 @@ impl Compressed {
         let P = DMatrix::from_fn(a.len(), a.len(), |r, c| gP[(a[r], a[c])]);
         self.pab0 = DMatrix::from_fn(a.len(), b.len(), |r, c| gP[(a[r], b[c])]);
         self.xb0 = b.iter().map(|&i| gx[i]).collect();
+        // The bases of the landmarks outside: their blocks now, unless the pending term
+        // still holds them (then the whole state's block is an older value).
+        self.base.resize(n, Matrix2::zeros());
+        self.base_ok.resize(n, true);
+        self.current.resize(n, true);
+        for &j in &self.outside {
+            let undone = self.pending.as_ref().is_some_and(|p| p.holds_diag(j));
+            self.base_ok[j] = !undone;
+            self.current[j] = !undone;
+            if !undone {
+                self.base[j] = gP.fixed_view::<2, 2>(3 + 2 * j, 3 + 2 * j).into_owned();
+            }
+        }
         let downdate = self.global.downdate;
         self.local = Ekf::from_parts(x, P).expect("the area's state has the pose and whole landmarks");
         self.local.set_downdate(downdate);
@@ -499,6 +653,10 @@ struct Pending {
     /// The global index of each column pair's landmark; `None` once it entered the new
     /// area (its rows applied at once) or was removed.
     landmarks: Vec<Option<usize>>,
+    /// Each landmark's block `P_jj` when the closed area began, and whether its own term
+    /// `P_jA⁰ ψ P_A⁰j` is still to apply (the new area's base for it).
+    bases: Vec<Matrix2<f64>>,
+    diag_undone: Vec<bool>,
     /// The next column pair to apply.
     next: usize,
     /// Multiply–adds a share does (the whole term's over the shares).
@@ -506,11 +664,19 @@ struct Pending {
 }
 
 impl Pending {
-    fn new(pab0: DMatrix<f64>, psi: DMatrix<f64>, landmarks: Vec<Option<usize>>, shares: usize) -> Pending {
+    fn new(
+        pab0: DMatrix<f64>,
+        psi: DMatrix<f64>,
+        landmarks: Vec<Option<usize>>,
+        bases: Vec<Matrix2<f64>>,
+        shares: usize,
+    ) -> Pending {
         let mut p = Pending {
             pab0,
             psi,
+            diag_undone: vec![true; landmarks.len()],
             landmarks,
+            bases,
             next: 0,
             per_share: 0.0,
         };
@@ -525,6 +691,28 @@ impl Pending {
         2.0 * n0 * (n0 + (self.pab0.ncols() - 2 * l) as f64)
     }
 
+    /// Whether landmark `j`'s own block still waits for its term.
+    fn holds_diag(&self, j: usize) -> bool {
+        self.slot(j).is_some_and(|l| self.diag_undone[l])
+    }
+
+    fn slot(&self, j: usize) -> Option<usize> {
+        self.landmarks.iter().position(|&s| s == Some(j))
+    }
+
+    /// Landmark `j`'s block as of the global update, `P_jj − P_jA⁰ ψ P_A⁰j` (O(n_A⁰²)),
+    /// taken out of the pending term (its share will not apply it again).
+    fn take_diag(&mut self, j: usize) -> Matrix2<f64> {
+        let l = self.slot(j).expect("a pending landmark");
+        debug_assert!(self.diag_undone[l]);
+        self.diag_undone[l] = false;
+        let cols = self.pab0.columns(2 * l, 2);
+        let D = cols.tr_mul(&(&self.psi * cols));
+        let b = &self.bases[l];
+        let off = b[(1, 0)] - D[(1, 0)];
+        Matrix2::new(b[(0, 0)] - D[(0, 0)], off, off, b[(1, 1)] - D[(1, 1)])
+    }
+
     /// The covariance entry of column `c` (a state index of the whole filter), if pending.
     fn state_index(&self, c: usize) -> Option<usize> {
         self.landmarks[c / 2].map(|j| 3 + 2 * j + c % 2)
@@ -532,7 +720,7 @@ impl Pending {
 
     /// Applies the next share (all that is left with `all`) to `ekf`'s covariance; whether
     /// the term is then done.
-    fn advance(&mut self, ekf: &mut Ekf, all: bool) -> bool {
+    fn advance(&mut self, ekf: &mut Ekf, base: &mut [Matrix2<f64>], base_ok: &mut [bool], all: bool) -> bool {
         let m = self.landmarks.len();
         let l0 = self.next;
         let mut l1 = l0;
@@ -557,6 +745,21 @@ impl Pending {
                     ekf.P[(gc, gr)] = v;
                 }
             }
+            // The landmarks' own blocks, from their bases: the next area's bases.
+            for l in l0..l1 {
+                let Some(j) = self.landmarks[l] else { continue };
+                if !std::mem::replace(&mut self.diag_undone[l], false) {
+                    continue;
+                }
+                let (r, b) = (2 * l - c0, &self.bases[l]);
+                let off = b[(1, 0)] - D[(r + 1, r)];
+                let block = Matrix2::new(b[(0, 0)] - D[(r, r)], off, off, b[(1, 1)] - D[(r + 1, r + 1)]);
+                ekf.P
+                    .fixed_view_mut::<2, 2>(3 + 2 * j, 3 + 2 * j)
+                    .copy_from(&block);
+                base[j] = block;
+                base_ok[j] = true;
+            }
         }
         self.next = l1;
         l1 == m
@@ -578,6 +781,14 @@ impl Pending {
         for (i, &r) in rows.iter().enumerate() {
             let lr = r / 2;
             let gr = self.state_index(r).expect("an entering landmark is pending");
+            // Its own block, from its base (the new area's filter starts from it).
+            if r % 2 == 1 {
+                let b = &self.bases[lr];
+                let off = b[(1, 0)] - E[(i, r - 1)];
+                let block = Matrix2::new(b[(0, 0)] - E[(i - 1, r - 1)], off, off, b[(1, 1)] - E[(i, r)]);
+                ekf.P.fixed_view_mut::<2, 2>(gr - 1, gr - 1).copy_from(&block);
+                self.diag_undone[lr] = false;
+            }
             for c in 0..self.pab0.ncols() {
                 let lc = c / 2;
                 // Between two entering landmarks: once (from the later one's rows).
@@ -636,6 +847,7 @@ mod tests {
         const STEPS: usize = 480;
         let mut compared = 0;
         let mut pending_seen = false;
+        let mut refreshed_far = 0;
         for step in 0..STEPS {
             for _ in 0..4 {
                 full.predict(&model, &u, &Q, 0.05);
@@ -663,9 +875,31 @@ mod tests {
                     None => new.push((t, z)),
                 }
             }
+            // Before the association: what an individual test of the frame's measurements
+            // reads is the full filter's, here with a measurement of the farthest landmark
+            // (outside the area: its block must be brought up to date for it).
+            let mut z: Vec<Vector2<f64>> = pairs.iter().map(|p| p.1).chain(new.iter().map(|n| n.1)).collect();
+            if let Some(far) = farthest(&full) {
+                z.push(sensor.predict(&full.pose(), &full.landmark(far)) + Vector2::new(0.3, 0.01));
+                cekf.prepare_tests(&z, &sensor, gating::chi2_quantile(0.99, 2));
+                if cekf.outside.binary_search(&far).is_ok() {
+                    assert!(
+                        cekf.current[far],
+                        "step {step}: the far landmark's block was refreshed"
+                    );
+                    refreshed_far += 1;
+                }
+            }
+            tests_agree(&full, cekf.global(), &z, &sensor, step);
             full.update(&sensor, &pairs).expect("full update");
             cekf.update(&sensor, &pairs).expect("compressed update");
-            individual_entries_agree(&full, cekf.global(), step);
+            // Outside the area the blocks may be older, never smaller; refreshed, the full
+            // filter's.
+            older_blocks_bound_the_full(&full, cekf.global(), step);
+            let mut refreshed = cekf.clone();
+            let all: Vec<usize> = (0..full.n_landmarks()).collect();
+            refreshed.refresh(&all);
+            individual_entries_agree(&full, refreshed.global(), step);
             // Whatever is pending, a sync brings every entry to the full filter's.
             pending_seen |= cekf.pending.is_some();
             let mut synced = cekf.clone();
@@ -680,13 +914,7 @@ mod tests {
             // Now and then a landmark leaves the map: one far away, or one near.
             if step % 37 == 36 && full.n_landmarks() > 10 {
                 let p = full.pose().xy();
-                let far = (0..full.n_landmarks())
-                    .max_by(|&a, &b| {
-                        (full.landmark(a) - p)
-                            .norm()
-                            .total_cmp(&(full.landmark(b) - p).norm())
-                    })
-                    .expect("landmarks");
+                let far = farthest(&full).expect("landmarks");
                 let near = (0..full.n_landmarks())
                     .min_by(|&a, &b| {
                         (full.landmark(a) - p)
@@ -696,6 +924,9 @@ mod tests {
                     .expect("landmarks");
                 let mut js = vec![far.min(near), far.max(near)];
                 js.dedup();
+                // What is recorded of a removed landmark is current (the step refreshes it).
+                cekf.refresh(&js);
+                individual_entries_agree_for(&full, cekf.global(), &js, step);
                 full.remove_landmarks(&js);
                 cekf.remove_landmarks(&js);
                 for &j in js.iter().rev() {
@@ -716,7 +947,79 @@ mod tests {
             "global updates left a P_BB term for the steps after them"
         );
         assert!(cekf.pending.is_none(), "sync applies what is pending");
+        assert!(
+            refreshed_far > 100,
+            "a far landmark's block was refreshed for a test: {refreshed_far}"
+        );
         assert!(cekf.area_size() < full.n_landmarks(), "the area is local");
+    }
+
+    fn farthest(full: &Ekf) -> Option<usize> {
+        let p = full.pose().xy();
+        (0..full.n_landmarks()).max_by(|&a, &b| {
+            (full.landmark(a) - p)
+                .norm()
+                .total_cmp(&(full.landmark(b) - p).norm())
+        })
+    }
+
+    /// The individual test over the whole map gives the full filter's candidates and
+    /// smallest NIS (to rounding).
+    fn tests_agree(full: &Ekf, cekf: &Ekf, z: &[Vector2<f64>], sensor: &RangeBearing, step: usize) {
+        let gate = gating::chi2_quantile(0.99, 2);
+        let test = |e: &Ekf| {
+            let frame = e.frame(z, sensor);
+            gating::individual(&EkfModel::all(&frame).expect("model"), z, gate).expect("PD")
+        };
+        let (a, b) = (test(full), test(cekf));
+        let close = |x: f64, y: f64| x == y || (x - y).abs() <= 1e-9 * x.abs().max(1.0);
+        for (i, (ca, cb)) in a.candidates.iter().zip(&b.candidates).enumerate() {
+            let (ja, jb): (Vec<usize>, Vec<usize>) =
+                (ca.iter().map(|c| c.j).collect(), cb.iter().map(|c| c.j).collect());
+            assert_eq!(ja, jb, "step {step}: measurement {i}'s candidates");
+            for (x, y) in ca.iter().zip(cb) {
+                assert!(
+                    close(x.nis, y.nis),
+                    "step {step}: NIS {} against {}",
+                    x.nis,
+                    y.nis
+                );
+            }
+            assert!(
+                close(a.min_nis[i], b.min_nis[i]),
+                "step {step}: measurement {i}'s smallest NIS {} against {}",
+                a.min_nis[i],
+                b.min_nis[i]
+            );
+        }
+    }
+
+    /// Every landmark's own block is at least the full filter's (the difference positive
+    /// semi-definite, to rounding).
+    fn older_blocks_bound_the_full(full: &Ekf, cekf: &Ekf, step: usize) {
+        let scale = full.P().amax().max(1e-300);
+        for j in 0..full.n_landmarks() {
+            let g = 3 + 2 * j;
+            let D = cekf.P().fixed_view::<2, 2>(g, g) - full.P().fixed_view::<2, 2>(g, g);
+            let (a, b, d) = (D[(0, 0)], 0.5 * (D[(0, 1)] + D[(1, 0)]), D[(1, 1)]);
+            let tol = 1e-9 * scale;
+            assert!(
+                a >= -tol && d >= -tol && a * d - b * b >= -tol * (a.abs() + d.abs() + tol),
+                "step {step}: landmark {j}'s block is below the full filter's by {D}"
+            );
+        }
+    }
+
+    fn individual_entries_agree_for(full: &Ekf, cekf: &Ekf, js: &[usize], step: usize) {
+        let scale = full.P().amax().max(1e-300);
+        for &j in js {
+            let g = 3 + 2 * j;
+            let d = (full.P().view((g, g), (2, 2)) - cekf.P().view((g, g), (2, 2))).amax();
+            assert!(
+                d <= 1e-9 * scale,
+                "step {step}: landmark {j}'s block differs by {d:e}"
+            );
+        }
     }
 
     /// Between global updates: the state, the pose rows and every landmark's own block (what

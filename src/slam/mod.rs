@@ -274,6 +274,7 @@ impl<M: MotionModel> Slam<M> {
             Filter::Compressed(c) => {
                 let g0 = clock.start();
                 c.keep_area();
+                c.prepare_tests(z, &self.params.sensor, associator.individual_gate());
                 Some(g0.to(&clock.stop()))
             }
             Filter::Full(_) => None,
@@ -429,6 +430,9 @@ impl<M: MotionModel> Slam<M> {
         );
         if remove.is_empty() {
             return (Vec::new(), alarm);
+        }
+        if let Filter::Compressed(c) = &mut self.filter {
+            c.refresh(&remove);
         }
         let ekf = self.filter.ekf();
         let P = ekf.P();
