@@ -42,6 +42,8 @@
 //! between two landmarks not both in the area (`P_AB` off the pose, `P_BB` off the diagonal
 //! blocks) are otherwise as of the last global update.
 
+use std::sync::Arc;
+
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
@@ -138,6 +140,11 @@ pub struct Compressed {
     dirty: bool,
     /// The last global update's `P_BB` term, applied over the steps after it.
     pending: Option<Pending>,
+    /// The closed area's `φ` and `P_{A⁰B}` between a global update and the area after it.
+    closing: Option<Closing>,
+    /// The entries of `P_{A⁰B}` between the landmarks that stayed in the area and those
+    /// that stayed outside, formed over the steps after the global update.
+    deferred: Option<Deferred>,
     /// Per landmark (global index), for those outside the area: `P_jj` when the area began,
     /// if known (`base_ok`; otherwise the pending term still holds it), and whether the
     /// whole state's block is current (`current`; otherwise it is an older value, never
@@ -173,6 +180,8 @@ impl Compressed {
             theta: DVector::zeros(0),
             dirty: false,
             pending: None,
+            closing: None,
+            deferred: None,
             base: Vec::new(),
             base_ok: Vec::new(),
             current: Vec::new(),
@@ -204,13 +213,13 @@ impl Compressed {
     /// Brings the whole state up to date (a global update when anything changed since the
     /// last one); the area begins again around the vehicle. Whether it did one.
     pub fn sync(&mut self) -> bool {
-        if !self.dirty {
+        if !self.dirty && self.deferred.is_none() {
             self.finish_pending();
             return false;
         }
         self.global_update();
         self.finish_pending();
-        self.begin_area(&[]);
+        self.begin_area_with(&[], false);
         true
     }
 
@@ -229,6 +238,11 @@ impl Compressed {
         self.area_steps += 1;
         if (p.xy() - self.centre).norm() <= self.margin {
             self.advance_pending();
+            if let Some(d) = &mut self.deferred {
+                if d.advance(&self.outside, &mut self.pab0, false) {
+                    self.deferred = None;
+                }
+            }
             return false;
         }
         self.global_update();
@@ -313,9 +327,13 @@ impl Compressed {
         // one up to date when a test could read it.
         if !self.outside.is_empty() {
             let v = Wphi.tr_mul(&e);
-            let dxb = self.pab0.tr_mul(&v);
+            let mut dxb = self.pab0.tr_mul(&v);
             let Wv = Wt.rows(0, 3) * &Wphi;
-            let dPvb = super::dense::mul(&Wv, &self.pab0);
+            let mut dPvb = super::dense::mul(&Wv, &self.pab0);
+            if let Some(d) = &self.deferred {
+                d.add_to_dx(&v, &self.outside, &mut dxb);
+                d.add_to_dpvb(&Wv, &self.outside, &mut dPvb);
+            }
             for (l, &j) in self.outside.iter().enumerate() {
                 let g = 3 + 2 * j;
                 self.global.x[g] += dxb[2 * l];
@@ -354,6 +372,9 @@ impl Compressed {
                 let p = self.pending.as_mut().expect("an unknown base is pending");
                 self.base[j] = p.take_diag(j);
                 self.base_ok[j] = true;
+            }
+            if let Some(d) = &mut self.deferred {
+                d.form_landmark(j, &self.outside, &mut self.pab0);
             }
             let cols = self.pab0.columns(2 * l, 2);
             let D = cols.tr_mul(&(&self.psi * cols));
@@ -486,6 +507,9 @@ impl Compressed {
         if let Some(p) = &mut self.pending {
             p.remove_landmarks(js);
         }
+        if let Some(d) = &mut self.deferred {
+            d.remove_landmarks(js);
+        }
         for &j in js.iter().rev() {
             self.base.remove(j);
             self.base_ok.remove(j);
@@ -542,29 +566,25 @@ impl Compressed {
         }
     }
 
-    /// `x_B = x⁰_B + P_{BA⁰} θ`, `P_AB = φ P_{A⁰B}` and the area's entries from the local
-    /// filter, at once; `P_BB −= P_{BA⁰} ψ P_{A⁰B}` becomes the pending term (see
-    /// [`Compressed::keep_area`]; `B`'s diagonal blocks were kept current). Any term still
-    /// pending from the last global update is applied first.
+    /// `x_B = x⁰_B + P_{BA⁰} θ` and the area's entries from the local filter, at once;
+    /// `P_AB = φ P_{A⁰B}` when the next area begins ([`Compressed::begin_area_with`]: at once
+    /// where it reads it, the rest formed over the steps after); `P_BB −= P_{BA⁰} ψ P_{A⁰B}`
+    /// becomes the pending term (see [`Compressed::keep_area`]). What is still pending or
+    /// deferred from the last global update is applied first.
     fn global_update(&mut self) {
         self.finish_pending();
+        if let Some(mut d) = self.deferred.take() {
+            d.advance(&self.outside, &mut self.pab0, true);
+        }
         if !self.dirty {
             return;
         }
         self.stats.global_updates += 1;
-        let a = self.area_indices();
         let b = self.outside_indices();
         if !b.is_empty() {
             let dx = self.pab0.tr_mul(&self.theta);
             for (c, &g) in b.iter().enumerate() {
                 self.global.x[g] = self.xb0[c] + dx[c];
-            }
-            let pab = super::dense::mul(&self.phi, &self.pab0);
-            for (c, &gc) in b.iter().enumerate() {
-                for (r, &gr) in a.iter().enumerate() {
-                    self.global.P[(gr, gc)] = pab[(r, c)];
-                    self.global.P[(gc, gr)] = pab[(r, c)];
-                }
             }
             let shares = (self.last_area_steps.max(self.area_steps) / 2).clamp(1, SPREAD_MAX);
             let bases = self
@@ -576,8 +596,16 @@ impl Compressed {
                     self.base[j]
                 })
                 .collect();
+            let pab0 = Arc::new(std::mem::replace(&mut self.pab0, DMatrix::zeros(0, 0)));
+            self.closing = Some(Closing {
+                phi: std::mem::replace(&mut self.phi, DMatrix::zeros(0, 0)),
+                pab0: Arc::clone(&pab0),
+                area: self.area.clone(),
+                outside: self.outside.clone(),
+                shares,
+            });
             self.pending = Some(Pending::new(
-                std::mem::replace(&mut self.pab0, DMatrix::zeros(0, 0)),
+                pab0,
                 std::mem::replace(&mut self.psi, DMatrix::zeros(0, 0)),
                 self.outside.iter().map(|&j| Some(j)).collect(),
                 bases,
@@ -588,9 +616,94 @@ impl Compressed {
         self.dirty = false;
     }
 
-    /// Begins an area around the vehicle (the whole state must be current): the landmarks
-    /// within `reach + 2·margin`, and `extra`.
+    /// `P_AB = φ P_{A⁰B}` of the closed area `c`, for the area `area` about to begin: at
+    /// once the rows of the landmarks leaving the area (they join `P_BB`) and the columns
+    /// of those entering it (the new area's filter reads them); the rows of the landmarks
+    /// staying in it, in the columns of those staying outside — the new `P_{A⁰B}`'s largest
+    /// block, which only the next global update reads whole — deferred when `defer`, else
+    /// at once. The pose rows are the whole state's (kept current).
+    fn close_area(&mut self, c: &Closing, area: &[usize], defer: bool) -> Option<Deferred> {
+        let state = |j: usize| [3 + 2 * j, 4 + 2 * j];
+        let (mut stay_rows, mut stay_pos, mut left_rows, mut left_state) = (vec![], vec![], vec![], vec![]);
+        for (q, &j) in c.area.iter().enumerate() {
+            match area.binary_search(&j) {
+                Ok(p) => {
+                    stay_rows.extend([3 + 2 * q, 4 + 2 * q]);
+                    stay_pos.extend([3 + 2 * p, 4 + 2 * p]);
+                }
+                Err(_) => {
+                    left_rows.extend([3 + 2 * q, 4 + 2 * q]);
+                    left_state.extend(state(j));
+                }
+            }
+        }
+        let (mut enter_cols, mut enter_state, mut staying) = (vec![], vec![], vec![]);
+        for (l, &j) in c.outside.iter().enumerate() {
+            if area.binary_search(&j).is_ok() {
+                enter_cols.extend([2 * l, 2 * l + 1]);
+                enter_state.extend(state(j));
+            } else {
+                staying.push((l, Some(j)));
+            }
+        }
+        let b_state: Vec<usize> = c.outside.iter().flat_map(|&j| state(j)).collect();
+        let stay_state: Vec<usize> = c
+            .area
+            .iter()
+            .filter(|j| area.binary_search(j).is_ok())
+            .flat_map(|&j| state(j))
+            .collect();
+        let mut put = |rows: &[usize], cols: &[usize], M: &DMatrix<f64>| {
+            for (cc, &gc) in cols.iter().enumerate() {
+                for (rr, &gr) in rows.iter().enumerate() {
+                    self.global.P[(gr, gc)] = M[(rr, cc)];
+                    self.global.P[(gc, gr)] = M[(rr, cc)];
+                }
+            }
+        };
+        if !left_rows.is_empty() {
+            let M = super::dense::mul(&c.phi.select_rows(&left_rows), &c.pab0);
+            put(&left_state, &b_state, &M);
+        }
+        let phi_stay = c.phi.select_rows(&stay_rows);
+        if !enter_cols.is_empty() && !stay_rows.is_empty() {
+            let M = super::dense::mul(&phi_stay, &c.pab0.select_columns(&enter_cols));
+            put(&stay_state, &enter_state, &M);
+        }
+        if stay_rows.is_empty() || staying.is_empty() {
+            return None;
+        }
+        if !defer {
+            let cols: Vec<usize> = staying.iter().flat_map(|&(l, _)| [2 * l, 2 * l + 1]).collect();
+            let cols_state: Vec<usize> = staying
+                .iter()
+                .flat_map(|&(_, j)| state(j.expect("staying")))
+                .collect();
+            let M = super::dense::mul(&phi_stay, &c.pab0.select_columns(&cols));
+            put(&stay_state, &cols_state, &M);
+            return None;
+        }
+        Some(
+            Deferred {
+                phi_rows: phi_stay,
+                rows: stay_pos,
+                pab0: Arc::clone(&c.pab0),
+                cols: staying,
+                per_share: 0,
+            }
+            .with_shares(c.shares),
+        )
+    }
+
+    /// Begins an area around the vehicle: the landmarks within `reach + 2·margin`, and
+    /// `extra`; the closed area's `P_AB` deferred where it can be.
     fn begin_area(&mut self, extra: &[usize]) {
+        self.begin_area_with(extra, true);
+    }
+
+    /// [`Compressed::begin_area`], deferring the closed area's block of `P_AB` when `defer`
+    /// (otherwise the whole state is current after it, as [`Compressed::sync`] needs).
+    fn begin_area_with(&mut self, extra: &[usize], defer: bool) {
         let p = self.global.pose();
         let radius = self.reach + 2.0 * self.margin;
         let n = self.global.n_landmarks();
@@ -604,6 +717,10 @@ impl Compressed {
         if let Some(p) = &mut self.pending {
             p.enter(&area, &mut self.global);
         }
+        let deferred = match self.closing.take() {
+            Some(c) => self.close_area(&c, &area, defer),
+            None => None,
+        };
         self.area = area;
         let a = self.area_indices();
         let b = self.outside_indices();
@@ -611,6 +728,17 @@ impl Compressed {
         let x = DVector::from_iterator(a.len(), a.iter().map(|&i| gx[i]));
         let P = DMatrix::from_fn(a.len(), a.len(), |r, c| gP[(a[r], a[c])]);
         self.pab0 = DMatrix::from_fn(a.len(), b.len(), |r, c| gP[(a[r], b[c])]);
+        if let Some(d) = &deferred {
+            // Not yet formed: zero (the deferred term adds them where they are read).
+            for &(_, j) in &d.cols {
+                let l = self.outside.binary_search(&j.expect("staying")).expect("outside");
+                for &r in &d.rows {
+                    self.pab0[(r, 2 * l)] = 0.0;
+                    self.pab0[(r, 2 * l + 1)] = 0.0;
+                }
+            }
+        }
+        self.deferred = deferred;
         self.xb0 = b.iter().map(|&i| gx[i]).collect();
         // The bases of the landmarks outside: their blocks now, unless the pending term
         // still holds them (then the whole state's block is an older value).
@@ -641,6 +769,117 @@ impl Compressed {
 /// At most this many steps share a global update's pending `P_BB` term.
 pub const SPREAD_MAX: usize = 32;
 
+/// A closed area's `φ` and `P_{A⁰B}`, from its global update to the next area's start.
+#[derive(Clone, Debug)]
+struct Closing {
+    phi: DMatrix<f64>,
+    pab0: Arc<DMatrix<f64>>,
+    /// Its landmarks (`φ`'s rows after the pose) and those outside it (`P_{A⁰B}`'s column
+    /// pairs), global indices.
+    area: Vec<usize>,
+    outside: Vec<usize>,
+    /// Steps the deferred block may be spread over.
+    shares: usize,
+}
+
+/// The block of a new area's `P_{A⁰B}` between the landmarks that stayed in the area and
+/// those that stayed outside, `φ_rows P_{A⁰B, old}` of the closed area: zero in `P_{A⁰B}`
+/// until formed, a share of column pairs a step (or one pair on demand); whatever reads
+/// `P_{A⁰B}` before adds the term ([`Deferred::add_to_dx`], [`Deferred::add_to_dpvb`]).
+/// Forming it at the global update was the largest product there (O(n_A⁰²·n_B)).
+#[derive(Clone, Debug)]
+struct Deferred {
+    /// The closed area's `φ`, its rows of the staying landmarks, and their rows in the new
+    /// `P_{A⁰B}`.
+    phi_rows: DMatrix<f64>,
+    rows: Vec<usize>,
+    /// The closed area's `P_{A⁰B}`.
+    pab0: Arc<DMatrix<f64>>,
+    /// The column pairs not yet formed: in the old `P_{A⁰B}`, and the landmark (global
+    /// index; `None` once formed or removed).
+    cols: Vec<(usize, Option<usize>)>,
+    /// Column pairs a share forms.
+    per_share: usize,
+}
+
+impl Deferred {
+    fn with_shares(mut self, shares: usize) -> Deferred {
+        self.per_share = self.cols.len().div_ceil(shares.max(1)).max(1);
+        self
+    }
+
+    /// Forms the pairs `which` (indices into `cols`) into `pab0`, whose column pairs are
+    /// those of `outside`.
+    fn form(&mut self, which: &[usize], outside: &[usize], pab0: &mut DMatrix<f64>) {
+        if which.is_empty() {
+            return;
+        }
+        let old: Vec<usize> = which
+            .iter()
+            .flat_map(|&t| [2 * self.cols[t].0, 2 * self.cols[t].0 + 1])
+            .collect();
+        let M = super::dense::mul(&self.phi_rows, &self.pab0.select_columns(&old));
+        for (k, &t) in which.iter().enumerate() {
+            let j = self.cols[t].1.take().expect("a pair not yet formed");
+            let l = outside.binary_search(&j).expect("a deferred landmark is outside");
+            for (rr, &r) in self.rows.iter().enumerate() {
+                pab0[(r, 2 * l)] = M[(rr, 2 * k)];
+                pab0[(r, 2 * l + 1)] = M[(rr, 2 * k + 1)];
+            }
+        }
+    }
+
+    /// Forms the next share (everything with `all`); whether all is formed.
+    fn advance(&mut self, outside: &[usize], pab0: &mut DMatrix<f64>, all: bool) -> bool {
+        let which: Vec<usize> = (0..self.cols.len())
+            .filter(|&t| self.cols[t].1.is_some())
+            .take(if all { usize::MAX } else { self.per_share })
+            .collect();
+        self.form(&which, outside, pab0);
+        self.cols.iter().all(|c| c.1.is_none())
+    }
+
+    /// Forms landmark `j`'s pair, if it is deferred.
+    fn form_landmark(&mut self, j: usize, outside: &[usize], pab0: &mut DMatrix<f64>) {
+        if let Some(t) = self.cols.iter().position(|c| c.1 == Some(j)) {
+            self.form(&[t], outside, pab0);
+        }
+    }
+
+    /// `dx_B += (P_{A⁰B}ᵀ v)` over the pairs not yet formed.
+    fn add_to_dx(&self, v: &DVector<f64>, outside: &[usize], dx: &mut DVector<f64>) {
+        let vr = DVector::from_iterator(self.rows.len(), self.rows.iter().map(|&r| v[r]));
+        let u = self.phi_rows.tr_mul(&vr);
+        for &(old, j) in &self.cols {
+            let Some(j) = j else { continue };
+            let l = outside.binary_search(&j).expect("a deferred landmark is outside");
+            dx[2 * l] += self.pab0.column(2 * old).dot(&u);
+            dx[2 * l + 1] += self.pab0.column(2 * old + 1).dot(&u);
+        }
+    }
+
+    /// `dP_vB += W_v P_{A⁰B}` over the pairs not yet formed (`W_v`: 3 × dim A⁰).
+    fn add_to_dpvb(&self, Wv: &DMatrix<f64>, outside: &[usize], dP: &mut DMatrix<f64>) {
+        let Y = Wv.select_columns(&self.rows) * &self.phi_rows;
+        for &(old, j) in &self.cols {
+            let Some(j) = j else { continue };
+            let l = outside.binary_search(&j).expect("a deferred landmark is outside");
+            let B = &Y * self.pab0.columns(2 * old, 2);
+            let mut view = dP.columns_mut(2 * l, 2);
+            view += &B;
+        }
+    }
+
+    /// The filter removed the landmarks `js` (ascending global indices).
+    fn remove_landmarks(&mut self, js: &[usize]) {
+        for (_, slot) in &mut self.cols {
+            *slot = slot
+                .filter(|j| js.binary_search(j).is_err())
+                .map(|j| j - js.partition_point(|r| *r < j));
+        }
+    }
+}
+
 /// A global update's `P_BB −= P_{BA⁰} ψ P_{A⁰B}` over the landmarks that stayed outside
 /// the new area (off their diagonal blocks, which were kept current), applied a share of
 /// columns at a time. Until it is done those entries of the whole state are stale; nothing
@@ -648,7 +887,7 @@ pub const SPREAD_MAX: usize = 32;
 #[derive(Clone, Debug)]
 struct Pending {
     /// `P_{A⁰B}` and `ψ` of the area the global update closed.
-    pab0: DMatrix<f64>,
+    pab0: Arc<DMatrix<f64>>,
     psi: DMatrix<f64>,
     /// The global index of each column pair's landmark; `None` once it entered the new
     /// area (its rows applied at once) or was removed.
@@ -665,7 +904,7 @@ struct Pending {
 
 impl Pending {
     fn new(
-        pab0: DMatrix<f64>,
+        pab0: Arc<DMatrix<f64>>,
         psi: DMatrix<f64>,
         landmarks: Vec<Option<usize>>,
         bases: Vec<Matrix2<f64>>,
@@ -848,6 +1087,7 @@ mod tests {
         let mut compared = 0;
         let mut pending_seen = false;
         let mut refreshed_far = 0;
+        let mut deferred_seen = false;
         for step in 0..STEPS {
             for _ in 0..4 {
                 full.predict(&model, &u, &Q, 0.05);
@@ -856,6 +1096,7 @@ mod tests {
             }
             if cekf.keep_area() {
                 area_rows_agree(&full, &cekf, step);
+                deferred_seen |= cekf.deferred.is_some();
                 compared += 1;
             }
             let mut pairs = Vec::new();
@@ -947,6 +1188,8 @@ mod tests {
             "global updates left a P_BB term for the steps after them"
         );
         assert!(cekf.pending.is_none(), "sync applies what is pending");
+        assert!(deferred_seen, "a new area's P_A0B was partly deferred");
+        assert!(cekf.deferred.is_none(), "sync forms what is deferred");
         assert!(
             refreshed_far > 100,
             "a far landmark's block was refreshed for a test: {refreshed_far}"
@@ -1049,14 +1292,47 @@ mod tests {
         }
     }
 
-    /// Right after a global update, the new area's rows (what its filter and `P_{A⁰B}`
-    /// start from) are current, with part of `P_BB` still pending.
+    /// Right after a global update, the new area's filter and `P_{A⁰B}` (formed, with part of
+    /// it deferred and part of `P_BB` pending) are the full filter's; the deferred block
+    /// was zero in it until formed.
     fn area_rows_agree(full: &Ekf, cekf: &Compressed, step: usize) {
-        let (fP, cP) = (full.P(), cekf.global().P());
+        let fP = full.P();
         let scale = fP.amax().max(1e-300);
-        for r in cekf.area_indices() {
-            let d = (fP.row(r) - cP.row(r)).amax();
-            assert!(d <= 1e-9 * scale, "step {step}: area row {r} differs by {d:e}");
+        let (a, b) = (cekf.area_indices(), cekf.outside_indices());
+        for (r, &gr) in a.iter().enumerate() {
+            for (c, &gc) in a.iter().enumerate() {
+                let d = (fP[(gr, gc)] - cekf.local.P()[(r, c)]).abs();
+                assert!(
+                    d <= 1e-9 * scale,
+                    "step {step}: area entry ({gr}, {gc}) differs by {d:e}"
+                );
+            }
+        }
+        let mut formed = cekf.clone();
+        if let Some(mut d) = formed.deferred.take() {
+            for &(_, j) in &d.cols {
+                let l = formed
+                    .outside
+                    .binary_search(&j.expect("deferred"))
+                    .expect("outside");
+                for &r in &d.rows {
+                    assert_eq!(
+                        formed.pab0[(r, 2 * l)],
+                        0.0,
+                        "step {step}: a deferred entry is zero"
+                    );
+                }
+            }
+            assert!(d.advance(&formed.outside, &mut formed.pab0, true));
+        }
+        for (r, &gr) in a.iter().enumerate() {
+            for (c, &gc) in b.iter().enumerate() {
+                let d = (fP[(gr, gc)] - formed.pab0[(r, c)]).abs();
+                assert!(
+                    d <= 1e-9 * scale,
+                    "step {step}: P_A0B ({gr}, {gc}) differs by {d:e}"
+                );
+            }
         }
     }
 
