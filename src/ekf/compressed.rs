@@ -132,7 +132,8 @@ pub struct Compressed {
     pab0: DMatrix<f64>,
     /// `x_B` when the area began (the whole state keeps its current value).
     xb0: Vec<f64>,
-    /// `φ` (local dimension × dim A⁰), `ψ` (dim A⁰ square), `θ` (dim A⁰).
+    /// `φ` (local dimension × dim A⁰), `ψ` (dim A⁰ square, symmetric: only its lower
+    /// triangle is kept, mirrored when the global update hands it on), `θ` (dim A⁰).
     phi: DMatrix<f64>,
     psi: DMatrix<f64>,
     theta: DVector<f64>,
@@ -331,8 +332,7 @@ impl Compressed {
             let Wv = Wt.rows(0, 3) * &Wphi;
             let mut dPvb = super::dense::mul(&Wv, &self.pab0);
             if let Some(d) = &self.deferred {
-                d.add_to_dx(&v, &self.outside, &mut dxb);
-                d.add_to_dpvb(&Wv, &self.outside, &mut dPvb);
+                d.add_to(&v, &Wv, &self.outside, &mut dxb, &mut dPvb);
             }
             for (l, &j) in self.outside.iter().enumerate() {
                 let g = 3 + 2 * j;
@@ -348,7 +348,7 @@ impl Compressed {
             }
         }
         self.phi.gemm(-1.0, &Wt, &Wphi, 1.0);
-        super::dense::add_tr_mul(&mut self.psi, 1.0, &Wphi, &Wphi);
+        super::dense::add_gram_lower(&mut self.psi, &Wphi);
         self.theta.gemv_tr(1.0, &Wphi, &e, 1.0);
         self.dirty = true;
         self.sync_all();
@@ -376,8 +376,8 @@ impl Compressed {
             if let Some(d) = &mut self.deferred {
                 d.form_landmark(j, &self.outside, &mut self.pab0);
             }
-            let cols = self.pab0.columns(2 * l, 2);
-            let D = cols.tr_mul(&(&self.psi * cols));
+            let cols = self.pab0.columns(2 * l, 2).into_owned();
+            let D = cols.tr_mul(&super::dense::sym_lower_mul(&self.psi, &cols));
             let b = &self.base[j];
             let off = b[(1, 0)] - D[(1, 0)];
             let block = Matrix2::new(b[(0, 0)] - D[(0, 0)], off, off, b[(1, 1)] - D[(1, 1)]);
@@ -604,9 +604,11 @@ impl Compressed {
                 outside: self.outside.clone(),
                 shares,
             });
+            let mut psi = std::mem::replace(&mut self.psi, DMatrix::zeros(0, 0));
+            super::dense::mirror_lower(&mut psi);
             self.pending = Some(Pending::new(
                 pab0,
-                std::mem::replace(&mut self.psi, DMatrix::zeros(0, 0)),
+                psi,
                 self.outside.iter().map(|&j| Some(j)).collect(),
                 bases,
                 shares,
@@ -785,7 +787,7 @@ struct Closing {
 /// The block of a new area's `P_{A⁰B}` between the landmarks that stayed in the area and
 /// those that stayed outside, `φ_rows P_{A⁰B, old}` of the closed area: zero in `P_{A⁰B}`
 /// until formed, a share of column pairs a step (or one pair on demand); whatever reads
-/// `P_{A⁰B}` before adds the term ([`Deferred::add_to_dx`], [`Deferred::add_to_dpvb`]).
+/// `P_{A⁰B}` before adds the term ([`Deferred::add_to`]).
 /// Forming it at the global update was the largest product there (O(n_A⁰²·n_B)).
 #[derive(Clone, Debug)]
 struct Deferred {
@@ -846,27 +848,34 @@ impl Deferred {
         }
     }
 
-    /// `dx_B += (P_{A⁰B}ᵀ v)` over the pairs not yet formed.
-    fn add_to_dx(&self, v: &DVector<f64>, outside: &[usize], dx: &mut DVector<f64>) {
-        let vr = DVector::from_iterator(self.rows.len(), self.rows.iter().map(|&r| v[r]));
-        let u = self.phi_rows.tr_mul(&vr);
+    /// `dx_B += P_{A⁰B}ᵀ v` and `dP_vB += W_v P_{A⁰B}` (`W_v`: 3 × dim A⁰) over the pairs not
+    /// yet formed: `[vᵀ; W_v]` restricted to the staying rows, times `φ_rows`, times the
+    /// old `P_{A⁰B}` (one product, 4 rows).
+    fn add_to(
+        &self,
+        v: &DVector<f64>,
+        Wv: &DMatrix<f64>,
+        outside: &[usize],
+        dx: &mut DVector<f64>,
+        dP: &mut DMatrix<f64>,
+    ) {
+        let lhs = DMatrix::from_fn(4, self.rows.len(), |r, c| {
+            if r == 0 {
+                v[self.rows[c]]
+            } else {
+                Wv[(r - 1, self.rows[c])]
+            }
+        });
+        let Q = super::dense::mul(&super::dense::mul(&lhs, &self.phi_rows), &self.pab0);
         for &(old, j) in &self.cols {
             let Some(j) = j else { continue };
             let l = outside.binary_search(&j).expect("a deferred landmark is outside");
-            dx[2 * l] += self.pab0.column(2 * old).dot(&u);
-            dx[2 * l + 1] += self.pab0.column(2 * old + 1).dot(&u);
-        }
-    }
-
-    /// `dP_vB += W_v P_{A⁰B}` over the pairs not yet formed (`W_v`: 3 × dim A⁰).
-    fn add_to_dpvb(&self, Wv: &DMatrix<f64>, outside: &[usize], dP: &mut DMatrix<f64>) {
-        let Y = Wv.select_columns(&self.rows) * &self.phi_rows;
-        for &(old, j) in &self.cols {
-            let Some(j) = j else { continue };
-            let l = outside.binary_search(&j).expect("a deferred landmark is outside");
-            let B = &Y * self.pab0.columns(2 * old, 2);
-            let mut view = dP.columns_mut(2 * l, 2);
-            view += &B;
+            for c in 0..2 {
+                dx[2 * l + c] += Q[(0, 2 * old + c)];
+                for r in 0..3 {
+                    dP[(r, 2 * l + c)] += Q[(r + 1, 2 * old + c)];
+                }
+            }
         }
     }
 

@@ -6,6 +6,7 @@
 //! core, where a blocked product takes 90 ms.
 
 use faer::linalg::matmul::matmul;
+use faer::linalg::matmul::triangular::{self, BlockStructure};
 use faer::{Accum, MatMut, MatRef, Par};
 use nalgebra::DMatrix;
 
@@ -45,6 +46,53 @@ pub(crate) fn add_tr_mul(out: &mut DMatrix<f64>, alpha: f64, a: &DMatrix<f64>, b
         alpha,
         Par::Seq,
     );
+}
+
+/// The lower triangle (with the diagonal) of `out += aᵀ a`; the strict upper triangle is
+/// left as it is. Half the work of [`add_tr_mul`].
+pub(crate) fn add_gram_lower(out: &mut DMatrix<f64>, a: &DMatrix<f64>) {
+    assert_eq!(out.shape(), (a.ncols(), a.ncols()), "aᵀ a: the result's shape");
+    triangular::matmul(
+        view_mut(out),
+        BlockStructure::TriangularLower,
+        Accum::Add,
+        view(a).transpose(),
+        BlockStructure::Rectangular,
+        view(a),
+        BlockStructure::Rectangular,
+        1.0,
+        Par::Seq,
+    );
+}
+
+/// Copies the strict lower triangle of the square `m` onto its upper triangle.
+pub(crate) fn mirror_lower(m: &mut DMatrix<f64>) {
+    let n = m.nrows();
+    for c in 0..n {
+        for r in c + 1..n {
+            m[(c, r)] = m[(r, c)];
+        }
+    }
+}
+
+/// `s b` for the symmetric `s` of which only the lower triangle (with the diagonal) is read.
+pub(crate) fn sym_lower_mul(s: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    let n = s.nrows();
+    assert_eq!(b.nrows(), n, "s b: inner dimensions");
+    let mut out = DMatrix::zeros(n, b.ncols());
+    for k in 0..b.ncols() {
+        for c in 0..n {
+            let bc = b[(c, k)];
+            let mut acc = s[(c, c)] * bc;
+            for r in c + 1..n {
+                let v = s[(r, c)];
+                out[(r, k)] += v * bc;
+                acc += v * b[(r, k)];
+            }
+            out[(c, k)] += acc;
+        }
+    }
+    out
 }
 
 /// `aᵀ b`.
@@ -108,5 +156,31 @@ mod tests {
         let want = q.columns(13, 48).tr_mul(&e);
         let rows = tr_mul_rows_from(&q, 13, &e);
         assert!((rows - &want).amax() <= 1e-12 * want.amax());
+        // The lower triangle of a Gram matrix, mirrored, and a product reading only it.
+        let (g, mut out) = (sample(23, 31, 10), sample(31, 31, 11));
+        let upper = out.clone();
+        let mut want = &out + g.tr_mul(&g);
+        add_gram_lower(&mut out, &g);
+        for c in 0..31 {
+            for r in 0..31 {
+                let expected = if r >= c { want[(r, c)] } else { upper[(r, c)] };
+                assert!(
+                    (out[(r, c)] - expected).abs() <= 1e-12 * want.amax(),
+                    "({r}, {c})"
+                );
+            }
+        }
+        mirror_lower(&mut out);
+        mirror_lower(&mut want);
+        assert!((&out - &want).amax() <= 1e-12 * want.amax());
+        let b = sample(31, 2, 12);
+        let mut garbage = want.clone();
+        for c in 1..31 {
+            for r in 0..c {
+                garbage[(r, c)] = 1e9;
+            }
+        }
+        let sb = sym_lower_mul(&garbage, &b);
+        assert!((sb - &want * &b).amax() <= 1e-12 * (&want * &b).amax());
     }
 }
