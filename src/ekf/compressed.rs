@@ -320,15 +320,16 @@ impl Compressed {
             let b = Hx[t] * self.phi.rows(0, 3) + Hl[t] * self.phi.rows(col[t], 2);
             Hphi.rows_mut(2 * t, 2).copy_from(&b);
         }
-        let Wphi = &Linv * Hphi;
+        let Wphi = super::dense::lower_mul(&Linv, &Hphi);
+        let Wt_cols = Wt;
         let Wt = nalgebra::DMatrixView::from_slice(Wt, d, K);
         // What an individual test reads of B, kept current: `x_B += P_{BA⁰} W_φᵀ e` and
         // `P_vB −= (W_v W_φ) P_{A⁰B}`, O(k·n_{A⁰}·(k + 3) + n_{A⁰}·n_B). B's own blocks
         // `P_jj` fall behind (older values, never smaller): [`Compressed::refresh`] brings
         // one up to date when a test could read it.
         if !self.outside.is_empty() {
-            let v = Wphi.tr_mul(&e);
-            let mut dxb = self.pab0.tr_mul(&v);
+            let v = super::dense::tr_mul_vec(&Wphi, &e);
+            let mut dxb = super::dense::tr_mul_vec(&self.pab0, &v);
             let Wv = Wt.rows(0, 3) * &Wphi;
             let mut dPvb = super::dense::mul(&Wv, &self.pab0);
             if let Some(d) = &self.deferred {
@@ -347,7 +348,7 @@ impl Compressed {
                 }
             }
         }
-        self.phi.gemm(-1.0, &Wt, &Wphi, 1.0);
+        super::dense::add_mul_slice(&mut self.phi, -1.0, Wt_cols, d, K, &Wphi);
         super::dense::add_gram_lower(&mut self.psi, &Wphi);
         self.theta.gemv_tr(1.0, &Wphi, &e, 1.0);
         self.dirty = true;
@@ -472,7 +473,19 @@ impl Compressed {
         self.phi = std::mem::replace(&mut self.phi, DMatrix::zeros(0, 0)).insert_rows(r, 2, 0.0);
         self.phi.rows_mut(r, 2).copy_from(&rows);
         self.dirty = true;
-        self.sync_all();
+        // Only the new landmark's rows and columns changed.
+        let idx = self.area_indices();
+        let (lx, lP) = (self.local.x(), self.local.P());
+        let l = idx.len() - 2;
+        for (k, &gk) in idx.iter().enumerate() {
+            for t in l..l + 2 {
+                let gt = idx[t];
+                self.global.P[(gt, gk)] = lP[(t, k)];
+                self.global.P[(gk, gt)] = lP[(k, t)];
+            }
+        }
+        self.global.x[idx[l]] = lx[l];
+        self.global.x[idx[l + 1]] = lx[l + 1];
         j
     }
 
@@ -555,13 +568,16 @@ impl Compressed {
     /// Every entry of the local filter into the whole state.
     fn sync_all(&mut self) {
         let idx = self.area_indices();
-        let (lx, lP) = (self.local.x(), self.local.P());
+        let lx = self.local.x();
         for (r, &gr) in idx.iter().enumerate() {
             self.global.x[gr] = lx[r];
         }
+        let (ld, lld) = (self.global.P.nrows(), self.local.P.nrows());
+        let (gP, lP) = (self.global.P.as_mut_slice(), self.local.P.as_slice());
         for (c, &gc) in idx.iter().enumerate() {
-            for (r, &gr) in idx.iter().enumerate() {
-                self.global.P[(gr, gc)] = lP[(r, c)];
+            let (dst, src) = (&mut gP[gc * ld..(gc + 1) * ld], &lP[c * lld..c * lld + idx.len()]);
+            for (&v, &gr) in src.iter().zip(&idx) {
+                dst[gr] = v;
             }
         }
     }
@@ -755,9 +771,8 @@ impl Compressed {
                 self.base[j] = gP.fixed_view::<2, 2>(3 + 2 * j, 3 + 2 * j).into_owned();
             }
         }
-        let downdate = self.global.downdate;
         self.local = Ekf::from_parts(x, P).expect("the area's state has the pose and whole landmarks");
-        self.local.set_downdate(downdate);
+        self.local.set_downdate(super::Downdate::Blocked);
         self.phi = DMatrix::identity(a.len(), a.len());
         self.psi = DMatrix::zeros(a.len(), a.len());
         self.theta = DVector::zeros(a.len());

@@ -7,10 +7,11 @@
 
 use faer::linalg::matmul::matmul;
 use faer::linalg::matmul::triangular::{self, BlockStructure};
+use faer::linalg::triangular_inverse::invert_lower_triangular;
 use faer::{Accum, MatMut, MatRef, Par};
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 
-fn view(m: &DMatrix<f64>) -> MatRef<'_, f64> {
+pub(crate) fn view(m: &DMatrix<f64>) -> MatRef<'_, f64> {
     MatRef::from_column_major_slice(m.as_slice(), m.nrows(), m.ncols())
 }
 
@@ -63,6 +64,111 @@ pub(crate) fn add_gram_lower(out: &mut DMatrix<f64>, a: &DMatrix<f64>) {
         1.0,
         Par::Seq,
     );
+}
+
+/// `P ← P − Wᵀ W` on the leading `d × d` block of the column-major `P` (leading dimension
+/// `ld`), with `Wt = Wᵀ` (`d × k`, column-major): the lower triangle through the blocked
+/// kernel, then mirrored onto the upper one.
+pub(crate) fn sub_gram_lower(P: &mut [f64], ld: usize, d: usize, Wt: &[f64], k: usize) {
+    if d == 0 {
+        return;
+    }
+    let lhs = MatRef::from_column_major_slice(&Wt[..d * k], d, k);
+    {
+        let dst = MatMut::from_column_major_slice_with_stride_mut(&mut P[..ld * (d - 1) + d], d, d, ld);
+        triangular::matmul(
+            dst,
+            BlockStructure::TriangularLower,
+            Accum::Add,
+            lhs,
+            BlockStructure::Rectangular,
+            lhs.transpose(),
+            BlockStructure::Rectangular,
+            -1.0,
+            Par::Seq,
+        );
+    }
+    for c in 0..d {
+        for r in c + 1..d {
+            P[r * ld + c] = P[c * ld + r];
+        }
+    }
+}
+
+/// `L⁻¹` of the lower-triangular `L` (only its lower triangle is read), blocked.
+pub(crate) fn inv_lower(L: &DMatrix<f64>) -> DMatrix<f64> {
+    let mut out = DMatrix::zeros(L.nrows(), L.ncols());
+    invert_lower_triangular(view_mut(&mut out), view(L), Par::Seq);
+    out
+}
+
+/// `out = a Lᵀ` (`out`: column-major `a.nrows() × L.nrows()`), with `L` lower-triangular.
+pub(crate) fn mul_tr_lower_into(out: &mut [f64], a: MatRef<'_, f64>, L: &DMatrix<f64>) {
+    let (m, k) = (a.nrows(), L.nrows());
+    triangular::matmul(
+        MatMut::from_column_major_slice_mut(&mut out[..m * k], m, k),
+        BlockStructure::Rectangular,
+        Accum::Replace,
+        a,
+        BlockStructure::Rectangular,
+        view(L).transpose(),
+        BlockStructure::TriangularUpper,
+        1.0,
+        Par::Seq,
+    );
+}
+
+/// `L b` with `L` lower-triangular (only its lower triangle read).
+pub(crate) fn lower_mul(L: &DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    let mut out = DMatrix::zeros(L.nrows(), b.ncols());
+    triangular::matmul(
+        view_mut(&mut out),
+        BlockStructure::Rectangular,
+        Accum::Replace,
+        view(L),
+        BlockStructure::TriangularLower,
+        view(b),
+        BlockStructure::Rectangular,
+        1.0,
+        Par::Seq,
+    );
+    out
+}
+
+/// `out += alpha a b` with `a` column-major `m × k` in a slice.
+pub(crate) fn add_mul_slice(
+    out: &mut DMatrix<f64>,
+    alpha: f64,
+    a: &[f64],
+    m: usize,
+    k: usize,
+    b: &DMatrix<f64>,
+) {
+    assert_eq!(b.nrows(), k, "a b: inner dimensions");
+    assert_eq!(out.shape(), (m, b.ncols()), "a b: the result's shape");
+    matmul(
+        view_mut(out),
+        Accum::Add,
+        MatRef::from_column_major_slice(&a[..m * k], m, k),
+        view(b),
+        alpha,
+        Par::Seq,
+    );
+}
+
+/// `aᵀ v` for a vector `v`.
+pub(crate) fn tr_mul_vec(a: &DMatrix<f64>, v: &DVector<f64>) -> DVector<f64> {
+    assert_eq!(a.nrows(), v.len(), "aᵀ v: inner dimensions");
+    let mut out = DVector::zeros(a.ncols());
+    matmul(
+        MatMut::from_column_major_slice_mut(out.as_mut_slice(), a.ncols(), 1),
+        Accum::Replace,
+        view(a).transpose(),
+        MatRef::from_column_major_slice(v.as_slice(), v.len(), 1),
+        1.0,
+        Par::Seq,
+    );
+    out
 }
 
 /// Copies the strict lower triangle of the square `m` onto its upper triangle.
@@ -180,6 +286,32 @@ mod tests {
                 garbage[(r, c)] = 1e9;
             }
         }
+        // The triangular helpers against nalgebra's.
+        let L = DMatrix::from_fn(9, 9, |r, c| {
+            if r > c {
+                sample(9, 9, 13)[(r, c)]
+            } else if r == c {
+                2.0 + r as f64
+            } else {
+                1e9
+            }
+        });
+        let Lt = L.lower_triangle();
+        let inv = Lt.clone().try_inverse().expect("invertible");
+        assert!((inv_lower(&L) - &inv).amax() <= 1e-12 * inv.amax());
+        let a = sample(13, 9, 14);
+        let mut out = vec![0.0; 13 * 9];
+        mul_tr_lower_into(&mut out, view(&a), &L);
+        let aLt = &a * Lt.transpose();
+        assert!((DMatrix::from_column_slice(13, 9, &out) - &aLt).amax() <= 1e-12 * aLt.amax());
+        let bb = sample(9, 7, 15);
+        assert!((lower_mul(&L, &bb) - &Lt * &bb).amax() <= 1e-12 * (&Lt * &bb).amax());
+        let mut acc = sample(13, 7, 16);
+        let sum = &acc - &a * &bb * 0.5;
+        add_mul_slice(&mut acc, -0.5, a.as_slice(), 13, 9, &bb);
+        assert!((acc - &sum).amax() <= 1e-12 * sum.amax());
+        let v = DVector::from_fn(13, |i, _| i as f64 - 6.0);
+        assert!((tr_mul_vec(&a, &v) - a.tr_mul(&v)).amax() <= 1e-12 * a.tr_mul(&v).amax());
         let sb = sym_lower_mul(&garbage, &b);
         assert!((sb - &want * &b).amax() <= 1e-12 * (&want * &b).amax());
     }

@@ -98,7 +98,8 @@ pub struct Ekf {
     downdate: Downdate,
 }
 
-/// How [`Ekf::update`] computes `P ← P − Wᵀ W`. Every choice gives the same bits.
+/// How [`Ekf::update`] computes `P ← P − Wᵀ W`. `Full` and `Symmetric` give the same bits
+/// (nalgebra's gemm's); `Blocked` does not.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Downdate {
     /// The whole matrix, every entry computed, in column strips swept by the AVX-512
@@ -111,6 +112,12 @@ pub enum Downdate {
     /// `Full` on this project's machine: reproducing gemm's bits forces 8 × 8 tiles whose
     /// mirrored stores are scattered over 8 columns each.
     Symmetric { parallel: bool },
+    /// The lower triangle through faer's blocked kernel, then mirrored: half the flops at
+    /// the blocked kernel's speed, but not gemm's bits (exactly symmetric all the same);
+    /// `L⁻¹` and `Wᵀ = (P Hᵀ) L⁻ᵀ` through faer's triangular kernels too.
+    /// The compressed EKF's local filter uses it: its estimate is the full filter's to
+    /// rounding, not to the bit, whatever the downdate.
+    Blocked,
 }
 
 impl Default for Downdate {
@@ -361,17 +368,28 @@ impl Ekf {
         let chol = Cholesky::new(S).ok_or(EkfError::NotPositiveDefinite)?;
         let L = chol.l_dirty();
         // L⁻¹ explicitly (2k × 2k, cheap) so that W = L⁻¹ (P Hᵀ)ᵀ is one GEMM instead of d
-        // small triangular solves.
-        let mut Linv = DMatrix::identity(K, K);
-        if !L.solve_lower_triangular_mut(&mut Linv) {
-            return Err(EkfError::NotPositiveDefinite);
-        }
+        // small triangular solves. `Blocked`: both through faer's triangular kernels.
+        let blocked = self.downdate == Downdate::Blocked;
+        let Linv = if blocked {
+            dense::inv_lower(L)
+        } else {
+            let mut Linv = DMatrix::identity(K, K);
+            if !L.solve_lower_triangular_mut(&mut Linv) {
+                return Err(EkfError::NotPositiveDefinite);
+            }
+            Linv
+        };
         ws.Wt.resize(d * K, 0.0);
-        let mut Wt = DMatrixViewMut::from_slice(&mut ws.Wt[..d * K], d, K);
-        Wt.gemm(1.0, &PHt, &Linv.transpose(), 0.0);
+        if blocked {
+            let PHt = faer::MatRef::from_column_major_slice(&ws.PHt[..d * K], d, K);
+            dense::mul_tr_lower_into(&mut ws.Wt, PHt, &Linv);
+        } else {
+            let mut Wt = DMatrixViewMut::from_slice(&mut ws.Wt[..d * K], d, K);
+            Wt.gemm(1.0, &PHt, &Linv.transpose(), 0.0);
+        }
         ws.W.resize(K * d, 0.0);
         let mut W = DMatrixViewMut::from_slice(&mut ws.W[..K * d], K, d);
-        Wt.transpose_to(&mut W);
+        DMatrixView::from_slice(&ws.Wt[..d * K], d, K).transpose_to(&mut W);
         let e = &Linv * nu;
         if !(ws.Wt[..d * K].iter().all(|v| v.is_finite()) && e.iter().all(|v| v.is_finite())) {
             return Err(EkfError::NotPositiveDefinite);
@@ -392,6 +410,7 @@ impl Ekf {
             Downdate::Symmetric { parallel } => {
                 gram::sub_gram_sym(P, ld, d, Wt, W, K, &mut ws.pack, parallel)
             }
+            Downdate::Blocked => dense::sub_gram_lower(P, ld, d, Wt, K),
         }
         Ok(Some(UpdateParts { Linv, e }))
     }
@@ -693,6 +712,26 @@ mod tests {
                 let (pa, pb) = (a.P().into_owned(), b.P().into_owned());
                 assert_eq!(bits(pa.as_slice()), bits(pb.as_slice()), "P, n = {n}, k = {k}");
             }
+        }
+    }
+
+    #[test]
+    fn the_blocked_downdate_is_the_update_to_rounding_and_symmetric() {
+        for (n, seed) in [(2usize, 2u64), (41, 5), (333, 7)] {
+            let s = crate::slam::synthetic::scene(n, 14, 25.0, seed);
+            let pairs: Vec<(usize, Vector2<f64>)> =
+                s.truth.iter().copied().zip(s.z.iter().copied()).collect();
+            let mut a = s.ekf.clone();
+            let mut b = s.ekf.clone();
+            b.set_downdate(Downdate::Blocked);
+            for _ in 0..2 {
+                a.update(&s.sensor, &pairs).expect("PD");
+                b.update(&s.sensor, &pairs).expect("PD");
+            }
+            let (pa, pb) = (a.P(), b.P());
+            assert!((pa - pb).amax() <= 1e-12 * pa.amax(), "n = {n}");
+            assert!((a.x() - b.x()).amax() <= 1e-12 * a.x().amax(), "n = {n}");
+            assert_eq!(pb, pb.transpose(), "n = {n}: exactly symmetric");
         }
     }
 
