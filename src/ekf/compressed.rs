@@ -197,7 +197,10 @@ impl Compressed {
         c
     }
 
-    /// The whole filter: the area current, the rest as of the last global update.
+    /// The whole filter: the area, the pose, every estimate and `P_vB` current; the blocks of
+    /// the landmarks outside the area current or older (never smaller: see
+    /// [`Compressed::prepare_tests`]); the covariances between two landmarks not both in the
+    /// area as of the last global update.
     pub fn global(&self) -> &Ekf {
         &self.global
     }
