@@ -9,6 +9,7 @@ use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use nalgebra::{Matrix2, Vector2};
+use vpslam::ekf::compressed::Compressed;
 use vpslam::ekf::Downdate;
 use vpslam::model::VictoriaPark;
 use vpslam::slam::synthetic;
@@ -50,7 +51,8 @@ fn ekf(c: &mut Criterion) {
 }
 
 /// The update at large maps (the regimes of the stress study), k = 6, with each downdate:
-/// the full one and the symmetric one, each on one thread and on two.
+/// the full one and the symmetric one, each on one thread and on two, and the blocked one
+/// (faer's kernels, not gemm's bits: the compressed EKF's local filter).
 fn ekf_large(c: &mut Criterion) {
     let mut g = c.benchmark_group("ekf_update_large_k6");
     g.sample_size(10)
@@ -68,6 +70,7 @@ fn ekf_large(c: &mut Criterion) {
             ("full_2_threads", Downdate::Full { parallel: true }),
             ("symmetric", Downdate::Symmetric { parallel: false }),
             ("symmetric_2_threads", Downdate::Symmetric { parallel: true }),
+            ("blocked", Downdate::Blocked),
         ] {
             let mut e = s.ekf.clone();
             e.set_downdate(mode);
@@ -75,6 +78,30 @@ fn ekf_large(c: &mut Criterion) {
                 b.iter(|| black_box(e.update(&s.sensor, pairs)))
             });
         }
+    }
+    g.finish();
+}
+
+/// A dense map (1 000 landmarks over 180 × 180 m, about a quarter of them within the
+/// compressed filter's area of 30 + 2 × 10 m): one update with the `k` nearest visible
+/// landmarks, by the full EKF and by the compressed one inside its area (the local update,
+/// `φ`, `ψ`, `θ`, and the estimates and pose covariances of the landmarks outside).
+fn ekf_dense(c: &mut Criterion) {
+    let mut g = c.benchmark_group("ekf_update_dense_n1000");
+    g.sample_size(20)
+        .measurement_time(Duration::from_secs(3))
+        .warm_up_time(Duration::from_millis(500));
+    for k in [6usize, 40] {
+        let s = synthetic::scene(1000, k, 90.0, 3);
+        let pairs: Vec<(usize, Vector2<f64>)> = s.truth.iter().copied().zip(s.z.iter().copied()).collect();
+        let mut full = s.ekf.clone();
+        g.bench_with_input(BenchmarkId::new("full", k), &pairs, |b, pairs| {
+            b.iter(|| black_box(full.update(&s.sensor, pairs)))
+        });
+        let mut cekf = Compressed::new(s.ekf.clone(), s.sensor.max_range, 10.0);
+        g.bench_with_input(BenchmarkId::new("compressed", k), &pairs, |b, pairs| {
+            b.iter(|| black_box(cekf.update(&s.sensor, pairs)))
+        });
     }
     g.finish();
 }
@@ -112,5 +139,5 @@ fn memory(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, ekf, ekf_large, memory);
+criterion_group!(benches, ekf, ekf_large, ekf_dense, memory);
 criterion_main!(benches);

@@ -156,19 +156,36 @@ pub(crate) fn add_mul_slice(
     );
 }
 
-/// `aᵀ v` for a vector `v`.
+/// `aᵀ v` for a vector `v`: one dot product per column of the column-major `a`, each over
+/// eight running sums (contiguous, vectorised; faer's product packs `a` first, which costs
+/// more than the product for one vector).
 pub(crate) fn tr_mul_vec(a: &DMatrix<f64>, v: &DVector<f64>) -> DVector<f64> {
-    assert_eq!(a.nrows(), v.len(), "aᵀ v: inner dimensions");
-    let mut out = DVector::zeros(a.ncols());
-    matmul(
-        MatMut::from_column_major_slice_mut(out.as_mut_slice(), a.ncols(), 1),
-        Accum::Replace,
-        view(a).transpose(),
-        MatRef::from_column_major_slice(v.as_slice(), v.len(), 1),
-        1.0,
-        Par::Seq,
-    );
-    out
+    let n = a.nrows();
+    assert_eq!(n, v.len(), "aᵀ v: inner dimensions");
+    let v = v.as_slice();
+    DVector::from_iterator(
+        a.ncols(),
+        a.as_slice()
+            .chunks_exact(n.max(1))
+            .take(a.ncols())
+            .map(|col| dot(col, v)),
+    )
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..8 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut s = ((acc[0] + acc[4]) + (acc[1] + acc[5])) + ((acc[2] + acc[6]) + (acc[3] + acc[7]));
+    for (x, y) in ra.iter().zip(rb) {
+        s += x * y;
+    }
+    s
 }
 
 /// Copies the strict lower triangle of the square `m` onto its upper triangle.
