@@ -382,9 +382,7 @@ impl Compressed {
             }
             let cols = self.pab0.columns(2 * l, 2).into_owned();
             let D = cols.tr_mul(&super::dense::sym_lower_mul(&self.psi, &cols));
-            let b = &self.base[j];
-            let off = b[(1, 0)] - D[(1, 0)];
-            let block = Matrix2::new(b[(0, 0)] - D[(0, 0)], off, off, b[(1, 1)] - D[(1, 1)]);
+            let block = less(&self.base[j], D[(0, 0)], D[(1, 0)], D[(1, 1)]);
             let g = 3 + 2 * j;
             self.global.P.fixed_view_mut::<2, 2>(g, g).copy_from(&block);
             self.current[j] = true;
@@ -786,6 +784,13 @@ impl Compressed {
     }
 }
 
+/// A landmark's own block `b − D`, given `D`'s lower triangle `d00, d10, d11` (the products
+/// that form `D` need not be bit-symmetric; the block is).
+fn less(b: &Matrix2<f64>, d00: f64, d10: f64, d11: f64) -> Matrix2<f64> {
+    let off = b[(1, 0)] - d10;
+    Matrix2::new(b[(0, 0)] - d00, off, off, b[(1, 1)] - d11)
+}
+
 /// At most this many steps share a global update's pending `P_BB` term.
 pub const SPREAD_MAX: usize = 32;
 
@@ -974,9 +979,7 @@ impl Pending {
         self.diag_undone[l] = false;
         let cols = self.pab0.columns(2 * l, 2);
         let D = cols.tr_mul(&(&self.psi * cols));
-        let b = &self.bases[l];
-        let off = b[(1, 0)] - D[(1, 0)];
-        Matrix2::new(b[(0, 0)] - D[(0, 0)], off, off, b[(1, 1)] - D[(1, 1)])
+        less(&self.bases[l], D[(0, 0)], D[(1, 0)], D[(1, 1)])
     }
 
     /// The covariance entry of column `c` (a state index of the whole filter), if pending.
@@ -1017,9 +1020,8 @@ impl Pending {
                 if !std::mem::replace(&mut self.diag_undone[l], false) {
                     continue;
                 }
-                let (r, b) = (2 * l - c0, &self.bases[l]);
-                let off = b[(1, 0)] - D[(r + 1, r)];
-                let block = Matrix2::new(b[(0, 0)] - D[(r, r)], off, off, b[(1, 1)] - D[(r + 1, r + 1)]);
+                let r = 2 * l - c0;
+                let block = less(&self.bases[l], D[(r, r)], D[(r + 1, r)], D[(r + 1, r + 1)]);
                 ekf.P
                     .fixed_view_mut::<2, 2>(3 + 2 * j, 3 + 2 * j)
                     .copy_from(&block);
@@ -1049,9 +1051,7 @@ impl Pending {
             let gr = self.state_index(r).expect("an entering landmark is pending");
             // Its own block, from its base (the new area's filter starts from it).
             if r % 2 == 1 {
-                let b = &self.bases[lr];
-                let off = b[(1, 0)] - E[(i, r - 1)];
-                let block = Matrix2::new(b[(0, 0)] - E[(i - 1, r - 1)], off, off, b[(1, 1)] - E[(i, r)]);
+                let block = less(&self.bases[lr], E[(i - 1, r - 1)], E[(i, r - 1)], E[(i, r)]);
                 ekf.P.fixed_view_mut::<2, 2>(gr - 1, gr - 1).copy_from(&block);
                 self.diag_undone[lr] = false;
             }
