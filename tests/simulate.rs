@@ -205,20 +205,30 @@ fn simulate_reads_bailey_maps_and_checks_health() {
 #[test]
 fn simulate_reads_the_divergence_table_and_reports_the_pairings_nis() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let alarms = |out: &Path| -> (usize, Vec<f64>) {
+    let column = |out: &Path, name: &str| -> Vec<String> {
         let mut rdr = csv::Reader::from_path(out.join("runs.csv")).expect("runs.csv");
         let header = rdr.headers().expect("header").clone();
-        let col = |name: &str| header.iter().position(|h| h == name).expect(name);
-        let (alarm, nis) = (col("alarm_at_step"), col("max_nis_per_dof"));
-        let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.expect("row")).collect();
+        let col = header.iter().position(|h| h == name).expect(name);
+        rdr.records().map(|r| r.expect("row")[col].to_string()).collect()
+    };
+    let numbers = |out: &Path, name: &str| -> Vec<f64> {
+        column(out, name).iter().map(|v| v.parse().expect("number")).collect()
+    };
+    let alarms = |out: &Path| -> (usize, Vec<f64>) {
         (
-            rows.iter().filter(|r| !r[alarm].is_empty()).count(),
-            rows.iter().map(|r| r[nis].parse().expect("number")).collect(),
+            column(out, "alarm_at_step").iter().filter(|v| !v.is_empty()).count(),
+            numbers(out, "max_nis_per_dof"),
         )
     };
     let plain = dir.path().join("plain");
     simulate(&plain, "2", &["--no-jc"]);
     let (none, nis) = alarms(&plain);
+    // The updates' pose corrections are consistent with their covariance too: the
+    // windowed χ² per degree of freedom peaks a little above 1.
+    let corrections = numbers(&plain, "max_correction_per_dof");
+    for v in &corrections {
+        assert!(*v > 0.8 && *v < 2.0, "{corrections:?}");
+    }
     assert_eq!(
         none, 0,
         "the default detector raises nothing on the clean embedded map"
@@ -237,6 +247,14 @@ fn simulate_reads_the_divergence_table_and_reports_the_pairings_nis() {
     let (alarmed, nis_on) = alarms(&on);
     assert_eq!(alarmed, nis_on.len());
     assert_eq!(nis_on, nis, "the test does not change the filter");
+    // The pose-correction test at 0.5 likewise alarms every run, and changes nothing else.
+    fs::write(&cfg, "[divergence]\ncorrection_confidence = 0.5\n").expect("write");
+    let corr = dir.path().join("corr");
+    simulate(&corr, "2", &["--no-jc", "--config", cfg.to_str().expect("utf-8")]);
+    let (alarmed, nis_corr) = alarms(&corr);
+    assert_eq!(alarmed, nis_corr.len());
+    assert_eq!(nis_corr, nis);
+    assert_eq!(numbers(&corr, "max_correction_per_dof"), corrections);
 
     fs::write(&cfg, "[divergence]\nnis_confidence = 1.5\n").expect("write");
     Command::cargo_bin("vpslam")

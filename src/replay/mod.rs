@@ -595,6 +595,8 @@ impl<'a> Run<'a> {
                     max_miss_share: d.max_miss_share,
                     nis_onset_frame: d.nis_onset_frame,
                     max_nis_per_dof: d.max_nis_per_dof,
+                    correction_onset_frame: d.correction_onset_frame,
+                    max_correction_per_dof: d.max_correction_per_dof,
                 }
             },
             perturbation: None,

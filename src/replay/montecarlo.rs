@@ -98,6 +98,9 @@ pub struct RunRow {
     /// The detector's largest windowed NIS per degree of freedom.
     #[serde(default)]
     pub max_nis_per_dof: f64,
+    /// The detector's largest windowed pose correction per degree of freedom.
+    #[serde(default)]
+    pub max_correction_per_dof: f64,
     /// Clutter injected, inside the range limits, and what became of it.
     pub clutter_injected: usize,
     pub clutter_used: usize,
@@ -144,6 +147,7 @@ impl RunRow {
             alarm_at_s: s.divergence.onset_time,
             max_miss_share: s.divergence.max_miss_share,
             max_nis_per_dof: s.divergence.max_nis_per_dof,
+            max_correction_per_dof: s.divergence.max_correction_per_dof,
             clutter_injected: p.injected,
             clutter_used: p.clutter_used,
             clutter_matched: p.clutter_matched,
@@ -534,6 +538,7 @@ mod tests {
             alarm_at_s: None,
             max_miss_share: 0.0,
             max_nis_per_dof: 0.0,
+            max_correction_per_dof: 0.0,
             clutter_injected: 0,
             clutter_used: 0,
             clutter_matched: 0,

@@ -276,6 +276,12 @@ pub struct DivergenceSummary {
     pub nis_onset_frame: Option<usize>,
     #[serde(default)]
     pub max_nis_per_dof: f64,
+    /// The first frame the pose-correction test alarmed, and the largest windowed pose
+    /// correction per degree of freedom (about 1 for a consistent filter).
+    #[serde(default)]
+    pub correction_onset_frame: Option<usize>,
+    #[serde(default)]
+    pub max_correction_per_dof: f64,
 }
 
 /// What a run's perturbation of the log did, and what became of the injected clutter.

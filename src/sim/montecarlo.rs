@@ -293,6 +293,8 @@ pub struct RunRow {
     pub max_miss_share: f64,
     /// The detector's largest windowed NIS per degree of freedom.
     pub max_nis_per_dof: f64,
+    /// The detector's largest windowed pose correction per degree of freedom.
+    pub max_correction_per_dof: f64,
     /// Filter wall time of the run (s); not reproducible.
     pub slam_wall_s: f64,
     /// Association wall time of the run (s); not reproducible.
@@ -536,6 +538,7 @@ fn run_row(method: &str, run: usize, res: &RunResult, bands: &NeesBands) -> RunR
         alarm_at: alarm_step(res),
         max_miss_share: res.detector.max_miss_share,
         max_nis_per_dof: res.detector.max_nis_per_dof,
+        max_correction_per_dof: res.detector.max_correction_per_dof,
         slam_wall_s: res.slam_time.as_secs_f64(),
         assoc_wall_s: res.assoc_time.as_secs_f64(),
         slam_cpu_s: res.slam_cpu.map(|d| d.as_secs_f64()),
@@ -714,6 +717,7 @@ struct RunCsvRow<'a> {
     alarm_at_step: Option<usize>,
     max_miss_share: f64,
     max_nis_per_dof: f64,
+    max_correction_per_dof: f64,
     slam_wall_s: f64,
     assoc_wall_s: f64,
     slam_cpu_s: Option<f64>,
@@ -755,6 +759,7 @@ impl<'a> RunCsvRow<'a> {
             alarm_at_step: r.alarm_at,
             max_miss_share: r.max_miss_share,
             max_nis_per_dof: r.max_nis_per_dof,
+            max_correction_per_dof: r.max_correction_per_dof,
             slam_wall_s: r.slam_wall_s,
             assoc_wall_s: r.assoc_wall_s,
             slam_cpu_s: r.slam_cpu_s,

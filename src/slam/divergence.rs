@@ -14,6 +14,15 @@
 //! the same window, the sum of their individual NIS against `χ²(2N, nis_confidence)`; the
 //! largest windowed NIS per degree of freedom is reported either way.
 //!
+//! A third test, off by default, is on what the update did to the pose: the correction
+//! `c = x⁺ − x⁻` of the vehicle's pose by each scan's update has, for a consistent filter,
+//! the covariance `C = P⁻_vv − P⁺_vv` (`K S Kᵀ`, the pose block), so `cᵀ C⁺ c` is χ² with
+//! the rank of `C` degrees of freedom. Over the window, their sum against `χ²(Σ rank,
+//! correction_confidence)`; the largest windowed sum per degree of freedom is reported
+//! either way. It is the part of the pairings' NIS that moved the pose: wrong pairings that
+//! drag the vehicle weigh in it with three degrees of freedom a scan instead of two per
+//! pairing.
+//!
 //! The thresholds are set a priori (no GPS, no ground truth was used to choose them) and
 //! judged against ground truth in the simulator's study tables and against the divergence
 //! verdict of `vpslam compare --runs`. As measured (docs/methods.md) the miss test raises
@@ -22,6 +31,7 @@
 
 use std::collections::VecDeque;
 
+use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
 
 /// The `[divergence]` table.
@@ -47,6 +57,10 @@ pub struct DivergenceConfig {
     pub nis_confidence: f64,
     /// Fewest pairings in the window for the NIS test. Default 20.
     pub min_pairings: u32,
+    /// The third test, on the pose corrections: the alarm is raised when the window's sum
+    /// of `cᵀ C⁺ c` exceeds `χ²(Σ rank C, correction_confidence)`. Default 1: the test is
+    /// off; the largest windowed sum per degree of freedom is reported either way.
+    pub correction_confidence: f64,
 }
 
 impl Default for DivergenceConfig {
@@ -58,6 +72,7 @@ impl Default for DivergenceConfig {
             min_hits: 3,
             nis_confidence: 1.0,
             min_pairings: 20,
+            correction_confidence: 1.0,
         }
     }
 }
@@ -80,6 +95,12 @@ impl DivergenceConfig {
                 format!("must lie in (0, 1], found {}", self.nis_confidence),
             ));
         }
+        if !(self.correction_confidence > 0.0 && self.correction_confidence <= 1.0) {
+            return Err((
+                "divergence.correction_confidence",
+                format!("must lie in (0, 1], found {}", self.correction_confidence),
+            ));
+        }
         Ok(())
     }
 }
@@ -93,6 +114,9 @@ pub struct Evidence {
     /// The sum of the pairings' individual NIS, and their number.
     pub nis_sum: f64,
     pub pairings: u32,
+    /// The update's pose correction `cᵀ C⁺ c` and the rank of `C` ([`pose_correction`]).
+    pub correction: f64,
+    pub correction_dof: u32,
 }
 
 /// What the detector said about a run.
@@ -111,6 +135,13 @@ pub struct DivergenceReport {
     /// about 1 for a consistent filter.
     #[serde(default)]
     pub max_nis_per_dof: f64,
+    /// The first scan the pose-correction test alarmed (also counted in `onset_frame`).
+    #[serde(default)]
+    pub correction_onset_frame: Option<usize>,
+    /// The largest windowed pose correction per degree of freedom (`Σ cᵀ C⁺ c / Σ rank`),
+    /// with at least `min_pairings` degrees of freedom: about 1 for a consistent filter.
+    #[serde(default)]
+    pub max_correction_per_dof: f64,
 }
 
 impl std::ops::AddAssign for Evidence {
@@ -119,6 +150,8 @@ impl std::ops::AddAssign for Evidence {
         self.misses += e.misses;
         self.nis_sum += e.nis_sum;
         self.pairings += e.pairings;
+        self.correction += e.correction;
+        self.correction_dof += e.correction_dof;
     }
 }
 
@@ -128,6 +161,8 @@ impl std::ops::SubAssign for Evidence {
         self.misses -= e.misses;
         self.nis_sum -= e.nis_sum;
         self.pairings -= e.pairings;
+        self.correction -= e.correction;
+        self.correction_dof -= e.correction_dof;
     }
 }
 
@@ -145,6 +180,8 @@ pub struct Monitor {
     sum: Evidence,
     /// `χ²(2N, nis_confidence)` by N, filled as needed.
     nis_gate: Vec<f64>,
+    /// `χ²(d, correction_confidence)` by d, filled as needed.
+    correction_gate: Vec<f64>,
     report: DivergenceReport,
 }
 
@@ -170,7 +207,11 @@ impl Monitor {
         if nis {
             self.report.nis_onset_frame.get_or_insert(index);
         }
-        let alarm = misses || nis;
+        let correction = self.correction_alarm();
+        if correction {
+            self.report.correction_onset_frame.get_or_insert(index);
+        }
+        let alarm = misses || nis || correction;
         if alarm {
             self.report.frames_alarmed += 1;
             self.report.onset_frame.get_or_insert(index);
@@ -211,9 +252,60 @@ impl Monitor {
         sum > self.nis_gate[n]
     }
 
+    fn correction_alarm(&mut self) -> bool {
+        let d = self.sum.correction_dof;
+        if d < self.cfg.min_pairings.max(1) {
+            return false;
+        }
+        let sum = self.sum.correction.max(0.0);
+        self.report.max_correction_per_dof = self.report.max_correction_per_dof.max(sum / f64::from(d));
+        if self.cfg.correction_confidence >= 1.0 {
+            return false;
+        }
+        let d = d as usize;
+        while self.correction_gate.len() <= d {
+            let k = self.correction_gate.len();
+            self.correction_gate.push(crate::assoc::gating::chi2_quantile(
+                self.cfg.correction_confidence,
+                k,
+            ));
+        }
+        sum > self.correction_gate[d]
+    }
+
     pub fn report(&self) -> DivergenceReport {
         self.report
     }
+}
+
+/// The update's correction of the pose, `c = x⁺ − x⁻` (heading wrapped), against its
+/// covariance for a consistent filter, `C = P⁻_vv − P⁺_vv`: `(cᵀ C⁺ c, rank C)`, with the
+/// directions whose variance the update reduced by less than 10⁻⁹ of `P⁻_vv`'s trace left
+/// out (a scan without pairings gives `(0, 0)`).
+pub fn pose_correction(
+    before: &Vector3<f64>,
+    P_before: &Matrix3<f64>,
+    after: &Vector3<f64>,
+    P_after: &Matrix3<f64>,
+) -> (f64, u32) {
+    let mut c = after - before;
+    c.z = crate::geometry::wrap_angle(c.z);
+    let C = P_before - P_after;
+    let C = (C + C.transpose()) * 0.5;
+    let tol = 1e-9 * P_before.trace().abs();
+    if tol.is_nan() || tol <= 0.0 || !c.iter().all(|v| v.is_finite()) {
+        return (0.0, 0);
+    }
+    let eig = C.symmetric_eigen();
+    let (mut q, mut rank) = (0.0, 0u32);
+    for (k, &l) in eig.eigenvalues.iter().enumerate() {
+        if l > tol {
+            let u = eig.eigenvectors.column(k).dot(&c);
+            q += u * u / l;
+            rank += 1;
+        }
+    }
+    (q, rank)
 }
 
 #[cfg(test)]
@@ -295,5 +387,100 @@ mod tests {
             assert!(!m.frame(k, misses(0, 0)));
         }
         assert_eq!(m.report(), DivergenceReport::default());
+    }
+
+    #[test]
+    fn the_pose_correction_is_chi_square_with_the_rank_for_a_consistent_update() {
+        use nalgebra::Matrix2x3;
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, StandardNormal};
+        // A prior on the pose and one range-bearing-like pairing (2 rows, so C has rank 2),
+        // then two pairings (rank 3): under the model, E[cᵀ C⁺ c] is the rank.
+        let P = Matrix3::new(0.5, 0.1, 0.02, 0.1, 0.4, -0.01, 0.02, -0.01, 0.03);
+        let H1 = Matrix2x3::new(0.8, 0.6, 0.0, -0.03, 0.04, -1.0);
+        let H2 = Matrix2x3::new(-0.6, 0.8, 0.0, 0.05, 0.06, -1.0);
+        let R = nalgebra::Matrix2::new(0.04, 0.0, 0.0, 0.002);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut normal = |n: usize| -> Vec<f64> { (0..n).map(|_| StandardNormal.sample(&mut rng)).collect() };
+        let Lp = P.cholesky().expect("SPD").l();
+        let Lr = R.cholesky().expect("SPD").l();
+        for (hs, rank) in [(vec![H1], 2u32), (vec![H1, H2], 3)] {
+            let m = 2 * hs.len();
+            let mut H = nalgebra::DMatrix::zeros(m, 3);
+            let mut Rm = nalgebra::DMatrix::zeros(m, m);
+            for (k, h) in hs.iter().enumerate() {
+                H.view_mut((2 * k, 0), (2, 3)).copy_from(h);
+                Rm.view_mut((2 * k, 2 * k), (2, 2)).copy_from(&R);
+            }
+            let Pd = nalgebra::DMatrix::from_column_slice(3, 3, P.as_slice());
+            let S = &H * &Pd * H.transpose() + &Rm;
+            let K = &Pd * H.transpose() * S.clone().try_inverse().expect("S");
+            let Pa = &Pd - &K * &H * &Pd;
+            let Pa = Matrix3::from_column_slice(Pa.as_slice());
+            let x0 = Vector3::new(10.0, -4.0, 3.1);
+            let draws = 4000;
+            let mut sum = 0.0;
+            for _ in 0..draws {
+                let e = Lp * Vector3::from_column_slice(&normal(3));
+                let mut v = nalgebra::DVector::zeros(m);
+                for k in 0..hs.len() {
+                    let w = Lr * nalgebra::Vector2::from_column_slice(&normal(2));
+                    v.rows_mut(2 * k, 2).copy_from(&w);
+                }
+                let nu = &H * nalgebra::DVector::from_column_slice(e.as_slice()) + v;
+                let c = &K * nu;
+                let after = x0 + Vector3::from_column_slice(c.as_slice());
+                let (q, r) = pose_correction(&x0, &P, &after, &Pa);
+                assert_eq!(r, rank);
+                sum += q;
+            }
+            let mean = sum / f64::from(draws);
+            // χ²(r) has variance 2r: the mean of 4 000 is within 0.15 of r at 5σ.
+            assert!((mean - f64::from(rank)).abs() < 0.15, "rank {rank}: mean {mean}");
+            // The heading wraps: the same correction across ±π gives the same statistic.
+            let c = Vector3::new(0.1, -0.2, 0.05);
+            let (a, _) = pose_correction(&x0, &P, &(x0 + c), &Pa);
+            let wrapped = Vector3::new(x0.x + c.x, x0.y + c.y, x0.z + c.z - 2.0 * std::f64::consts::PI);
+            let (b, _) = pose_correction(&x0, &P, &wrapped, &Pa);
+            assert!((a - b).abs() < 1e-9 * a.max(1.0), "{a} {b}");
+        }
+        // No pairings: the update changed nothing, and nothing is tested.
+        assert_eq!(
+            pose_correction(&Vector3::zeros(), &P, &Vector3::zeros(), &P),
+            (0.0, 0)
+        );
+    }
+
+    #[test]
+    fn the_correction_test_alarms_on_corrections_beyond_the_covariance_when_it_is_on() {
+        let on = DivergenceConfig {
+            correction_confidence: 0.999,
+            ..DivergenceConfig::default()
+        };
+        let corrections = |q: f64| Evidence {
+            correction: q,
+            correction_dof: 3,
+            ..Evidence::default()
+        };
+        for cfg in [DivergenceConfig::default(), on.clone()] {
+            let mut m = Monitor::new(&cfg);
+            for k in 0..100 {
+                assert!(!m.frame(k, corrections(3.0)));
+            }
+            assert!((m.report().max_correction_per_dof - 1.0).abs() < 1e-9);
+            for k in 100..140 {
+                m.frame(k, corrections(9.0));
+            }
+            let r = m.report();
+            assert!((r.max_correction_per_dof - 3.0).abs() < 1e-9, "{r:?}");
+            if cfg == on {
+                // χ²(75, 0.999) ≈ 118: the window's sum passes it some scans in.
+                let onset = r.correction_onset_frame.expect("alarmed");
+                assert!(onset > 100 && onset < 115, "{onset}");
+                assert_eq!(r.onset_frame, Some(onset));
+            } else {
+                assert!(!r.alarmed(), "{r:?}");
+            }
+        }
     }
 }

@@ -324,9 +324,19 @@ impl<M: MotionModel> Slam<M> {
         let gate_rejected = pairing_nis.beyond_gate.len();
         association.diag.pairings = association.diag.pairings.saturating_sub(gate_rejected);
         let update_n = self.filter.ekf().n_landmarks();
+        let before = pose_and_covariance(self.filter.ekf());
         let measurement_ids = self.update_and_augment(z, &association.decisions)?;
-        let (removed, alarm) =
-            self.manage_landmarks(z, &association.decisions, update_n, &likelihoods, &pairing_nis);
+        // What the update did to the pose (augmentation leaves it), for the detector.
+        let after = pose_and_covariance(self.filter.ekf());
+        let correction = divergence::pose_correction(&before.0, &before.1, &after.0, &after.1);
+        let (removed, alarm) = self.manage_landmarks(
+            z,
+            &association.decisions,
+            update_n,
+            &likelihoods,
+            &pairing_nis,
+            correction,
+        );
         self.steps += 1;
         if self.params.check_health {
             if let Filter::Compressed(c) = &mut self.filter {
@@ -411,6 +421,7 @@ impl<M: MotionModel> Slam<M> {
         old: usize,
         likelihoods: &[(usize, f64)],
         pairing_nis: &PairingNis,
+        correction: (f64, u32),
     ) -> (Vec<RemovedLandmark>, bool) {
         let frame = self.filter.ekf().frame(z, &self.params.sensor);
         let missed = landmarks::missed(
@@ -420,7 +431,7 @@ impl<M: MotionModel> Slam<M> {
             self.params.min_range,
             &self.params.landmarks,
         );
-        let alarm = self.divergence_evidence(decisions, &missed, pairing_nis);
+        let alarm = self.divergence_evidence(decisions, &missed, pairing_nis, correction);
         let likelihood = |j: usize| likelihoods.iter().find(|(k, _)| *k == j).map_or(0.0, |(_, g)| *g);
         let remove = self.manager.frame_with(
             self.steps,
@@ -455,13 +466,14 @@ impl<M: MotionModel> Slam<M> {
         (gone, alarm)
     }
 
-    /// The scan's chances and misses of established landmarks and its pairings' NIS, into
-    /// the detector.
+    /// The scan's chances and misses of established landmarks, its pairings' NIS and the
+    /// update's pose correction, into the detector.
     fn divergence_evidence(
         &mut self,
         decisions: &[Decision],
         missed: &[bool],
         pairing_nis: &PairingNis,
+        correction: (f64, u32),
     ) -> bool {
         let mut matched = vec![false; missed.len()];
         for d in decisions {
@@ -485,6 +497,8 @@ impl<M: MotionModel> Slam<M> {
                 misses,
                 nis_sum: pairing_nis.sum,
                 pairings: pairing_nis.pairings,
+                correction: correction.0,
+                correction_dof: correction.1,
             },
         )
     }
@@ -652,6 +666,11 @@ fn pairing_nis(frame: &Frame<'_>, decisions: &[Decision], gate: Option<f64>) -> 
         }
     }
     out
+}
+
+/// The vehicle's pose and its covariance block.
+fn pose_and_covariance(ekf: &Ekf) -> (Vector3<f64>, Matrix3<f64>) {
+    (ekf.pose(), ekf.P().fixed_view::<3, 3>(0, 0).into_owned())
 }
 
 /// [`pairing_nis`]: the sum of the pairings' NIS, their number, and the measurements whose
