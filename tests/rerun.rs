@@ -8,9 +8,9 @@ use std::fs;
 use std::path::Path;
 
 use predicates::prelude::*;
-use rerun::external::re_log_encoding::Decoder;
-use rerun::log::{Chunk, LogMsg};
-use rerun::{StoreKind, TimelineName};
+use re_log_encoding::Decoder;
+use re_sdk::log::{Chunk, LogMsg};
+use re_sdk::{StoreKind, TimelineName};
 
 mod common;
 use common::{victoria_park_dir, vpslam};

@@ -40,10 +40,11 @@ use std::time::Duration;
 
 use anyhow::{anyhow, bail, Context, Result};
 use nalgebra::Vector2;
-use rerun::external::re_log_encoding::{CrateVersion, Encoder, EncodingOptions};
-use rerun::log::{ChunkBatcherConfig, LogMsg, TimeColumn};
-use rerun::sink::{LogSink, SinkFlushError};
-use rerun::{Color, Radius, RecordingStream, SerializedComponentColumn};
+use re_log_encoding::{CrateVersion, Encoder, EncodingOptions};
+use re_sdk::log::{ChunkBatcherConfig, LogMsg, TimeColumn};
+use re_sdk::sink::{LogSink, SinkFlushError};
+use re_sdk::{RecordingStream, SerializedComponentColumn};
+use re_sdk_types::components::{Color, Radius};
 
 use super::{FrameOutcome, Observer, ReplayResult};
 use crate::assoc::Decision;
@@ -432,7 +433,7 @@ impl Recorder {
             error: None,
         }));
         let (_, store_info, properties, batcher_config, hooks, _) =
-            rerun::RecordingStreamBuilder::new(APP_ID)
+            re_sdk::RecordingStreamBuilder::new(APP_ID)
                 .recording_name(name)
                 .batcher_config(ChunkBatcherConfig::DEFAULT)
                 .into_args();
@@ -449,7 +450,7 @@ impl Recorder {
         blueprint()
             .send(
                 &rec,
-                rerun::blueprint::BlueprintActivation {
+                re_sdk::blueprint::BlueprintActivation {
                     make_active: true,
                     make_default: true,
                 },
@@ -457,8 +458,11 @@ impl Recorder {
             .map_err(|e| anyhow!("starting the rerun recording: {e}"))?;
         // rerun's 2D views draw y downwards (image rows); the map is drawn y up, as the
         // plots, by mirroring `world` in the view (the logged coordinates are the map's).
-        rec.log_static("world", &rerun::Transform3D::from_scale((1.0, -1.0, 1.0)))
-            .map_err(|e| anyhow!("starting the rerun recording: {e}"))?;
+        rec.log_static(
+            "world",
+            &re_sdk_types::archetypes::Transform3D::from_scale((1.0, -1.0, 1.0)),
+        )
+        .map_err(|e| anyhow!("starting the rerun recording: {e}"))?;
         let circle = (0..=ELLIPSE_SEGMENTS)
             .map(|i| {
                 let t = i as f64 / ELLIPSE_SEGMENTS as f64 * std::f64::consts::TAU;
@@ -710,20 +714,24 @@ impl Recorder {
 
     /// Sends every buffered entity, the GPS fixes, the legend and the summary.
     fn send(&mut self, rec: &RecordingStream, result: &ReplayResult) -> Result<()> {
-        rec.log_static(paths::LEGEND, &rerun::TextDocument::from_markdown(legend()))?;
+        rec.log_static(
+            paths::LEGEND,
+            &re_sdk_types::archetypes::TextDocument::from_markdown(legend()),
+        )?;
         rec.log_static(
             paths::SUMMARY,
-            &rerun::TextDocument::from_markdown(summary_text(result)),
+            &re_sdk_types::archetypes::TextDocument::from_markdown(summary_text(result)),
         )?;
         for (r0, r1) in chunks(self.pose.len()) {
-            let columns = rerun::Arrows2D::from_vectors(self.pose_vectors[r0..r1].iter().copied())
-                .with_origins(self.pose_origins[r0..r1].iter().copied())
-                .columns_of_unit_batches()?
-                .chain(
-                    rerun::Arrows2D::update_fields()
-                        .with_colors(vec![color(POSE); r1 - r0])
-                        .columns_of_unit_batches()?,
-                );
+            let columns =
+                re_sdk_types::archetypes::Arrows2D::from_vectors(self.pose_vectors[r0..r1].iter().copied())
+                    .with_origins(self.pose_origins[r0..r1].iter().copied())
+                    .columns_of_unit_batches()?
+                    .chain(
+                        re_sdk_types::archetypes::Arrows2D::update_fields()
+                            .with_colors(vec![color(POSE); r1 - r0])
+                            .columns_of_unit_batches()?,
+                    );
             rec.send_columns(paths::POSE, self.pose.columns(r0..r1), columns)?;
         }
         send_strips(rec, paths::POSE_ELLIPSE, &self.pose_ellipse)?;
@@ -795,12 +803,13 @@ fn send_points(rec: &RecordingStream, path: &str, rows: &PointRows) -> Result<()
     for (r0, r1) in chunks(rows.index.len()) {
         let (a, b) = (off[r0], off[r1]);
         let lengths = rows.lengths[r0..r1].to_vec();
-        let mut arch = rerun::Points2D::new(rows.points[a..b].iter().copied());
+        let mut arch = re_sdk_types::archetypes::Points2D::new(rows.points[a..b].iter().copied());
         if rows.color.is_none() {
             arch = arch.with_colors(rows.colors[a..b].iter().copied());
         }
         let mut columns: Vec<SerializedComponentColumn> = arch.columns(lengths)?.collect();
-        let mut per_row = rerun::Points2D::update_fields().with_radii(vec![rows.radius; r1 - r0]);
+        let mut per_row =
+            re_sdk_types::archetypes::Points2D::update_fields().with_radii(vec![rows.radius; r1 - r0]);
         if let Some(c) = rows.color {
             per_row = per_row.with_colors(vec![c; r1 - r0]);
         }
@@ -816,12 +825,12 @@ fn send_strips(rec: &RecordingStream, path: &str, rows: &StripRows) -> Result<()
         let (a, b) = (off[r0], off[r1]);
         let lengths = rows.lengths[r0..r1].to_vec();
         let mut columns: Vec<SerializedComponentColumn> =
-            rerun::LineStrips2D::new(rows.strips[a..b].iter().map(Vec::as_slice))
+            re_sdk_types::archetypes::LineStrips2D::new(rows.strips[a..b].iter().map(Vec::as_slice))
                 .with_colors(rows.colors[a..b].iter().copied())
                 .columns(lengths)?
                 .collect();
         columns.extend(
-            rerun::LineStrips2D::update_fields()
+            re_sdk_types::archetypes::LineStrips2D::update_fields()
                 .with_radii(vec![rows.radius; r1 - r0])
                 .columns_of_unit_batches()?,
         );
@@ -835,15 +844,16 @@ fn send_scalars(rec: &RecordingStream, path: &str, rows: &ScalarRows) -> Result<
         rec.send_columns(
             path,
             rows.index.columns(r0..r1),
-            rerun::Scalars::new(rows.values[r0..r1].iter().copied()).columns_of_unit_batches()?,
+            re_sdk_types::archetypes::Scalars::new(rows.values[r0..r1].iter().copied())
+                .columns_of_unit_batches()?,
         )?;
     }
     Ok(())
 }
 
 /// The layout the viewer opens with: the map beside the per-frame numbers.
-fn blueprint() -> rerun::blueprint::Blueprint {
-    use rerun::blueprint::{
+fn blueprint() -> re_sdk::blueprint::Blueprint {
+    use re_sdk::blueprint::{
         Blueprint, Horizontal, Spatial2DView, Tabs, TextDocumentView, TimePanel, TimeSeriesView, Vertical,
     };
     let series = |name: &str, paths: &[&str]| {
@@ -882,7 +892,7 @@ fn blueprint() -> rerun::blueprint::Blueprint {
     .with_time_panel(
         TimePanel::new()
             .with_timeline("time")
-            .with_play_state(rerun::blueprint::components::PlayState::Following),
+            .with_play_state(re_sdk::blueprint::components::PlayState::Following),
     )
 }
 
