@@ -212,11 +212,17 @@ fn simulate_reads_the_divergence_table_and_reports_the_pairings_nis() {
         rdr.records().map(|r| r.expect("row")[col].to_string()).collect()
     };
     let numbers = |out: &Path, name: &str| -> Vec<f64> {
-        column(out, name).iter().map(|v| v.parse().expect("number")).collect()
+        column(out, name)
+            .iter()
+            .map(|v| v.parse().expect("number"))
+            .collect()
     };
     let alarms = |out: &Path| -> (usize, Vec<f64>) {
         (
-            column(out, "alarm_at_step").iter().filter(|v| !v.is_empty()).count(),
+            column(out, "alarm_at_step")
+                .iter()
+                .filter(|v| !v.is_empty())
+                .count(),
             numbers(out, "max_nis_per_dof"),
         )
     };
@@ -228,6 +234,15 @@ fn simulate_reads_the_divergence_table_and_reports_the_pairings_nis() {
     let corrections = numbers(&plain, "max_correction_per_dof");
     for v in &corrections {
         assert!(*v > 0.8 && *v < 2.0, "{corrections:?}");
+    }
+    // The embedded map's loop brings its landmarks back into view: every run has revisits,
+    // and a healthy filter matches most of them (the revisit test's statistics are
+    // reported with the test off, its default).
+    let revisits = numbers(&plain, "revisits");
+    let failed = numbers(&plain, "revisits_failed");
+    assert!(revisits.iter().all(|r| *r >= 5.0), "{revisits:?}");
+    for (r, f) in revisits.iter().zip(&failed) {
+        assert!(f / r < 0.5, "{failed:?} of {revisits:?}");
     }
     assert_eq!(
         none, 0,
@@ -247,6 +262,15 @@ fn simulate_reads_the_divergence_table_and_reports_the_pairings_nis() {
     let (alarmed, nis_on) = alarms(&on);
     assert_eq!(alarmed, nis_on.len());
     assert_eq!(nis_on, nis, "the test does not change the filter");
+    // The revisit test turned on at its documented 0.5 raises nothing on these healthy
+    // runs, and changes nothing else.
+    fs::write(&cfg, "[divergence]\nrevisit_share = 0.5\n").expect("write");
+    let rev = dir.path().join("rev");
+    simulate(&rev, "2", &["--no-jc", "--config", cfg.to_str().expect("utf-8")]);
+    let (alarmed, nis_rev) = alarms(&rev);
+    assert_eq!(alarmed, 0);
+    assert_eq!(nis_rev, nis);
+    assert_eq!(numbers(&rev, "revisits_failed"), failed);
     // The pose-correction test at 0.5 likewise alarms every run, and changes nothing else.
     fs::write(&cfg, "[divergence]\ncorrection_confidence = 0.5\n").expect("write");
     let corr = dir.path().join("corr");

@@ -597,6 +597,10 @@ impl<'a> Run<'a> {
                     max_nis_per_dof: d.max_nis_per_dof,
                     correction_onset_frame: d.correction_onset_frame,
                     max_correction_per_dof: d.max_correction_per_dof,
+                    revisit_onset_frame: d.revisit_onset_frame,
+                    revisits: d.revisits,
+                    revisits_failed: d.revisits_failed,
+                    max_revisit_failure_share: d.max_revisit_failure_share,
                 }
             },
             perturbation: None,

@@ -101,6 +101,9 @@ pub struct RunRow {
     /// The detector's largest windowed pose correction per degree of freedom.
     #[serde(default)]
     pub max_correction_per_dof: f64,
+    /// The detector's largest windowed share of failed revisits.
+    #[serde(default)]
+    pub max_revisit_failure_share: f64,
     /// Clutter injected, inside the range limits, and what became of it.
     pub clutter_injected: usize,
     pub clutter_used: usize,
@@ -148,6 +151,7 @@ impl RunRow {
             max_miss_share: s.divergence.max_miss_share,
             max_nis_per_dof: s.divergence.max_nis_per_dof,
             max_correction_per_dof: s.divergence.max_correction_per_dof,
+            max_revisit_failure_share: s.divergence.max_revisit_failure_share,
             clutter_injected: p.injected,
             clutter_used: p.clutter_used,
             clutter_matched: p.clutter_matched,
@@ -539,6 +543,7 @@ mod tests {
             max_miss_share: 0.0,
             max_nis_per_dof: 0.0,
             max_correction_per_dof: 0.0,
+            max_revisit_failure_share: 0.0,
             clutter_injected: 0,
             clutter_used: 0,
             clutter_matched: 0,

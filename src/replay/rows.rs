@@ -282,6 +282,16 @@ pub struct DivergenceSummary {
     pub correction_onset_frame: Option<usize>,
     #[serde(default)]
     pub max_correction_per_dof: f64,
+    /// The first frame the revisit test alarmed; the revisits resolved, failed, and the
+    /// largest windowed share failed.
+    #[serde(default)]
+    pub revisit_onset_frame: Option<usize>,
+    #[serde(default)]
+    pub revisits: u32,
+    #[serde(default)]
+    pub revisits_failed: u32,
+    #[serde(default)]
+    pub max_revisit_failure_share: f64,
 }
 
 /// What a run's perturbation of the log did, and what became of the injected clutter.

@@ -295,6 +295,10 @@ pub struct RunRow {
     pub max_nis_per_dof: f64,
     /// The detector's largest windowed pose correction per degree of freedom.
     pub max_correction_per_dof: f64,
+    /// The detector's revisits (resolved, failed) and largest windowed failure share.
+    pub revisits: u32,
+    pub revisits_failed: u32,
+    pub max_revisit_failure_share: f64,
     /// Filter wall time of the run (s); not reproducible.
     pub slam_wall_s: f64,
     /// Association wall time of the run (s); not reproducible.
@@ -539,6 +543,9 @@ fn run_row(method: &str, run: usize, res: &RunResult, bands: &NeesBands) -> RunR
         max_miss_share: res.detector.max_miss_share,
         max_nis_per_dof: res.detector.max_nis_per_dof,
         max_correction_per_dof: res.detector.max_correction_per_dof,
+        revisits: res.detector.revisits,
+        revisits_failed: res.detector.revisits_failed,
+        max_revisit_failure_share: res.detector.max_revisit_failure_share,
         slam_wall_s: res.slam_time.as_secs_f64(),
         assoc_wall_s: res.assoc_time.as_secs_f64(),
         slam_cpu_s: res.slam_cpu.map(|d| d.as_secs_f64()),
@@ -718,6 +725,9 @@ struct RunCsvRow<'a> {
     max_miss_share: f64,
     max_nis_per_dof: f64,
     max_correction_per_dof: f64,
+    revisits: u32,
+    revisits_failed: u32,
+    max_revisit_failure_share: f64,
     slam_wall_s: f64,
     assoc_wall_s: f64,
     slam_cpu_s: Option<f64>,
@@ -760,6 +770,9 @@ impl<'a> RunCsvRow<'a> {
             max_miss_share: r.max_miss_share,
             max_nis_per_dof: r.max_nis_per_dof,
             max_correction_per_dof: r.max_correction_per_dof,
+            revisits: r.revisits,
+            revisits_failed: r.revisits_failed,
+            max_revisit_failure_share: r.max_revisit_failure_share,
             slam_wall_s: r.slam_wall_s,
             assoc_wall_s: r.assoc_wall_s,
             slam_cpu_s: r.slam_cpu_s,

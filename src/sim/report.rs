@@ -445,7 +445,7 @@ fn consistency(o: &mut String, r: &StudyReport) {
 
 /// The divergence detector against ground truth.
 fn detector(o: &mut String, r: &StudyReport) {
-    o.push_str("\n## Beyond the paper: the divergence detector against ground truth\n\nA run diverged when its position error stayed above 5 m for 10 s (ground truth); the detector sees only the filter's own evidence (`[divergence]`: the share of established, predicted-visible landmarks missed over a window).\n\n| algorithm | runs | diverged | alarms | hits | false alarms | missed | onset lag (steps, mean over hits) |\n|---|---:|---:|---:|---:|---:|---:|---:|\n");
+    o.push_str("\n## Beyond the paper: the divergence detector against ground truth\n\nA run diverged when its position error stayed above 5 m for 10 s (ground truth); the detector sees only the filter's own evidence (`[divergence]`: over a window, the share of established, predicted-visible landmarks missed, and the share of revisits — landmarks back in view after an absence — not matched within their first scans in view; the NIS and pose-correction tests when turned on).\n\n| algorithm | runs | diverged | alarms | hits | false alarms | missed | onset lag (steps, mean over hits) |\n|---|---:|---:|---:|---:|---:|---:|---:|\n");
     for m in &r.methods {
         let d = &m.detector;
         o.push_str(&format!(

@@ -23,13 +23,32 @@
 //! drag the vehicle weigh in it with three degrees of freedom a scan instead of two per
 //! pairing.
 //!
+//! The fourth statistic is the loop closure's: a **revisit** is an established landmark
+//! predicted visible again after `revisit_gap_frames` scans out of view; it succeeds when
+//! it is matched within its first conclusive scans in view (matched, or no unpaired
+//! measurement near it, as the miss test counts them), fails when it is not, and is
+//! dropped (no verdict) when it leaves the view before. A filter that drifted with its own map meets
+//! its old landmarks where they are not. The scans a revisit is given are at least
+//! `revisit_scans` — misses at a revisit's start are not independent: a landmark comes
+//! back into view at the edge of the sensor's reach or behind others — and at least the
+//! `t` with `(1 − p)ᵗ ≤ revisit_miss_probability` for the landmark's own detection rate
+//! `p` (scans matched over scans in view before the revisit), so that a landmark seen one
+//! scan in five is not held to a tree seen every scan. Once a landmark has failed a
+//! revisit, its later revisits are not counted: a tree hidden from one side fails every
+//! revisit from that side, and would count against a healthy filter again and again. Over
+//! the last `revisit_window_frames` scans, with at least `min_revisits` revisits, the share
+//! that failed is reported (largest windowed value), and from `revisit_share` it raises
+//! the alarm (off by default; at 0.5 it catches most of the simulator's divergences, and
+//! raises false alarms on the real log under the `existence` policy: docs/methods.md).
+//!
 //! The thresholds are set a priori (no GPS, no ground truth was used to choose them) and
 //! judged against ground truth in the simulator's study tables and against the divergence
 //! verdict of `vpslam compare --runs`. As measured (docs/methods.md) the miss test raises
-//! no false alarm but misses the divergences of dense and clutter-filled maps, and the NIS
-//! test does not separate them either.
+//! no false alarm but misses the divergences of dense and clutter-filled maps, and neither
+//! the NIS test nor the pose-correction test separates them; the revisit test catches most
+//! of the simulator's, and none of the real log's under injected clutter.
 
-use std::collections::VecDeque;
+use std::collections::{HashMap, VecDeque};
 
 use nalgebra::{Matrix3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -61,6 +80,23 @@ pub struct DivergenceConfig {
     /// of `cᵀ C⁺ c` exceeds `χ²(Σ rank C, correction_confidence)`. Default 1: the test is
     /// off; the largest windowed sum per degree of freedom is reported either way.
     pub correction_confidence: f64,
+    /// Scans out of view after which a landmark seen again is a revisit. Default 50.
+    pub revisit_gap_frames: usize,
+    /// The fewest scans in view within which a revisit must be matched. Default 10 (2 s on
+    /// Victoria Park and in the simulator).
+    pub revisit_scans: u32,
+    /// A revisit is given at least the scans in which a landmark of its detection rate is
+    /// missed every time with at most this probability. Default 0.05.
+    pub revisit_miss_probability: f64,
+    /// Scans the revisits are counted over. Default 250.
+    pub revisit_window_frames: usize,
+    /// Fewest revisits in the window for a verdict. Default 10.
+    pub min_revisits: u32,
+    /// The share of failed revisits that raises the alarm. Default 1: never (the test is
+    /// off; 0.5, most of the window's revisits failed, is the value measured in
+    /// docs/methods.md: it catches most of the simulator's divergences, and alarms on a
+    /// third of the healthy real-log runs under the `existence` policy).
+    pub revisit_share: f64,
 }
 
 impl Default for DivergenceConfig {
@@ -73,6 +109,12 @@ impl Default for DivergenceConfig {
             nis_confidence: 1.0,
             min_pairings: 20,
             correction_confidence: 1.0,
+            revisit_gap_frames: 50,
+            revisit_scans: 10,
+            revisit_miss_probability: 0.05,
+            revisit_window_frames: 250,
+            min_revisits: 10,
+            revisit_share: 1.0,
         }
     }
 }
@@ -93,6 +135,21 @@ impl DivergenceConfig {
             return Err((
                 "divergence.nis_confidence",
                 format!("must lie in (0, 1], found {}", self.nis_confidence),
+            ));
+        }
+        if self.revisit_scans == 0 {
+            return Err(("divergence.revisit_scans", "must be at least 1".into()));
+        }
+        if !(self.revisit_miss_probability > 0.0 && self.revisit_miss_probability < 1.0) {
+            return Err((
+                "divergence.revisit_miss_probability",
+                format!("must lie in (0, 1), found {}", self.revisit_miss_probability),
+            ));
+        }
+        if !(self.revisit_share > 0.0 && self.revisit_share <= 1.0) {
+            return Err((
+                "divergence.revisit_share",
+                format!("must lie in (0, 1], found {}", self.revisit_share),
             ));
         }
         if !(self.correction_confidence > 0.0 && self.correction_confidence <= 1.0) {
@@ -119,6 +176,29 @@ pub struct Evidence {
     pub correction_dof: u32,
 }
 
+/// An established landmark predicted visible in a scan: its id, whether it was matched, and
+/// whether the scan is conclusive for it (matched, or no unpaired measurement near its
+/// prediction: [`crate::landmarks::missed`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InView {
+    pub id: u64,
+    pub matched: bool,
+    pub conclusive: bool,
+}
+
+/// A landmark's record in the revisit test.
+#[derive(Clone, Copy, Debug, Default)]
+struct Seen {
+    /// The last scan it was in view.
+    last: usize,
+    /// Scans in view, and of those matched.
+    in_view: u32,
+    matched: u32,
+    /// Whether a revisit of it ever failed: then its later ones are not evidence (a
+    /// landmark hidden from one side fails every revisit from that side).
+    failed: bool,
+}
+
 /// What the detector said about a run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct DivergenceReport {
@@ -142,6 +222,17 @@ pub struct DivergenceReport {
     /// with at least `min_pairings` degrees of freedom: about 1 for a consistent filter.
     #[serde(default)]
     pub max_correction_per_dof: f64,
+    /// The first scan the revisit test alarmed (also counted in `onset_frame`).
+    #[serde(default)]
+    pub revisit_onset_frame: Option<usize>,
+    /// Revisits resolved in the run, and of those failed.
+    #[serde(default)]
+    pub revisits: u32,
+    #[serde(default)]
+    pub revisits_failed: u32,
+    /// The largest windowed share of failed revisits, with at least `min_revisits`.
+    #[serde(default)]
+    pub max_revisit_failure_share: f64,
 }
 
 impl std::ops::AddAssign for Evidence {
@@ -182,6 +273,13 @@ pub struct Monitor {
     nis_gate: Vec<f64>,
     /// `χ²(d, correction_confidence)` by d, filled as needed.
     correction_gate: Vec<f64>,
+    /// Per landmark id: when it was last in view, and how often matched.
+    seen: HashMap<u64, Seen>,
+    /// Revisits under way: id → (scans in view left, whether it counts).
+    pending: HashMap<u64, (u32, bool)>,
+    /// Resolved revisits by scan: (scan, failed) in the revisit window.
+    revisit_window: VecDeque<(usize, bool)>,
+    revisit_failed: u32,
     report: DivergenceReport,
 }
 
@@ -211,7 +309,11 @@ impl Monitor {
         if correction {
             self.report.correction_onset_frame.get_or_insert(index);
         }
-        let alarm = misses || nis || correction;
+        let revisit = self.revisit_alarm(index);
+        if revisit {
+            self.report.revisit_onset_frame.get_or_insert(index);
+        }
+        let alarm = misses || nis || correction || revisit;
         if alarm {
             self.report.frames_alarmed += 1;
             self.report.onset_frame.get_or_insert(index);
@@ -250,6 +352,81 @@ impl Monitor {
             ));
         }
         sum > self.nis_gate[n]
+    }
+
+    /// Scan `index`'s established landmarks in view, before [`Monitor::frame`] of the same
+    /// scan: starts, resolves and drops revisits.
+    pub fn in_view(&mut self, index: usize, seen: &[InView]) {
+        for v in seen {
+            let record = self.seen.entry(v.id).or_default();
+            let before = *record;
+            record.last = index;
+            record.in_view += 1;
+            record.matched += u32::from(v.matched);
+            if before.in_view > 0 && index.saturating_sub(before.last) >= self.cfg.revisit_gap_frames {
+                let rate = f64::from(before.matched) / f64::from(before.in_view);
+                let scans = self.revisit_scans(rate);
+                self.pending.insert(v.id, (scans, !before.failed));
+            }
+            let Some((left, counts)) = self.pending.get_mut(&v.id) else {
+                continue;
+            };
+            // A scan with an unpaired measurement near the landmark says nothing either way.
+            if !v.conclusive {
+                continue;
+            }
+            *left -= 1;
+            if v.matched || *left == 0 {
+                let counts = *counts;
+                self.pending.remove(&v.id);
+                if let Some(r) = self.seen.get_mut(&v.id) {
+                    r.failed |= !v.matched;
+                }
+                if counts {
+                    self.revisit_window.push_back((index, !v.matched));
+                    self.revisit_failed += u32::from(!v.matched);
+                    self.report.revisits += 1;
+                    self.report.revisits_failed += u32::from(!v.matched);
+                }
+            }
+        }
+        // A revisit whose landmark left the view (or the map) before its verdict is dropped.
+        let seen = &self.seen;
+        self.pending
+            .retain(|id, _| seen.get(id).is_some_and(|r| r.last == index));
+    }
+
+    /// The scans a revisit of a landmark matched in a share `rate` of its scans in view is
+    /// given: at least `revisit_scans`, and enough that it is missed in all of them with at
+    /// most `revisit_miss_probability` (scans in view are far fewer than `u32::MAX`).
+    fn revisit_scans(&self, rate: f64) -> u32 {
+        let least = self.cfg.revisit_scans.max(1);
+        let miss = (1.0 - rate).clamp(0.0, 1.0);
+        let t = (self.cfg.revisit_miss_probability.ln() / miss.ln()).ceil();
+        if t.is_finite() && t > f64::from(least) {
+            t.min(1e6) as u32
+        } else if miss >= 1.0 {
+            u32::MAX
+        } else {
+            least
+        }
+    }
+
+    fn revisit_alarm(&mut self, index: usize) -> bool {
+        while let Some(&(k, failed)) = self.revisit_window.front() {
+            if index.saturating_sub(k) < self.cfg.revisit_window_frames {
+                break;
+            }
+            self.revisit_window.pop_front();
+            self.revisit_failed -= u32::from(failed);
+        }
+        let n = self.revisit_window.len() as u32;
+        if n < self.cfg.min_revisits.max(1) {
+            return false;
+        }
+        let share = f64::from(self.revisit_failed) / f64::from(n);
+        self.report.max_revisit_failure_share = self.report.max_revisit_failure_share.max(share);
+        self.cfg.revisit_share < 1.0 && share >= self.cfg.revisit_share
     }
 
     fn correction_alarm(&mut self) -> bool {
@@ -482,5 +659,121 @@ mod tests {
                 assert!(!r.alarmed(), "{r:?}");
             }
         }
+    }
+
+    fn view(ids: &[u64], matched: bool) -> Vec<InView> {
+        ids.iter()
+            .map(|&id| InView {
+                id,
+                matched,
+                conclusive: true,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn revisits_matched_pass_unmatched_fail_and_most_failed_raise_the_alarm() {
+        let cfg = DivergenceConfig {
+            revisit_share: 0.5,
+            ..DivergenceConfig::default()
+        };
+        let mut m = Monitor::new(&cfg);
+        let ids: Vec<u64> = (0..12).collect();
+        // A first lap: twelve landmarks in view for 20 scans, matched. No revisit yet.
+        let mut k = 0;
+        for _ in 0..20 {
+            m.in_view(k, &view(&ids, true));
+            assert!(!m.frame(k, Evidence::default()));
+            k += 1;
+        }
+        assert_eq!(m.report().revisits, 0);
+        // Out of view for the gap, then back and matched at once: twelve revisits passed.
+        k += cfg.revisit_gap_frames;
+        for _ in 0..3 {
+            m.in_view(k, &view(&ids, true));
+            assert!(!m.frame(k, Evidence::default()));
+            k += 1;
+        }
+        let r = m.report();
+        assert_eq!((r.revisits, r.revisits_failed), (12, 0));
+        assert_eq!(r.max_revisit_failure_share, 0.0);
+        // Gone again; back, and matched only on the last of their ten scans: still passes.
+        // Scans with an unpaired measurement near them (inconclusive) do not count.
+        k += cfg.revisit_gap_frames;
+        for s in 0..cfg.revisit_scans {
+            let mut v = view(&ids, s + 1 == cfg.revisit_scans);
+            m.in_view(k, &v);
+            assert!(!m.frame(k, Evidence::default()));
+            k += 1;
+            if s == 4 {
+                for x in &mut v {
+                    x.conclusive = false;
+                    x.matched = false;
+                }
+                for _ in 0..20 {
+                    m.in_view(k, &v);
+                    k += 1;
+                }
+            }
+        }
+        assert_eq!((m.report().revisits, m.report().revisits_failed), (24, 0));
+        // A drifted filter: back in view, never matched. After ten scans they fail, and
+        // the window (24 passed, 12 failed … then the passes age out) reaches the share.
+        k += cfg.revisit_gap_frames;
+        let start = k;
+        for _ in 0..cfg.revisit_window_frames {
+            m.in_view(k, &view(&ids, false));
+            m.frame(k, Evidence::default());
+            k += 1;
+        }
+        let r = m.report();
+        assert_eq!((r.revisits, r.revisits_failed), (36, 12));
+        let onset = r.revisit_onset_frame.expect("alarmed");
+        assert!(onset >= start + cfg.revisit_scans as usize - 1, "{onset} {start}");
+        assert_eq!(r.onset_frame, Some(onset));
+        assert!((r.max_revisit_failure_share - 1.0).abs() < 1e-12, "{r:?}");
+        // Having failed once, their later revisits are followed but no longer counted.
+        k += cfg.revisit_gap_frames;
+        for _ in 0..cfg.revisit_scans {
+            m.in_view(k, &view(&ids, false));
+            m.frame(k, Evidence::default());
+            k += 1;
+        }
+        assert_eq!((m.report().revisits, m.report().revisits_failed), (36, 12));
+    }
+
+    #[test]
+    fn a_revisit_that_leaves_the_view_before_its_verdict_is_dropped() {
+        let cfg = DivergenceConfig::default();
+        let mut m = Monitor::new(&cfg);
+        m.in_view(0, &view(&[1, 2], true));
+        let k = cfg.revisit_gap_frames;
+        // Both come back unmatched; 1 leaves the view after three scans, 2 stays.
+        for s in 0..cfg.revisit_scans as usize {
+            let ids: &[u64] = if s < 3 { &[1, 2] } else { &[2] };
+            m.in_view(k + s, &view(ids, false));
+        }
+        let r = m.report();
+        assert_eq!((r.revisits, r.revisits_failed), (1, 1));
+        // Landmark 1 back later, matched: a new revisit that passes.
+        m.in_view(k + 200, &view(&[1], true));
+        assert_eq!((m.report().revisits, m.report().revisits_failed), (2, 1));
+    }
+
+    #[test]
+    fn the_revisit_test_is_off_by_default() {
+        let cfg = DivergenceConfig::default();
+        let mut m = Monitor::new(&cfg);
+        let ids: Vec<u64> = (0..12).collect();
+        m.in_view(0, &view(&ids, true));
+        m.frame(0, Evidence::default());
+        for k in cfg.revisit_gap_frames..cfg.revisit_gap_frames + 30 {
+            m.in_view(k, &view(&ids, false));
+            m.frame(k, Evidence::default());
+        }
+        let r = m.report();
+        assert_eq!(r.revisits_failed, 12);
+        assert_eq!(r.max_revisit_failure_share, 1.0);
+        assert!(!r.alarmed());
     }
 }

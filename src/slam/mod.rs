@@ -431,6 +431,8 @@ impl<M: MotionModel> Slam<M> {
             self.params.min_range,
             &self.params.landmarks,
         );
+        let seen = self.landmarks_in_view(&frame, decisions, old, &missed);
+        self.monitor.in_view(self.steps, &seen);
         let alarm = self.divergence_evidence(decisions, &missed, pairing_nis, correction);
         let likelihood = |j: usize| likelihoods.iter().find(|(k, _)| *k == j).map_or(0.0, |(_, g)| *g);
         let remove = self.manager.frame_with(
@@ -464,6 +466,48 @@ impl<M: MotionModel> Slam<M> {
             self.ids.remove(j);
         }
         (gone, alarm)
+    }
+
+    /// The established landmarks predicted visible after the update, whether matched, and
+    /// whether the scan is conclusive for them (`missed`: no unpaired measurement near) —
+    /// the detector's revisits.
+    fn landmarks_in_view(
+        &self,
+        frame: &Frame<'_>,
+        decisions: &[Decision],
+        old: usize,
+        missed: &[bool],
+    ) -> Vec<divergence::InView> {
+        let mut matched = vec![false; old];
+        for d in decisions {
+            if let Decision::Matched(j) = *d {
+                if let Some(m) = matched.get_mut(j) {
+                    *m = true;
+                }
+            }
+        }
+        let pose = Vector3::new(frame.x[0], frame.x[1], frame.x[2]);
+        self.manager
+            .tracks()
+            .iter()
+            .enumerate()
+            .take(old.min(frame.n_features()))
+            .filter(|(j, t)| {
+                t.hits >= self.params.divergence.min_hits
+                    && landmarks::predicted_visible(
+                        frame.sensor,
+                        self.params.min_range,
+                        &self.params.landmarks,
+                        &pose,
+                        &Vector2::new(frame.x[3 + 2 * j], frame.x[4 + 2 * j]),
+                    )
+            })
+            .map(|(j, _)| divergence::InView {
+                id: self.ids[j],
+                matched: matched[j],
+                conclusive: matched[j] || missed.get(j).copied().unwrap_or(false),
+            })
+            .collect()
     }
 
     /// The scan's chances and misses of established landmarks, its pairings' NIS and the
