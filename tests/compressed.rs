@@ -57,6 +57,25 @@ fn on_the_full_log_the_compressed_filter_is_the_full_one() {
             let d = (a.x - b.x).abs().max((a.y - b.y).abs());
             assert!(d < 1e-6, "{method}: landmark {} {d} m apart", a.id);
         }
+        // The divergence detector reads the filter after each update (the pose correction)
+        // and the map in view (revisits): the compressed filter gives it the same evidence.
+        let (a, b) = (&full.summary.divergence, &cekf.summary.divergence);
+        assert_eq!(
+            (a.revisits, a.revisits_failed, a.onset_frame),
+            (b.revisits, b.revisits_failed, b.onset_frame),
+            "{method}"
+        );
+        assert!(a.revisits > 100, "{method}: {a:?}");
+        for (x, y) in [
+            (a.max_correction_per_dof, b.max_correction_per_dof),
+            (a.max_nis_per_dof, b.max_nis_per_dof),
+            (a.max_revisit_failure_share, b.max_revisit_failure_share),
+        ] {
+            assert!(
+                x > 0.0 && (x - y).abs() <= 1e-6 * x,
+                "{method}: {a:?} against {b:?}"
+            );
+        }
         let g = cekf.steps.iter().filter(|s| s.global_update).count();
         assert!(
             g > 100 && g < cekf.steps.len() / 5,

@@ -27,8 +27,8 @@
 //! predicted visible again after `revisit_gap_frames` scans out of view; it succeeds when
 //! it is matched within its first conclusive scans in view (matched, or no unpaired
 //! measurement near it, as the miss test counts them), fails when it is not, and is
-//! dropped (no verdict) when it leaves the view before. A filter that drifted with its own map meets
-//! its old landmarks where they are not. The scans a revisit is given are at least
+//! dropped (no verdict) when it leaves the view before. A filter that drifted with its own
+//! map meets its old landmarks where they are not. The scans a revisit is given are at least
 //! `revisit_scans` — misses at a revisit's start are not independent: a landmark comes
 //! back into view at the edge of the sensor's reach or behind others — and at least the
 //! `t` with `(1 − p)ᵗ ≤ revisit_miss_probability` for the landmark's own detection rate
