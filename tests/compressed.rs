@@ -59,7 +59,7 @@ fn on_the_full_log_the_compressed_filter_is_the_full_one() {
         }
         // The divergence detector reads the filter after each update (the pose correction)
         // and the map in view (revisits): the compressed filter gives it the same evidence.
-        let (a, b) = (&full.summary.divergence, &cekf.summary.divergence);
+        let (a, b) = (&full.summary.divergence.report, &cekf.summary.divergence.report);
         assert_eq!(
             (a.revisits, a.revisits_failed, a.onset_frame),
             (b.revisits, b.revisits_failed, b.onset_frame),

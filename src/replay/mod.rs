@@ -589,18 +589,8 @@ impl<'a> Run<'a> {
                 let d = self.slam.divergence();
                 DivergenceSummary {
                     alarmed: d.alarmed(),
-                    onset_frame: d.onset_frame,
                     onset_time: d.onset_frame.and_then(|k| steps.get(k)).map(|s| s.time),
-                    frames_alarmed: d.frames_alarmed,
-                    max_miss_share: d.max_miss_share,
-                    nis_onset_frame: d.nis_onset_frame,
-                    max_nis_per_dof: d.max_nis_per_dof,
-                    correction_onset_frame: d.correction_onset_frame,
-                    max_correction_per_dof: d.max_correction_per_dof,
-                    revisit_onset_frame: d.revisit_onset_frame,
-                    revisits: d.revisits,
-                    revisits_failed: d.revisits_failed,
-                    max_revisit_failure_share: d.max_revisit_failure_share,
+                    report: d,
                 }
             },
             perturbation: None,

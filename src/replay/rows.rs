@@ -262,36 +262,15 @@ impl From<GpsErrors> for GpsSummary {
     }
 }
 
-/// The divergence detector over a run.
+/// The divergence detector over a run: whether it alarmed, when (s from the log's start),
+/// and its report (each test's onset and statistic), whose fields sit beside these in
+/// `summary.json`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct DivergenceSummary {
     pub alarmed: bool,
-    pub onset_frame: Option<usize>,
     pub onset_time: Option<f64>,
-    pub frames_alarmed: usize,
-    pub max_miss_share: f64,
-    /// The first frame the NIS test alarmed, and the largest windowed NIS per degree of
-    /// freedom (about 1 for a consistent filter).
-    #[serde(default)]
-    pub nis_onset_frame: Option<usize>,
-    #[serde(default)]
-    pub max_nis_per_dof: f64,
-    /// The first frame the pose-correction test alarmed, and the largest windowed pose
-    /// correction per degree of freedom (about 1 for a consistent filter).
-    #[serde(default)]
-    pub correction_onset_frame: Option<usize>,
-    #[serde(default)]
-    pub max_correction_per_dof: f64,
-    /// The first frame the revisit test alarmed; the revisits resolved, failed, and the
-    /// largest windowed share failed.
-    #[serde(default)]
-    pub revisit_onset_frame: Option<usize>,
-    #[serde(default)]
-    pub revisits: u32,
-    #[serde(default)]
-    pub revisits_failed: u32,
-    #[serde(default)]
-    pub max_revisit_failure_share: f64,
+    #[serde(flatten)]
+    pub report: crate::slam::divergence::DivergenceReport,
 }
 
 /// What a run's perturbation of the log did, and what became of the injected clutter.

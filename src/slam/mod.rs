@@ -431,9 +431,18 @@ impl<M: MotionModel> Slam<M> {
             self.params.min_range,
             &self.params.landmarks,
         );
-        let seen = self.landmarks_in_view(&frame, decisions, old, &missed);
+        // Which of the `old` features a measurement was matched to, for the detector.
+        let mut matched = vec![false; old];
+        for d in decisions {
+            if let Decision::Matched(j) = *d {
+                if let Some(m) = matched.get_mut(j) {
+                    *m = true;
+                }
+            }
+        }
+        let seen = self.landmarks_in_view(&frame, &matched, &missed);
         self.monitor.in_view(self.steps, &seen);
-        let alarm = self.divergence_evidence(decisions, &missed, pairing_nis, correction);
+        let alarm = self.divergence_evidence(&matched, &missed, pairing_nis, correction);
         let likelihood = |j: usize| likelihoods.iter().find(|(k, _)| *k == j).map_or(0.0, |(_, g)| *g);
         let remove = self.manager.frame_with(
             self.steps,
@@ -474,24 +483,15 @@ impl<M: MotionModel> Slam<M> {
     fn landmarks_in_view(
         &self,
         frame: &Frame<'_>,
-        decisions: &[Decision],
-        old: usize,
+        matched: &[bool],
         missed: &[bool],
     ) -> Vec<divergence::InView> {
-        let mut matched = vec![false; old];
-        for d in decisions {
-            if let Decision::Matched(j) = *d {
-                if let Some(m) = matched.get_mut(j) {
-                    *m = true;
-                }
-            }
-        }
         let pose = Vector3::new(frame.x[0], frame.x[1], frame.x[2]);
         self.manager
             .tracks()
             .iter()
             .enumerate()
-            .take(old.min(frame.n_features()))
+            .take(matched.len().min(frame.n_features()))
             .filter(|(j, t)| {
                 t.hits >= self.params.divergence.min_hits
                     && landmarks::predicted_visible(
@@ -514,19 +514,11 @@ impl<M: MotionModel> Slam<M> {
     /// update's pose correction, into the detector.
     fn divergence_evidence(
         &mut self,
-        decisions: &[Decision],
+        matched: &[bool],
         missed: &[bool],
         pairing_nis: &PairingNis,
         correction: (f64, u32),
     ) -> bool {
-        let mut matched = vec![false; missed.len()];
-        for d in decisions {
-            if let Decision::Matched(j) = *d {
-                if let Some(m) = matched.get_mut(j) {
-                    *m = true;
-                }
-            }
-        }
         let (mut chances, mut misses) = (0u32, 0u32);
         for (j, t) in self.manager.tracks().iter().enumerate().take(missed.len()) {
             if t.hits >= self.params.divergence.min_hits && (matched[j] || missed[j]) {
