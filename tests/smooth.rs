@@ -796,3 +796,83 @@ fn smoothing_with_calibrated_noise_states_the_sigmas_it_used() {
         assert!((v - 1.0).abs() <= 0.0100001, "{g}: {v}");
     }
 }
+
+/// On a synthetic log where the filter's model holds (`vpslam synthetic`: the real drive,
+/// random trees, the filter's noise, GPS = the true path), smoothing the run brings the
+/// path closer to the truth than the filter's.
+#[test]
+fn on_a_log_with_known_truth_smoothing_beats_the_filter() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (log, run, out) = (
+        tmp.path().join("log"),
+        tmp.path().join("run"),
+        tmp.path().join("s"),
+    );
+    let o = vpslam()
+        .args(["synthetic", "--quiet", "--seed", "3", "--data"])
+        .arg(common::victoria_park_dir())
+        .arg("--out")
+        .arg(&log)
+        .output()
+        .expect("runs vpslam");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let meta = json(&log.join("synthetic.json"));
+    assert!(meta["trees"].as_u64().expect("trees") > 100, "{meta}");
+    let o = vpslam()
+        .args([
+            "replay",
+            "--quiet",
+            "--no-satellite",
+            "--max-frames",
+            "1500",
+            "--data",
+        ])
+        .arg(&log)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .expect("runs vpslam");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = smooth(&[], &run, &out);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let s = json(&out.join("summary.json"));
+    let rmse = |est: &str| s[est]["rigid_fit"]["rmse"].as_f64().expect("rmse");
+    let (filtered, smoothed) = (rmse("gps_filtered"), rmse("gps_smoothed"));
+    assert!(filtered < 2.0, "the filter lost the synthetic log: {filtered} m");
+    assert!(
+        smoothed < 0.8 * filtered,
+        "filtered {filtered} m, smoothed {smoothed} m"
+    );
+    // Every fix is used: the synthetic GPS has no jumps.
+    assert_eq!(s["gps_smoothed"]["rigid_fit"]["outliers"], 0);
+}
+
+#[test]
+fn a_synthetic_log_refuses_a_folder_of_other_files_and_bad_options() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    fs::write(tmp.path().join("notes.txt"), "mine").expect("write");
+    let o = vpslam()
+        .args(["synthetic", "--quiet", "--data"])
+        .arg(common::victoria_park_dir())
+        .arg("--out")
+        .arg(tmp.path())
+        .output()
+        .expect("runs vpslam");
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("already holds other files"), "{}", stderr(&o));
+    assert_eq!(
+        fs::read_to_string(tmp.path().join("notes.txt")).expect("kept"),
+        "mine"
+    );
+    let out = tmp.path().join("log");
+    let o = vpslam()
+        .args(["synthetic", "--quiet", "--detection-probability", "1.5", "--data"])
+        .arg(common::victoria_park_dir())
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("runs vpslam");
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("detection probability 1.5"), "{}", stderr(&o));
+    assert!(!out.exists());
+}

@@ -65,6 +65,10 @@ pub enum Command {
     /// Smooth saved runs: batch least squares over the poses at the laser frames and the
     /// landmarks with the run's own associations (exit 1 when the solver does not converge).
     Smooth(SmoothArgs),
+    /// Write a synthetic log with known truth: the real log's drive through a world of
+    /// random trees, odometry and detections with the filter's noise (or a chosen model
+    /// error), GPS = the true path; read it with `--data DIR`.
+    Synthetic(SyntheticArgs),
 }
 
 /// Where the satellite image comes from (the commands that draw maps or score them).
@@ -691,4 +695,58 @@ pub struct SmoothArgs {
     /// Set from the global `-q/--quiet`.
     #[arg(skip)]
     pub quiet: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct SyntheticArgs {
+    /// The real log whose drive (odometry, laser and GPS times) the synthetic one follows.
+    #[arg(long, default_value = "data/victoria-park")]
+    pub data: PathBuf,
+    /// Force a distribution of --data: detections, ascii or matlab.
+    #[arg(long)]
+    pub format: Option<String>,
+    /// Output folder (a detections-format data folder, with truth.csv, trees.csv and
+    /// synthetic.json).
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Odometry noise per sample: speed (m/s).
+    #[arg(long, default_value_t = 0.8)]
+    pub speed_noise: f64,
+    /// Odometry noise per sample: steering (degrees).
+    #[arg(long, default_value_t = 1.8)]
+    pub steering_noise_deg: f64,
+    /// Detection noise: range (m).
+    #[arg(long, default_value_t = 1.5)]
+    pub range_noise_m: f64,
+    /// Detection noise: bearing (degrees).
+    #[arg(long, default_value_t = 2.8)]
+    pub bearing_noise_deg: f64,
+    /// Probability that a visible tree is detected in a frame.
+    #[arg(long, default_value_t = 0.9, visible_alias = "pd")]
+    pub detection_probability: f64,
+    /// Trees farther than this are not detected (m).
+    #[arg(long, default_value_t = 40.0)]
+    pub max_range_m: f64,
+    /// Trees: darts per hectare of the path's bounding box, kept within --corridor-m of the
+    /// path and --spacing-m of each other.
+    #[arg(long, default_value_t = 45.0)]
+    pub trees_per_ha: f64,
+    #[arg(long, default_value_t = 35.0)]
+    pub corridor_m: f64,
+    #[arg(long, default_value_t = 5.0)]
+    pub spacing_m: f64,
+    /// White noise per axis on the GPS fixes (m); 0: GPS is the true path.
+    #[arg(long, default_value_t = 0.0)]
+    pub gps_noise_m: f64,
+    /// Model error: recorded speed = this × true speed.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed_scale: f64,
+    /// Model error: recorded steering = true + this (degrees).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub steering_bias_deg: f64,
+    /// Model error: detected range = true range + this (m).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub range_bias_m: f64,
 }

@@ -238,33 +238,38 @@ pub(super) fn data_is_a_file(path: &Path) -> anyhow::Error {
 }
 
 pub(super) fn load_data(f: &FilterArgs) -> Result<Dataset> {
-    if f.data.is_file() {
-        return Err(data_is_a_file(&f.data));
+    load_data_dir(&f.data, f.format.as_deref())
+}
+
+/// Loads the data folder `dir` (`--data`), in the distribution `format` names (`--format`).
+pub(super) fn load_data_dir(dir: &Path, format: Option<&str>) -> Result<Dataset> {
+    if dir.is_file() {
+        return Err(data_is_a_file(dir));
     }
-    if !f.data.is_dir() {
+    if !dir.is_dir() {
         bail!(
             "data folder {} does not exist: run {} (or {} with a local copy) first, or pass --data DIR",
-            f.data.display(),
+            dir.display(),
             data::fetch_hint(""),
             data::fetch_hint("--from DIR")
         );
     }
-    if let Some(sub) = dataset_subfolder(&f.data) {
+    if let Some(sub) = dataset_subfolder(dir) {
         bail!(
             "{}: holds no Victoria Park files, but its subfolder {} does: pass --data {}",
-            f.data.display(),
+            dir.display(),
             sub.display(),
             sub.display()
         );
     }
-    let format = match f.format.as_deref() {
+    let format = match format {
         None => None,
         Some("detections") => Some(DataFormat::Detections),
         Some("ascii") => Some(DataFormat::Ascii),
         Some("matlab") => Some(DataFormat::Matlab),
         Some(other) => bail!("unknown --format {other}"),
     };
-    Ok(data::load(&f.data, format)?)
+    Ok(data::load(dir, format)?)
 }
 
 /// For a `--data` folder that holds no file of the dataset but whose `victoria-park`

@@ -68,6 +68,7 @@ pub fn run(cli: Cli) -> anyhow::Result<Outcome> {
         Command::Protocol(a) => tools::cmd_protocol(a),
         Command::Frame(a) => views::cmd_frame(a),
         Command::Animate(a) => views::cmd_animate(a),
+        Command::Synthetic(a) => tools::cmd_synthetic(a),
         Command::Smooth(mut a) => {
             a.quiet = q;
             smooth::cmd_smooth(a)

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 
-use super::args::{AssociateArgs, DetectArgs, InspectArgs, ProtocolArgs};
+use super::args::{AssociateArgs, DetectArgs, InspectArgs, ProtocolArgs, SyntheticArgs};
 use super::context::{data_is_a_file, write_stdout};
 use super::Outcome;
 use crate::clock::MonotonicClock;
@@ -181,6 +181,103 @@ pub(super) fn cmd_protocol(a: ProtocolArgs) -> Result<Outcome> {
             }
             outln!("\n`vpslam protocol NAME` prints one as configuration; `--protocol NAME` on replay and compare applies it.");
         }
+    }
+    Ok(Outcome::Success)
+}
+
+/// What `synthetic.json` records of a synthetic log.
+#[derive(serde::Serialize)]
+struct SyntheticSummary<'a> {
+    base: String,
+    options: &'a data::synthetic::SyntheticOptions,
+    trees: usize,
+    laser_frames: usize,
+    frames_with_detections: usize,
+    detections: usize,
+    odometry: usize,
+    gps: usize,
+    version: &'static str,
+}
+
+/// `vpslam synthetic`: the real log's drive through a synthetic world, written as a
+/// detections-format data folder with its truth ([`data::synthetic`]).
+pub(super) fn cmd_synthetic(a: SyntheticArgs) -> Result<Outcome> {
+    let base = super::context::load_data_dir(&a.data, a.format.as_deref())?;
+    if a.out.is_file() {
+        bail!("{}: is a file: --out names the folder to write", a.out.display());
+    }
+    if a.out.is_dir() {
+        let same = std::fs::canonicalize(&a.out).ok() == std::fs::canonicalize(&a.data).ok();
+        let foreign = std::fs::read_dir(&a.out)
+            .with_context(|| format!("{}: cannot be read", a.out.display()))?
+            .next()
+            .is_some()
+            && !a.out.join("synthetic.json").is_file();
+        if same || foreign {
+            bail!(
+                "{}: already holds other files (not a folder `vpslam synthetic` wrote): name a new or empty folder",
+                a.out.display()
+            );
+        }
+    }
+    let options = data::synthetic::SyntheticOptions {
+        seed: a.seed,
+        speed_noise: a.speed_noise,
+        steering_noise_deg: a.steering_noise_deg,
+        range_noise_m: a.range_noise_m,
+        bearing_noise_deg: a.bearing_noise_deg,
+        detection_probability: a.detection_probability,
+        max_range_m: a.max_range_m,
+        trees_per_ha: a.trees_per_ha,
+        corridor_m: a.corridor_m,
+        spacing_m: a.spacing_m,
+        gps_noise_m: a.gps_noise_m,
+        speed_scale: a.speed_scale,
+        steering_bias_deg: a.steering_bias_deg,
+        range_bias_m: a.range_bias_m,
+    };
+    let model = crate::model::VictoriaPark::default();
+    let log = data::synthetic::generate(&base, &model, &options)
+        .map_err(|e| anyhow::anyhow!("synthetic log: {e}"))?;
+    let mut o = Outputs::new();
+    o.add(
+        "inputs.dat",
+        data::synthetic::format_inputs(&log.odometry).into_bytes(),
+    );
+    o.add(
+        "measurements.dat",
+        data::detections::format_measurements(&log.laser).into_bytes(),
+    );
+    o.add("gps.dat", data::synthetic::format_gps(&log.gps).into_bytes());
+    o.add_csv("truth.csv", &log.truth)?;
+    o.add_csv("trees.csv", &log.trees)?;
+    let detections = log.laser.iter().map(|f| f.detections.len()).sum();
+    o.add_json(
+        "synthetic.json",
+        &SyntheticSummary {
+            base: a.data.display().to_string(),
+            options: &options,
+            trees: log.trees.len(),
+            laser_frames: log.truth.len(),
+            frames_with_detections: log.laser.len(),
+            detections,
+            odometry: log.odometry.len(),
+            gps: log.gps.len(),
+            version: env!("CARGO_PKG_VERSION"),
+        },
+    )?;
+    o.commit_replacing(&a.out)?;
+    if !super::context::quiet() {
+        eprintln!(
+            "{} trees; {detections} detections in {} of {} laser frames; {} odometry samples; {} GPS fixes (the true path{}) → {}",
+            log.trees.len(),
+            log.laser.len(),
+            log.truth.len(),
+            log.odometry.len(),
+            log.gps.len(),
+            if options.gps_noise_m > 0.0 { " with noise" } else { "" },
+            a.out.display()
+        );
     }
     Ok(Outcome::Success)
 }

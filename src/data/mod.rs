@@ -38,6 +38,7 @@ pub mod maps;
 pub mod matlab;
 pub mod perturb;
 pub mod satellite;
+pub mod synthetic;
 pub mod text;
 
 use std::fmt;
