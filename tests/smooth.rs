@@ -843,8 +843,11 @@ fn on_a_log_with_known_truth_smoothing_beats_the_filter() {
         smoothed < 0.8 * filtered,
         "filtered {filtered} m, smoothed {smoothed} m"
     );
-    // Every fix is used: the synthetic GPS has no jumps.
-    assert_eq!(s["gps_smoothed"]["rigid_fit"]["outliers"], 0);
+    // Both are scored on the same fixes (the real log's GPS times: the fixes after a gap
+    // are dropped by the reacquisition rule, as on the real log).
+    let used = |est: &str| s[est]["rigid_fit"]["fixes_used"].as_u64().expect("fixes");
+    assert_eq!(used("gps_filtered"), used("gps_smoothed"));
+    assert!(used("gps_smoothed") > 900, "{}", used("gps_smoothed"));
 }
 
 #[test]
@@ -875,4 +878,93 @@ fn a_synthetic_log_refuses_a_folder_of_other_files_and_bad_options() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("detection probability 1.5"), "{}", stderr(&o));
     assert!(!out.exists());
+}
+
+/// A synthetic log whose ranges are all 0.3 m long (`--range-bias-m 0.3`, detections as
+/// tight as the real log's variance factors show): `--range-bias estimate` finds the bias
+/// from the smoother's own cost, and taking it off brings the path back to the truth.
+#[test]
+fn a_range_bias_is_estimated_and_taken_off() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let (log, run) = (tmp.path().join("log"), tmp.path().join("run"));
+    let o = vpslam()
+        .args([
+            "synthetic",
+            "--quiet",
+            "--range-bias-m",
+            "0.3",
+            "--range-noise-m",
+            "0.4",
+            "--bearing-noise-deg",
+            "0.9",
+            "--data",
+        ])
+        .arg(common::victoria_park_dir())
+        .arg("--out")
+        .arg(&log)
+        .output()
+        .expect("runs vpslam");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = vpslam()
+        .args([
+            "replay",
+            "--quiet",
+            "--no-satellite",
+            "--max-frames",
+            "1500",
+            "--data",
+        ])
+        .arg(&log)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .expect("runs vpslam");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (plain, est) = (tmp.path().join("plain"), tmp.path().join("est"));
+    let o = smooth(&[], &run, &plain);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = smooth(&["--range-bias", "estimate"], &run, &est);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (p, e) = (json(&plain.join("summary.json")), json(&est.join("summary.json")));
+    assert_eq!(p["range_bias"]["value_m"], 0.0);
+    assert_eq!(e["range_bias"]["estimated"], true);
+    let b = e["range_bias"]["value_m"].as_f64().expect("bias");
+    assert!((b - 0.3).abs() < 0.05, "estimated {b} m, the log's is 0.3 m");
+    // The estimate is the lowest cost of its profile.
+    let profile = e["range_bias"]["profile"].as_array().expect("profile");
+    let lowest = profile
+        .iter()
+        .map(|pt| pt[1].as_f64().expect("cost"))
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(e["final_cost"]["total"].as_f64(), Some(lowest));
+    let rmse = |s: &Value| s["gps_smoothed"]["rigid_fit"]["rmse"].as_f64().expect("rmse");
+    assert!(
+        rmse(&e) < 0.5 * rmse(&p),
+        "with the bias {} m, without {} m",
+        rmse(&e),
+        rmse(&p)
+    );
+    // A known bias is taken off as given.
+    let fixed = tmp.path().join("fixed");
+    let o = smooth(&["--range-bias", "0.3"], &run, &fixed);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let f = json(&fixed.join("summary.json"));
+    assert_eq!(f["range_bias"]["value_m"], 0.3);
+    assert_eq!(f["range_bias"]["estimated"], false);
+    // Refused: not a number, and an estimate while the σ are being calibrated.
+    for (args, says) in [
+        (
+            &["--range-bias", "long"][..],
+            "expected a number of metres or `estimate`",
+        ),
+        (
+            &["--range-bias", "estimate", "--noise", "calibrated"][..],
+            "not with --noise calibrated",
+        ),
+    ] {
+        let o = smooth(args, &run, &tmp.path().join("refused"));
+        assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+        assert!(stderr(&o).contains(says), "{}", stderr(&o));
+    }
+    assert!(!tmp.path().join("refused").exists());
 }

@@ -671,6 +671,17 @@ pub struct SmoothArgs {
     /// until each group's variance factor is 1).
     #[arg(long, value_enum, default_value_t = NoiseSource::Run, conflicts_with = "gtsam_dataset")]
     pub noise: NoiseSource,
+    /// A bias common to every measured range, taken off before smoothing: a number (m), or
+    /// `estimate` (the maximum-likelihood value with the σ held: the bias in [−1, 1] m
+    /// whose smoothed cost is lowest, by golden-section search; not with `--noise
+    /// calibrated`). Default 0.
+    #[arg(
+        long,
+        value_name = "M|estimate",
+        allow_hyphen_values = true,
+        conflicts_with = "gtsam_dataset"
+    )]
+    pub range_bias: Option<String>,
     /// σ added once per laser interval to the odometry covariance: x (m), y (m), heading
     /// (deg); keeps a stop's rank-one covariance invertible.
     #[arg(long, value_delimiter = ',', default_values_t = [0.001, 0.001, 0.01], value_name = "X,Y,DEG")]
@@ -749,4 +760,10 @@ pub struct SyntheticArgs {
     /// Model error: detected range = true range + this (m).
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub range_bias_m: f64,
+    /// Model error: detected bearing = true bearing + this (degrees).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub bearing_bias_deg: f64,
+    /// Model error: each tree's own range error, drawn once per tree from N(0, this²) (m).
+    #[arg(long, default_value_t = 0.0)]
+    pub tree_range_sd_m: f64,
 }

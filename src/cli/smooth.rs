@@ -49,7 +49,19 @@ fn options(a: &SmoothArgs) -> Result<SmoothOptions> {
             a.relative_tolerance
         );
     }
+    let (range_bias_m, estimate_range_bias) = match a.range_bias.as_deref() {
+        None => (0.0, false),
+        Some("estimate") if a.noise == smooth::NoiseSource::Calibrated => {
+            bail!("--range-bias estimate: not with --noise calibrated (the estimate holds the σ; calibrate with a known bias instead)")
+        }
+        Some("estimate") => (0.0, true),
+        Some(v) => match v.parse::<f64>() {
+            Ok(b) if b.is_finite() => (b, false),
+            _ => bail!("--range-bias: expected a number of metres or `estimate`, found `{v}`"),
+        },
+    };
     Ok(SmoothOptions {
+        estimate_range_bias,
         calibrate: (a.noise == smooth::NoiseSource::Calibrated).then(smooth::CalibrateOptions::default),
         build: BuildOptions {
             start: a.start,
@@ -58,6 +70,7 @@ fn options(a: &SmoothArgs) -> Result<SmoothOptions> {
             landmarks: a.graph_landmarks,
             odometry_floor: three(&a.odometry_floor, "--odometry-floor", true)?,
             kernel,
+            range_bias_m,
         },
         solver: SolverOptions {
             max_iterations: a.max_iterations,
@@ -189,6 +202,18 @@ fn print_run(r: &SmoothResult, out: &Path) -> Result<()> {
             "  fit    no variance factors: {}",
             e.as_deref().unwrap_or("not computed")
         ),
+    }
+    let rb = &s.range_bias;
+    if rb.estimated {
+        outln!(
+            "  range  bias {:+.3} m estimated (the lowest cost of {} solves over [{}, {}] m), taken off every range",
+            rb.value_m,
+            rb.profile.len(),
+            smooth::RANGE_BIAS_SEARCH.0,
+            smooth::RANGE_BIAS_SEARCH.1
+        );
+    } else if rb.value_m != 0.0 {
+        outln!("  range  bias {:+.3} m taken off every range", rb.value_m);
     }
     if let Some(c) = &s.noise.calibration {
         outln!(

@@ -235,6 +235,8 @@ pub(super) fn cmd_synthetic(a: SyntheticArgs) -> Result<Outcome> {
         speed_scale: a.speed_scale,
         steering_bias_deg: a.steering_bias_deg,
         range_bias_m: a.range_bias_m,
+        bearing_bias_deg: a.bearing_bias_deg,
+        tree_range_sd_m: a.tree_range_sd_m,
     };
     let model = crate::model::VictoriaPark::default();
     let log = data::synthetic::generate(&base, &model, &options)

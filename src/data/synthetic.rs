@@ -19,7 +19,8 @@
 //! - **GPS**: the true laser position at the real log's GPS times, plus white noise
 //!   `gps_noise_m` per axis when asked.
 //! - **Model errors** the filter does not know, one at a time or together: a speed scale
-//!   and a steering bias on the recorded odometry, a range bias on every detection.
+//!   and a steering bias on the recorded odometry, a range and a bearing bias on every
+//!   detection, a range error of each tree's own (drawn once per tree).
 //!
 //! Every draw comes from ChaCha8 streams keyed by the seed and the purpose (trees, laser,
 //! odometry, GPS): the log is a pure function of the real log, the options and the seed.
@@ -60,6 +61,11 @@ pub struct SyntheticOptions {
     pub speed_scale: f64,
     pub steering_bias_deg: f64,
     pub range_bias_m: f64,
+    /// Model errors: every detection's bearing = true + this (degrees); each tree's own
+    /// range error, drawn once per tree from N(0, this²) (m) and added to every detection
+    /// of it.
+    pub bearing_bias_deg: f64,
+    pub tree_range_sd_m: f64,
 }
 
 impl Default for SyntheticOptions {
@@ -79,6 +85,8 @@ impl Default for SyntheticOptions {
             speed_scale: 1.0,
             steering_bias_deg: 0.0,
             range_bias_m: 0.0,
+            bearing_bias_deg: 0.0,
+            tree_range_sd_m: 0.0,
         }
     }
 }
@@ -92,6 +100,7 @@ impl SyntheticOptions {
             ("range noise", self.range_noise_m),
             ("bearing noise", self.bearing_noise_deg),
             ("GPS noise", self.gps_noise_m),
+            ("per-tree range error", self.tree_range_sd_m),
         ];
         for (name, v) in nonneg {
             if !(v.is_finite() && v >= 0.0) {
@@ -167,6 +176,7 @@ const TREES: u64 = 1;
 const LASER: u64 = 2;
 const ODOMETRY: u64 = 3;
 const GPS: u64 = 4;
+const TREE_ERRORS: u64 = 5;
 
 fn stream(seed: u64, purpose: u64) -> ChaCha8Rng {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -292,6 +302,10 @@ pub fn generate(base: &Dataset, model: &VictoriaPark, o: &SyntheticOptions) -> R
         ));
     }
     let trees = place_trees(&pass.frames, o);
+    let mut tree_rng = stream(o.seed, TREE_ERRORS);
+    let nt = normal(o.tree_range_sd_m);
+    let tree_error: Vec<f64> = trees.iter().map(|_| nt.sample(&mut tree_rng)).collect();
+    let bearing_bias = o.bearing_bias_deg.to_radians();
     let mut laser_rng = stream(o.seed, LASER);
     let (nr, nb) = (normal(o.range_noise_m), normal(o.bearing_noise_deg.to_radians()));
     let sensor = laser_sensor();
@@ -299,7 +313,7 @@ pub fn generate(base: &Dataset, model: &VictoriaPark, o: &SyntheticOptions) -> R
     for p in &pass.frames {
         let pose = nalgebra::Vector3::new(p.x, p.y, p.phi);
         let mut detections = Vec::new();
-        for t in &trees {
+        for (t, te) in trees.iter().zip(&tree_error) {
             let z = sensor.predict(&pose, &nalgebra::Vector2::new(t.x, t.y));
             let (r, b) = (z.x, z.y);
             if !(r > 1.0
@@ -311,7 +325,7 @@ pub fn generate(base: &Dataset, model: &VictoriaPark, o: &SyntheticOptions) -> R
             // Every draw is made whatever is kept, so one option does not shift the others.
             let keep = laser_rng.random::<f64>() < o.detection_probability;
             let (er, eb) = (nr.sample(&mut laser_rng), nb.sample(&mut laser_rng));
-            let (range, bearing) = (r + o.range_bias_m + er, b + eb);
+            let (range, bearing) = (r + o.range_bias_m + te + er, b + bearing_bias + eb);
             if keep && range > 0.0 && (0.0..=std::f64::consts::PI).contains(&bearing) {
                 detections.push(Detection {
                     range,

@@ -94,6 +94,9 @@ pub struct BuildOptions {
     /// stop's rank-one covariance invertible.
     pub odometry_floor: [f64; 3],
     pub kernel: Option<Kernel>,
+    /// Subtracted from every measured range (m): a known bias of the detector's ranges, or
+    /// the one [`crate::smooth::smooth_run`] estimates.
+    pub range_bias_m: f64,
 }
 
 impl Default for BuildOptions {
@@ -105,6 +108,7 @@ impl Default for BuildOptions {
             landmarks: GraphLandmarks::All,
             odometry_floor: [0.001, 0.001, 0.01f64.to_radians()],
             kernel: None,
+            range_bias_m: 0.0,
         }
     }
 }
@@ -403,7 +407,7 @@ fn landmark_factors(
         lm.factors.push(RangeBearing {
             pose: d.frame,
             landmark: l,
-            range: d.range,
+            range: d.range - opts.range_bias_m,
             bearing: d.bearing,
             sigma_range: sr,
             sigma_bearing: sb,

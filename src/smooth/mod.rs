@@ -105,6 +105,76 @@ pub struct SmoothOptions {
     /// Calibrate the noise model on the smoother's residuals ([`calibrate`]); `None`: the
     /// run's σ.
     pub calibrate: Option<CalibrateOptions>,
+    /// Estimate a bias common to every measured range ([`estimate_range_bias`]) instead of
+    /// taking [`BuildOptions::range_bias_m`] as known.
+    pub estimate_range_bias: bool,
+}
+
+/// The range bias of a smoothing (`summary.json` `range_bias`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct RangeBias {
+    /// Subtracted from every measured range (m).
+    pub value_m: f64,
+    pub estimated: bool,
+    /// The profile the estimate was read from: the bias tried and the final cost there, in
+    /// the order tried.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub profile: Vec<[f64; 2]>,
+}
+
+/// The interval searched for a range bias (m) and the width it is narrowed to.
+pub const RANGE_BIAS_SEARCH: (f64, f64, f64) = (-1.0, 1.0, 0.002);
+
+/// The maximum-likelihood estimate of a bias `b` common to every measured range, with the
+/// σ held: the `b` in [`RANGE_BIAS_SEARCH`] whose smoothed final cost (`z_r − b` for every
+/// range) is lowest — the profile likelihood, minimised by golden-section search, each
+/// solve starting from the last one's solution. Returns the bias, its solve and the
+/// profile. The cost in `b` is smooth and, on the logs measured, has one minimum in the
+/// interval; a minimum at an end says the bias lies beyond it.
+pub fn estimate_range_bias(
+    g: &mut Graph,
+    opts: &SolverOptions,
+) -> std::result::Result<(f64, solver::SolveReport, Vec<[f64; 2]>), solver::SolveError> {
+    let raw: Vec<f64> = g.range_bearing.iter().map(|f| f.range).collect();
+    let mut start = g.values();
+    let mut profile = Vec::new();
+    let mut best: Option<(f64, solver::SolveReport)> = None;
+    let mut eval =
+        |g: &mut Graph, b: f64, start: &mut Values| -> std::result::Result<f64, solver::SolveError> {
+            for (f, r) in g.range_bearing.iter_mut().zip(&raw) {
+                f.range = r - b;
+            }
+            let rep = solver::solve_from(g, start.clone(), opts)?;
+            let c = rep.final_cost.total;
+            profile.push([b, c]);
+            *start = rep.values.clone();
+            if best.as_ref().is_none_or(|(_, r)| c < r.final_cost.total) {
+                best = Some((b, rep));
+            }
+            Ok(c)
+        };
+    let (mut lo, mut hi, tol) = RANGE_BIAS_SEARCH;
+    let phi = (5f64.sqrt() - 1.0) / 2.0;
+    let (mut x1, mut x2) = (hi - phi * (hi - lo), lo + phi * (hi - lo));
+    let (mut f1, mut f2) = (eval(g, x1, &mut start)?, eval(g, x2, &mut start)?);
+    while hi - lo > tol {
+        if f1 <= f2 {
+            hi = x2;
+            (x2, f2) = (x1, f1);
+            x1 = hi - phi * (hi - lo);
+            f1 = eval(g, x1, &mut start)?;
+        } else {
+            lo = x1;
+            (x1, f1) = (x2, f2);
+            x2 = lo + phi * (hi - lo);
+            f2 = eval(g, x2, &mut start)?;
+        }
+    }
+    let (b, rep) = best.expect("at least two points were evaluated");
+    for (f, r) in g.range_bearing.iter_mut().zip(&raw) {
+        f.range = r - b;
+    }
+    Ok((b, rep, profile))
 }
 
 /// Which noise model a run was smoothed with.
@@ -317,6 +387,8 @@ pub struct SmoothSummary {
     pub factors: FactorCounts,
     pub options: BuildOptions,
     pub noise: NoiseUsed,
+    /// The bias taken off every measured range: the known one, or the estimate.
+    pub range_bias: RangeBias,
     pub solver: SolverOptions,
     pub cost_convention: &'static str,
     pub initial_cost: Cost,
@@ -377,7 +449,21 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
         dir: dir.to_path_buf(),
         source,
     };
+    let mut range_bias = RangeBias {
+        value_m: opts.build.range_bias_m,
+        ..RangeBias::default()
+    };
     let (report, calibration) = match &opts.calibrate {
+        None if opts.estimate_range_bias => {
+            let (b, rep, profile) = estimate_range_bias(&mut rg.graph, &opts.solver).map_err(solve_error)?;
+            // The graph's ranges already had the known bias taken off.
+            range_bias = RangeBias {
+                value_m: opts.build.range_bias_m + b,
+                estimated: true,
+                profile,
+            };
+            (rep, None)
+        }
         None => (solver::solve(&rg.graph, &opts.solver).map_err(solve_error)?, None),
         Some(c) => {
             let cal = calibrate::calibrate(&rg.graph, c, &opts.solver).map_err(solve_error)?;
@@ -510,6 +596,7 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
         },
         options: opts.build.clone(),
         noise,
+        range_bias,
         solver: opts.solver.clone(),
         cost_convention: COST_CONVENTION,
         initial_cost: report.initial_cost,
