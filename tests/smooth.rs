@@ -797,27 +797,20 @@ fn smoothing_with_calibrated_noise_states_the_sigmas_it_used() {
     }
 }
 
-/// On a synthetic log where the filter's model holds (`vpslam synthetic`: the real drive,
-/// random trees, the filter's noise, GPS = the true path), smoothing the run brings the
-/// path closer to the truth than the filter's.
-#[test]
-fn on_a_log_with_known_truth_smoothing_beats_the_filter() {
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let (log, run, out) = (
-        tmp.path().join("log"),
-        tmp.path().join("run"),
-        tmp.path().join("s"),
-    );
+/// `vpslam synthetic ARGS` into `dir/log`, then the first 1 500 frames of it replayed
+/// (OCDJCBB, the defaults) into `dir/run`, which is returned.
+fn synthetic_replay(dir: &Path, args: &[&str]) -> PathBuf {
+    let (log, run) = (dir.join("log"), dir.join("run"));
     let o = vpslam()
-        .args(["synthetic", "--quiet", "--seed", "3", "--data"])
+        .args(["synthetic", "--quiet"])
+        .args(args)
+        .arg("--data")
         .arg(common::victoria_park_dir())
         .arg("--out")
         .arg(&log)
         .output()
         .expect("runs vpslam");
     assert!(o.status.success(), "{}", stderr(&o));
-    let meta = json(&log.join("synthetic.json"));
-    assert!(meta["trees"].as_u64().expect("trees") > 100, "{meta}");
     let o = vpslam()
         .args([
             "replay",
@@ -833,6 +826,19 @@ fn on_a_log_with_known_truth_smoothing_beats_the_filter() {
         .output()
         .expect("runs vpslam");
     assert!(o.status.success(), "{}", stderr(&o));
+    run
+}
+
+/// On a synthetic log where the filter's model holds (`vpslam synthetic`: the real drive,
+/// random trees, the filter's noise, GPS = the true path), smoothing the run brings the
+/// path closer to the truth than the filter's.
+#[test]
+fn on_a_log_with_known_truth_smoothing_beats_the_filter() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let run = synthetic_replay(tmp.path(), &["--seed", "3"]);
+    let meta = json(&tmp.path().join("log").join("synthetic.json"));
+    assert!(meta["trees"].as_u64().expect("trees") > 100, "{meta}");
+    let out = tmp.path().join("s");
     let o = smooth(&[], &run, &out);
     assert!(o.status.success(), "{}", stderr(&o));
     let s = json(&out.join("summary.json"));
@@ -886,40 +892,17 @@ fn a_synthetic_log_refuses_a_folder_of_other_files_and_bad_options() {
 #[test]
 fn a_range_bias_is_estimated_and_taken_off() {
     let tmp = tempfile::tempdir().expect("tempdir");
-    let (log, run) = (tmp.path().join("log"), tmp.path().join("run"));
-    let o = vpslam()
-        .args([
-            "synthetic",
-            "--quiet",
+    let run = synthetic_replay(
+        tmp.path(),
+        &[
             "--range-bias-m",
             "0.3",
             "--range-noise-m",
             "0.4",
             "--bearing-noise-deg",
             "0.9",
-            "--data",
-        ])
-        .arg(common::victoria_park_dir())
-        .arg("--out")
-        .arg(&log)
-        .output()
-        .expect("runs vpslam");
-    assert!(o.status.success(), "{}", stderr(&o));
-    let o = vpslam()
-        .args([
-            "replay",
-            "--quiet",
-            "--no-satellite",
-            "--max-frames",
-            "1500",
-            "--data",
-        ])
-        .arg(&log)
-        .arg("--out")
-        .arg(&run)
-        .output()
-        .expect("runs vpslam");
-    assert!(o.status.success(), "{}", stderr(&o));
+        ],
+    );
     let (plain, est) = (tmp.path().join("plain"), tmp.path().join("est"));
     let o = smooth(&[], &run, &plain);
     assert!(o.status.success(), "{}", stderr(&o));
