@@ -280,17 +280,51 @@ fn simulate_reads_the_divergence_table_and_reports_the_pairings_nis() {
     assert_eq!(nis_corr, nis);
     assert_eq!(numbers(&corr, "max_correction_per_dof"), corrections);
 
-    fs::write(&cfg, "[divergence]\nnis_confidence = 1.5\n").expect("write");
-    Command::cargo_bin("vpslam")
-        .expect("bin")
-        .args(["simulate", "--map", "embedded", "--runs", "1", "--config"])
-        .arg(&cfg)
-        .arg("--out")
-        .arg(dir.path().join("bad"))
-        .assert()
-        .code(2)
-        .stderr(predicate::str::contains("divergence.nis_confidence"));
-    assert!(!dir.path().join("bad").exists());
+    // The consistency verdict (ground truth): a consistent filter's NEES never stays above
+    // χ²(3, 0.999) for 10 s, but stays above χ²(3, 0.01) = 0.115 for that long in every run.
+    let set = |v: &[String]| v.iter().filter(|c| !c.is_empty()).count();
+    assert_eq!(set(&column(&plain, "inconsistent_at_step")), 0);
+    fs::write(&cfg, "[eval]\ninconsistent_confidence = 0.01\n").expect("write");
+    let strict = dir.path().join("strict");
+    simulate(
+        &strict,
+        "2",
+        &["--no-jc", "--config", cfg.to_str().expect("utf-8")],
+    );
+    assert_eq!(set(&column(&strict, "inconsistent_at_step")), nis.len());
+    assert_eq!(
+        numbers(&strict, "max_nis_per_dof"),
+        nis,
+        "a verdict changes no estimate"
+    );
+    let tables = fs::read_to_string(strict.join("tables.md")).expect("tables.md");
+    assert!(
+        tables.contains("Against a failure — diverged, or inconsistent"),
+        "{tables}"
+    );
+    // Out-of-range values are refused, naming the key, and nothing is written.
+    for (text, key) in [
+        (
+            "[eval]\ninconsistent_confidence = 1.5\n",
+            "eval.inconsistent_confidence",
+        ),
+        (
+            "[divergence]\nnis_confidence = 1.5\n",
+            "divergence.nis_confidence",
+        ),
+    ] {
+        fs::write(&cfg, text).expect("write");
+        Command::cargo_bin("vpslam")
+            .expect("bin")
+            .args(["simulate", "--map", "embedded", "--runs", "1", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(dir.path().join("bad"))
+            .assert()
+            .code(2)
+            .stderr(predicate::str::contains(key));
+        assert!(!dir.path().join("bad").exists());
+    }
 }
 
 /// A study's `config.toml` holds every table it ran with — the command line's overrides and

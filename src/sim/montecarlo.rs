@@ -221,6 +221,9 @@ pub struct MethodSummary {
     pub jc: Vec<JcCalibration>,
     /// The divergence detector (the filter's own evidence) against ground truth.
     pub detector: DetectorStats,
+    /// The same against a failure: diverged or inconsistent by ground truth, whichever
+    /// came first ([`EvalConfig::inconsistent_confidence`]).
+    pub detector_failed: DetectorStats,
     /// Timing (not reproducible).
     pub timing: MethodTiming,
     /// Per observation step index, averages over runs.
@@ -289,6 +292,8 @@ pub struct RunRow {
     /// (control steps).
     pub diverged_at: Option<usize>,
     pub alarm_at: Option<usize>,
+    /// Where the run became inconsistent by ground truth (NEES, [`EvalConfig`]).
+    pub inconsistent_at: Option<usize>,
     /// The detector's largest windowed miss share.
     pub max_miss_share: f64,
     /// The detector's largest windowed NIS per degree of freedom.
@@ -517,6 +522,15 @@ fn jc_summaries(res: &[&RunResult], n_models: usize) -> Vec<JcSummary> {
         .collect()
 }
 
+/// The control step where the run failed by ground truth: diverged or inconsistent,
+/// whichever came first.
+fn failed_at(r: &RunResult) -> Option<usize> {
+    match (r.diverged_at, r.inconsistent_at) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    }
+}
+
 /// The control step of the detector's first alarm.
 fn alarm_step(r: &RunResult) -> Option<usize> {
     r.steps.iter().find(|s| s.alarm).map(|s| s.step)
@@ -540,6 +554,7 @@ fn run_row(method: &str, run: usize, res: &RunResult, bands: &NeesBands) -> RunR
         jc: jc_summaries(&[res], res.jc_models.len()),
         diverged_at: res.diverged_at,
         alarm_at: alarm_step(res),
+        inconsistent_at: res.inconsistent_at,
         max_miss_share: res.detector.max_miss_share,
         max_nis_per_dof: res.detector.max_nis_per_dof,
         max_correction_per_dof: res.detector.max_correction_per_dof,
@@ -684,6 +699,7 @@ fn summarise(
         nees: NeesSummary::of(all_steps().filter_map(|s| s.nees), bands),
         jc,
         detector: DetectorStats::of(runs.iter().map(|r| (r.diverged_at, alarm_step(r)))),
+        detector_failed: DetectorStats::of(runs.iter().map(|r| (failed_at(r), alarm_step(r)))),
         timing: timing(runs),
         per_step,
         example,
@@ -722,6 +738,7 @@ struct RunCsvRow<'a> {
     nees_share_below_95: f64,
     diverged_at_step: Option<usize>,
     alarm_at_step: Option<usize>,
+    inconsistent_at_step: Option<usize>,
     max_miss_share: f64,
     max_nis_per_dof: f64,
     max_correction_per_dof: f64,
@@ -767,6 +784,7 @@ impl<'a> RunCsvRow<'a> {
             nees_share_below_95: r.nees.share_below_95,
             diverged_at_step: r.diverged_at,
             alarm_at_step: r.alarm_at,
+            inconsistent_at_step: r.inconsistent_at,
             max_miss_share: r.max_miss_share,
             max_nis_per_dof: r.max_nis_per_dof,
             max_correction_per_dof: r.max_correction_per_dof,

@@ -124,6 +124,8 @@ pub struct MethodReport {
     pub jc_calibration: Vec<JcShare>,
     /// The divergence detector against ground truth.
     pub detector: DetectorStats,
+    /// The same against a failure: diverged or inconsistent by ground truth.
+    pub detector_failed: DetectorStats,
 }
 
 /// `summary.json` of a study.
@@ -183,6 +185,7 @@ impl MethodReport {
                 })
                 .collect(),
             detector: m.detector,
+            detector_failed: m.detector_failed,
         }
     }
 }
@@ -447,19 +450,29 @@ fn consistency(o: &mut String, r: &StudyReport) {
 fn detector(o: &mut String, r: &StudyReport) {
     o.push_str("\n## Beyond the paper: the divergence detector against ground truth\n\nA run diverged when its position error stayed above 5 m for 10 s (ground truth); the detector sees only the filter's own evidence (`[divergence]`: over a window, the share of established, predicted-visible landmarks missed, and the share of revisits — landmarks back in view after an absence — not matched within their first scans in view; the NIS and pose-correction tests when turned on).\n\n| algorithm | runs | diverged | alarms | hits | false alarms | missed | onset lag (steps, mean over hits) |\n|---|---:|---:|---:|---:|---:|---:|---:|\n");
     for m in &r.methods {
-        let d = &m.detector;
-        o.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
-            m.method,
-            m.runs,
-            d.diverged,
-            d.alarms,
-            d.hits,
-            d.false_alarms,
-            d.missed,
-            d.lag_steps_mean.map_or("–".into(), |v| format!("{v:.0}"))
-        ));
+        o.push_str(&detector_row(m, &m.detector, None));
     }
+    o.push_str("\nAgainst a failure — diverged, or inconsistent: the vehicle NEES above χ²(3, `eval.inconsistent_confidence`, 0.999 by default) for 10 s, an error beyond what the covariance allows whatever its size — whichever came first:\n\n| algorithm | runs | failed | of them inconsistent only | alarms | hits | false alarms | missed | onset lag (steps, mean over hits) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    for m in &r.methods {
+        let only = m.detector_failed.diverged - m.detector.diverged;
+        o.push_str(&detector_row(m, &m.detector_failed, Some(only)));
+    }
+}
+
+/// One method's row of a detector table (`extra`: a column after the ground truth's count).
+fn detector_row(m: &MethodReport, d: &DetectorStats, extra: Option<usize>) -> String {
+    format!(
+        "| {} | {} | {}{} | {} | {} | {} | {} | {} |\n",
+        m.method,
+        m.runs,
+        d.diverged,
+        extra.map_or(String::new(), |v| format!(" | {v}")),
+        d.alarms,
+        d.hits,
+        d.false_alarms,
+        d.missed,
+        d.lag_steps_mean.map_or("–".into(), |v| format!("{v:.0}"))
+    )
 }
 
 /// Fewer runs per method than this and the claims table says how little they show.

@@ -75,6 +75,10 @@ pub struct EvalConfig {
     /// `diverged_m` for `diverged_s` seconds. Defaults 5 m, 10 s.
     pub diverged_m: f64,
     pub diverged_s: f64,
+    /// A run is inconsistent (ground truth) when its vehicle NEES stays above
+    /// `χ²(3, inconsistent_confidence)` for `diverged_s` seconds: the error beyond what
+    /// its covariance allows, whatever its size. Default 0.999 (NEES 16.27).
+    pub inconsistent_confidence: f64,
 }
 
 impl Default for EvalConfig {
@@ -85,6 +89,7 @@ impl Default for EvalConfig {
             check_health: false,
             diverged_m: 5.0,
             diverged_s: 10.0,
+            inconsistent_confidence: 0.999,
         }
     }
 }
@@ -187,6 +192,9 @@ pub struct RunResult {
     /// The control step where the run diverged by ground truth (position error above
     /// `EvalConfig::diverged_m` for `diverged_s`), if it did.
     pub diverged_at: Option<usize>,
+    /// The control step where the run became inconsistent by ground truth (vehicle NEES
+    /// above `χ²(3, EvalConfig::inconsistent_confidence)` for `diverged_s`), if it did.
+    pub inconsistent_at: Option<usize>,
     /// The models of [`StepRecord::jc`], in order.
     pub jc_models: Vec<JcModel>,
 }
@@ -321,6 +329,7 @@ pub fn run_once_until(
         return Err(SimError::StepLimit(sim_cfg.max_control_steps));
     }
     let diverged = diverged_at(&steps, sim_cfg.dt, eval);
+    let inconsistent = inconsistent_at(&steps, sim_cfg.dt, eval);
     filter.sync();
     let mut result = score.finish(
         filter.ekf(),
@@ -334,18 +343,40 @@ pub fn run_once_until(
     );
     result.detector = filter.divergence();
     result.diverged_at = diverged;
+    result.inconsistent_at = inconsistent;
     Ok(result)
 }
 
 /// The first control step of the first stretch of scans whose position error stays above
 /// `eval.diverged_m` for `eval.diverged_s` (scans `dt` seconds per control step apart).
 fn diverged_at(steps: &[StepRecord], dt: f64, eval: &EvalConfig) -> Option<usize> {
+    let beyond = steps.iter().map(|s| {
+        (
+            s.step,
+            (s.est_pose.xy() - s.true_pose.xy()).norm() > eval.diverged_m,
+        )
+    });
+    first_stretch(beyond, dt, eval.diverged_s)
+}
+
+/// The first control step of the first stretch of scans whose vehicle NEES stays above
+/// `χ²(3, eval.inconsistent_confidence)` for `eval.diverged_s` (a scan without a NEES, a
+/// singular covariance, ends a stretch).
+fn inconsistent_at(steps: &[StepRecord], dt: f64, eval: &EvalConfig) -> Option<usize> {
+    let bound = crate::assoc::gating::chi2_quantile(eval.inconsistent_confidence, 3);
+    let beyond = steps.iter().map(|s| (s.step, s.nees.is_some_and(|n| n > bound)));
+    first_stretch(beyond, dt, eval.diverged_s)
+}
+
+/// Over `(control step, condition)` per scan, in order: the first step of the first
+/// stretch of scans where the condition holds from it for at least `seconds` (control
+/// steps `dt` seconds apart).
+fn first_stretch(scans: impl Iterator<Item = (usize, bool)>, dt: f64, seconds: f64) -> Option<usize> {
     let mut start: Option<usize> = None;
-    for s in steps {
-        let e = (s.est_pose.xy() - s.true_pose.xy()).norm();
-        if e > eval.diverged_m {
-            let s0 = *start.get_or_insert(s.step);
-            if (s.step - s0) as f64 * dt >= eval.diverged_s {
+    for (step, holds) in scans {
+        if holds {
+            let s0 = *start.get_or_insert(step);
+            if (step - s0) as f64 * dt >= seconds {
                 return Some(s0);
             }
         } else {
@@ -466,6 +497,7 @@ impl<'a> Score<'a> {
             jc_models: self.eval.jc_models.clone(),
             detector: DivergenceReport::default(),
             diverged_at: None,
+            inconsistent_at: None,
         }
     }
 }
@@ -508,5 +540,32 @@ impl Hooks for Score<'_> {
         }
         self.counts += self.step_counts;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::first_stretch;
+
+    #[test]
+    fn a_stretch_counts_from_its_first_scan_and_any_break_restarts_it() {
+        // Scans 8 control steps apart, 0.025 s each: 0.2 s per scan.
+        let scans = |held: &[bool]| {
+            held.iter()
+                .enumerate()
+                .map(|(k, &h)| (8 * k, h))
+                .collect::<Vec<_>>()
+        };
+        // Held from scan 2 on: 1 s is reached at scan 7.
+        let mut held = vec![false, false];
+        held.extend([true; 6]);
+        assert_eq!(first_stretch(scans(&held).into_iter(), 0.025, 1.0), Some(16));
+        // One scan short of the duration: nothing.
+        assert_eq!(first_stretch(scans(&held[..7]).into_iter(), 0.025, 1.0), None);
+        // A break restarts the count.
+        let mut broken = vec![true, true, true, false];
+        broken.extend([true; 6]);
+        assert_eq!(first_stretch(scans(&broken).into_iter(), 0.025, 1.0), Some(32));
+        assert_eq!(first_stretch(std::iter::empty(), 0.025, 1.0), None);
     }
 }
