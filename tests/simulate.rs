@@ -297,6 +297,15 @@ fn simulate_reads_the_divergence_table_and_reports_the_pairings_nis() {
         nis,
         "a verdict changes no estimate"
     );
+    // Scored against it, every run failed and none of them alarmed.
+    let summary: Value =
+        serde_json::from_str(&fs::read_to_string(strict.join("summary.json")).expect("summary"))
+            .expect("json");
+    for m in summary["methods"].as_array().expect("methods") {
+        assert_eq!(m["detector_failed"]["diverged"], m["runs"], "{m}");
+        assert_eq!(m["detector_failed"]["hits"], 0, "{m}");
+        assert_eq!(m["detector_failed"]["missed"], m["runs"], "{m}");
+    }
     let tables = fs::read_to_string(strict.join("tables.md")).expect("tables.md");
     assert!(
         tables.contains("Against a failure — diverged, or inconsistent"),

@@ -882,7 +882,11 @@ fn a_synthetic_log_refuses_a_folder_of_other_files_and_bad_options() {
         .output()
         .expect("runs vpslam");
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    assert!(stderr(&o).contains("detection probability 1.5"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--detection-probability 1.5"),
+        "{}",
+        stderr(&o)
+    );
     assert!(!out.exists());
 }
 
@@ -934,6 +938,15 @@ fn a_range_bias_is_estimated_and_taken_off() {
     let f = json(&fixed.join("summary.json"));
     assert_eq!(f["range_bias"]["value_m"], 0.3);
     assert_eq!(f["range_bias"]["estimated"], false);
+    assert!(
+        rmse(&f) < 0.5 * rmse(&p),
+        "with 0.3 m taken off {} m, without {} m",
+        rmse(&f),
+        rmse(&p)
+    );
+    // The estimate reports the cost at the filter's values and the work of its whole profile.
+    assert!(e["initial_cost"]["total"].as_f64() > e["final_cost"]["total"].as_f64());
+    assert!(e["linear_solves"].as_u64().expect("solves") >= profile.len() as u64);
     // Refused: not a number, and an estimate while the σ are being calibrated.
     for (args, says) in [
         (

@@ -56,8 +56,8 @@ fn options(a: &SmoothArgs) -> Result<SmoothOptions> {
         }
         Some("estimate") => (0.0, true),
         Some(v) => match v.parse::<f64>() {
-            Ok(b) if b.is_finite() => (b, false),
-            _ => bail!("--range-bias: expected a number of metres or `estimate`, found `{v}`"),
+            Ok(b) if b.is_finite() && b.abs() < 10.0 => (b, false),
+            _ => bail!("--range-bias: expected a number of metres or `estimate`, found `{v}` (a known bias lies within ±10 m)"),
         },
     };
     Ok(SmoothOptions {
@@ -206,11 +206,16 @@ fn print_run(r: &SmoothResult, out: &Path) -> Result<()> {
     let rb = &s.range_bias;
     if rb.estimated {
         outln!(
-            "  range  bias {:+.3} m estimated (the lowest cost of {} solves over [{}, {}] m), taken off every range",
+            "  range  bias {:+.3} m estimated (the lowest cost of {} solves over [{}, {}] m), taken off every range{}",
             rb.value_m,
             rb.profile.len(),
             smooth::RANGE_BIAS_SEARCH.0,
-            smooth::RANGE_BIAS_SEARCH.1
+            smooth::RANGE_BIAS_SEARCH.1,
+            if (rb.value_m - s.options.range_bias_m).abs() > smooth::RANGE_BIAS_SEARCH.1 - 2.0 * smooth::RANGE_BIAS_SEARCH.2 {
+                " (at the edge of the search: the bias lies beyond it)"
+            } else {
+                ""
+            }
         );
     } else if rb.value_m != 0.0 {
         outln!("  range  bias {:+.3} m taken off every range", rb.value_m);

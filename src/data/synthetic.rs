@@ -3,8 +3,10 @@
 //! that every command reads it with `--data`.
 //!
 //! - **Truth.** The recorded controls are taken as the true ones and integrated with the
-//!   vehicle model exactly as the replay predicts (at every odometry sample with the
-//!   previous control, and at every laser frame to its time). The true laser pose at a GPS
+//!   vehicle model as the replay predicts (at every odometry sample with the previous
+//!   control, and at every laser frame of the real log to its time; the replay of the
+//!   synthetic log splits its steps at the frames with detections only, which moves its
+//!   noise-free dead reckoning by about 1e-4 m a split). The true laser pose at a GPS
 //!   time is predicted from the last event without changing the integration's steps.
 //! - **Trees.** Dart throwing over the path's bounding box (margin `corridor_m`): a point
 //!   is a tree when it lies within `corridor_m` of the path and at least `spacing_m` from
@@ -35,7 +37,7 @@ use crate::model::{MotionModel, VictoriaPark};
 
 /// The detector's edge margin (rad): detections closer to the field of view's edges are
 /// dropped by the ACFR detector (step 7).
-pub const EDGE_MARGIN: f64 = 5.0 * std::f64::consts::PI / 306.0;
+pub use crate::detect::EDGE_MARGIN;
 
 /// How the synthetic log is made (see the module docs).
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -92,47 +94,50 @@ impl Default for SyntheticOptions {
 }
 
 impl SyntheticOptions {
-    /// Checks every value; the message names the option.
+    /// Checks every value; the message names the option (as `vpslam synthetic` spells it).
     pub fn validate(&self) -> Result<(), String> {
         let nonneg = [
-            ("speed noise", self.speed_noise),
-            ("steering noise", self.steering_noise_deg),
-            ("range noise", self.range_noise_m),
-            ("bearing noise", self.bearing_noise_deg),
-            ("GPS noise", self.gps_noise_m),
-            ("per-tree range error", self.tree_range_sd_m),
+            ("--speed-noise", self.speed_noise),
+            ("--steering-noise-deg", self.steering_noise_deg),
+            ("--range-noise-m", self.range_noise_m),
+            ("--bearing-noise-deg", self.bearing_noise_deg),
+            ("--gps-noise-m", self.gps_noise_m),
+            ("--tree-range-sd-m", self.tree_range_sd_m),
         ];
         for (name, v) in nonneg {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("{name} {v}: expected a finite value ≥ 0"));
             }
         }
-        let positive = [
-            ("maximum range", self.max_range_m),
-            ("trees per hectare", self.trees_per_ha),
-            ("corridor", self.corridor_m),
-            ("speed scale", self.speed_scale),
+        // Upper bounds keep the dart throwing (box area × density, each against the path)
+        // to a bounded amount of work.
+        let bounded = [
+            ("--max-range-m", self.max_range_m, 1_000.0),
+            ("--trees-per-ha", self.trees_per_ha, 10_000.0),
+            ("--corridor-m", self.corridor_m, 1_000.0),
+            ("--speed-scale", self.speed_scale, 10.0),
         ];
-        for (name, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{name} {v}: expected a finite value > 0"));
+        for (name, v, max) in bounded {
+            if !(v.is_finite() && v > 0.0 && v <= max) {
+                return Err(format!("{name} {v}: expected a value in (0, {max}]"));
             }
         }
-        if !(self.spacing_m.is_finite() && self.spacing_m >= 0.0) {
+        if !(self.spacing_m.is_finite() && (0.0..=1_000.0).contains(&self.spacing_m)) {
             return Err(format!(
-                "tree spacing {}: expected a finite value ≥ 0",
+                "--spacing-m {}: expected a value in [0, 1000]",
                 self.spacing_m
             ));
         }
         if !(self.detection_probability > 0.0 && self.detection_probability <= 1.0) {
             return Err(format!(
-                "detection probability {}: expected a value in (0, 1]",
+                "--detection-probability {}: expected a value in (0, 1]",
                 self.detection_probability
             ));
         }
         for (name, v) in [
-            ("steering bias", self.steering_bias_deg),
-            ("range bias", self.range_bias_m),
+            ("--steering-bias-deg", self.steering_bias_deg),
+            ("--range-bias-m", self.range_bias_m),
+            ("--bearing-bias-deg", self.bearing_bias_deg),
         ] {
             if !v.is_finite() {
                 return Err(format!("{name} {v}: expected a finite number"));
@@ -240,10 +245,13 @@ fn integrate(model: &VictoriaPark, base: &Dataset) -> Pass {
     pass
 }
 
-/// Places the trees along `path` (see the module docs).
-fn place_trees(path: &[TruePose], o: &SyntheticOptions) -> Vec<Tree> {
+/// The most darts [`place_trees`] throws.
+const MAX_DARTS: f64 = 2e6;
+
+/// Places the trees along `path` (see the module docs); the path must be finite.
+fn place_trees(path: &[TruePose], o: &SyntheticOptions) -> Result<Vec<Tree>, String> {
     if path.is_empty() {
-        return Vec::new();
+        return Ok(Vec::new());
     }
     // The path every ~1 m is enough to measure a distance to it within the corridor.
     let mut pts: Vec<(f64, f64)> = Vec::new();
@@ -262,7 +270,15 @@ fn place_trees(path: &[TruePose], o: &SyntheticOptions) -> Vec<Tree> {
     }
     let m = o.corridor_m;
     let (lo, hi) = ((lo.0 - m, lo.1 - m), (hi.0 + m, hi.1 + m));
-    let darts = ((hi.0 - lo.0) * (hi.1 - lo.1) / 10_000.0 * o.trees_per_ha).round() as usize;
+    let darts = ((hi.0 - lo.0) * (hi.1 - lo.1) / 10_000.0 * o.trees_per_ha).round();
+    if darts > MAX_DARTS {
+        return Err(format!(
+            "{darts} darts ({} ha of the path's box at --trees-per-ha {}): more than {MAX_DARTS}; lower --trees-per-ha or --corridor-m",
+            ((hi.0 - lo.0) * (hi.1 - lo.1) / 10_000.0).round(),
+            o.trees_per_ha
+        ));
+    }
+    let darts = darts as usize;
     let mut rng = stream(o.seed, TREES);
     let mut trees: Vec<Tree> = Vec::new();
     for _ in 0..darts {
@@ -277,7 +293,7 @@ fn place_trees(path: &[TruePose], o: &SyntheticOptions) -> Vec<Tree> {
             });
         }
     }
-    trees
+    Ok(trees)
 }
 
 /// The laser's range-bearing model (only its prediction is used).
@@ -301,7 +317,18 @@ pub fn generate(base: &Dataset, model: &VictoriaPark, o: &SyntheticOptions) -> R
             base.dir.display()
         ));
     }
-    let trees = place_trees(&pass.frames, o);
+    if let Some(p) = pass
+        .frames
+        .iter()
+        .find(|p| !(p.x.is_finite() && p.y.is_finite() && p.phi.is_finite()))
+    {
+        return Err(format!(
+            "{}: the path integrated from its odometry is not finite at {} s (a steering angle near ±atan(L/H) or a speed beyond reason)",
+            base.dir.display(),
+            p.time
+        ));
+    }
+    let trees = place_trees(&pass.frames, o)?;
     let mut tree_rng = stream(o.seed, TREE_ERRORS);
     let nt = normal(o.tree_range_sd_m);
     let tree_error: Vec<f64> = trees.iter().map(|_| nt.sample(&mut tree_rng)).collect();
@@ -337,6 +364,13 @@ pub fn generate(base: &Dataset, model: &VictoriaPark, o: &SyntheticOptions) -> R
         if !detections.is_empty() {
             laser.push(LaserFrame::new(p.time, detections));
         }
+    }
+    if laser.is_empty() {
+        return Err(format!(
+            "no tree was detected in any of the {} laser frames ({} trees): the options leave the log without detections",
+            pass.frames.len(),
+            trees.len()
+        ));
     }
     let mut odo_rng = stream(o.seed, ODOMETRY);
     let (nv, ng) = (normal(o.speed_noise), normal(o.steering_noise_deg.to_radians()));
@@ -543,25 +577,81 @@ mod tests {
                     detection_probability: 0.0,
                     ..Default::default()
                 },
-                "detection probability",
+                "--detection-probability",
             ),
             (
                 SyntheticOptions {
                     range_noise_m: -1.0,
                     ..Default::default()
                 },
-                "range noise",
+                "--range-noise-m",
             ),
             (
                 SyntheticOptions {
                     speed_scale: f64::NAN,
                     ..Default::default()
                 },
-                "speed scale",
+                "--speed-scale",
+            ),
+            (
+                SyntheticOptions {
+                    bearing_bias_deg: f64::NAN,
+                    ..Default::default()
+                },
+                "--bearing-bias-deg",
+            ),
+            (
+                SyntheticOptions {
+                    trees_per_ha: 1e9,
+                    ..Default::default()
+                },
+                "--trees-per-ha",
             ),
         ] {
             let e = generate(&base, &model, &o).expect_err("refused");
             assert!(e.starts_with(name), "{e}");
+        }
+        // Options that leave no detection at all are refused too.
+        let none = SyntheticOptions {
+            max_range_m: 0.5,
+            ..Default::default()
+        };
+        let e = generate(&base, &model, &none).expect_err("refused");
+        assert!(e.starts_with("no tree was detected"), "{e}");
+    }
+
+    #[test]
+    fn a_gps_fix_at_a_frame_time_is_the_true_pose_there() {
+        // GPS at the laser frames' own times: merged first at equal times, its fix is
+        // predicted from the last odometry sample over the same step the integration takes.
+        let mut d = drive();
+        let times: Vec<f64> = (1..150).map(|k| k as f64 * 0.2).collect();
+        d.events.retain(|e| !matches!(e, Event::Gps(_)));
+        let odometry = d
+            .events
+            .iter()
+            .filter_map(|e| {
+                if let Event::Odometry(o) = e {
+                    Some(*o)
+                } else {
+                    None
+                }
+            })
+            .collect();
+        let laser = times.iter().map(|&t| LaserFrame::new(t, vec![])).collect();
+        let gps = times
+            .iter()
+            .map(|&t| GpsFix {
+                time: t,
+                x: 0.0,
+                y: 0.0,
+            })
+            .collect();
+        d.events = merge_by_time(odometry, laser, gps);
+        let log = generate(&d, &VictoriaPark::default(), &SyntheticOptions::default()).expect("generates");
+        assert_eq!(log.gps.len(), log.truth.len());
+        for (g, p) in log.gps.iter().zip(&log.truth) {
+            assert_eq!((g.time, g.x, g.y), (p.time, p.x, p.y));
         }
     }
 }

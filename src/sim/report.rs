@@ -452,7 +452,7 @@ fn detector(o: &mut String, r: &StudyReport) {
     for m in &r.methods {
         o.push_str(&detector_row(m, &m.detector, None));
     }
-    o.push_str("\nAgainst a failure — diverged, or inconsistent: the vehicle NEES above χ²(3, `eval.inconsistent_confidence`, 0.999 by default) for 10 s, an error beyond what the covariance allows whatever its size — whichever came first:\n\n| algorithm | runs | failed | of them inconsistent only | alarms | hits | false alarms | missed | onset lag (steps, mean over hits) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    o.push_str("\nAgainst a failure — diverged, or inconsistent: the vehicle NEES above χ²(3, `eval.inconsistent_confidence`) for `eval.diverged_s` (0.999 and 10 s by default), an error beyond what the covariance allows whatever its size — whichever came first:\n\n| algorithm | runs | failed | of them inconsistent only | alarms | hits | false alarms | missed | onset lag (steps, mean over hits) |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for m in &r.methods {
         let only = m.detector_failed.diverged - m.detector.diverged;
         o.push_str(&detector_row(m, &m.detector_failed, Some(only)));

@@ -129,15 +129,23 @@ pub const RANGE_BIAS_SEARCH: (f64, f64, f64) = (-1.0, 1.0, 0.002);
 /// σ held: the `b` in [`RANGE_BIAS_SEARCH`] whose smoothed final cost (`z_r − b` for every
 /// range) is lowest — the profile likelihood, minimised by golden-section search, each
 /// solve starting from the last one's solution. Returns the bias, its solve and the
-/// profile. The cost in `b` is smooth and, on the logs measured, has one minimum in the
-/// interval; a minimum at an end says the bias lies beyond it.
+/// profile; the report's initial cost is at the graph's own values with that bias, its
+/// iterations and solves those of the whole profile. The cost in `b` is smooth and, on the
+/// logs measured, has one minimum in the interval; a minimum at an end says the bias lies
+/// beyond it. A graph without range-bearing factors is an error.
 pub fn estimate_range_bias(
     g: &mut Graph,
     opts: &SolverOptions,
 ) -> std::result::Result<(f64, solver::SolveReport, Vec<[f64; 2]>), solver::SolveError> {
+    if g.range_bearing.is_empty() {
+        return Err(solver::SolveError::Linear(
+            "no range-bearing factor: there is no range to estimate a bias of".into(),
+        ));
+    }
     let raw: Vec<f64> = g.range_bearing.iter().map(|f| f.range).collect();
     let mut start = g.values();
     let mut profile = Vec::new();
+    let (mut iterations, mut solves) = (0, 0);
     let mut best: Option<(f64, solver::SolveReport)> = None;
     let mut eval =
         |g: &mut Graph, b: f64, start: &mut Values| -> std::result::Result<f64, solver::SolveError> {
@@ -145,6 +153,8 @@ pub fn estimate_range_bias(
                 f.range = r - b;
             }
             let rep = solver::solve_from(g, start.clone(), opts)?;
+            iterations += rep.iterations;
+            solves += rep.solves;
             let c = rep.final_cost.total;
             profile.push([b, c]);
             *start = rep.values.clone();
@@ -170,10 +180,15 @@ pub fn estimate_range_bias(
             f2 = eval(g, x2, &mut start)?;
         }
     }
-    let (b, rep) = best.expect("at least two points were evaluated");
+    let (b, mut rep) = best.expect("at least two points were evaluated");
     for (f, r) in g.range_bearing.iter_mut().zip(&raw) {
         f.range = r - b;
     }
+    // As a plain solve reports it: the cost at the graph's own values with this bias, and
+    // the work of every solve of the profile.
+    rep.initial_cost = g.cost(&g.values());
+    rep.iterations = iterations;
+    rep.solves = solves;
     Ok((b, rep, profile))
 }
 
@@ -449,6 +464,12 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
         dir: dir.to_path_buf(),
         source,
     };
+    if opts.estimate_range_bias && opts.calibrate.is_some() {
+        return Err(SmoothError::Invalid(
+            "a range bias cannot be estimated while the noise is calibrated (the estimate holds the σ)"
+                .into(),
+        ));
+    }
     let mut range_bias = RangeBias {
         value_m: opts.build.range_bias_m,
         ..RangeBias::default()
