@@ -436,19 +436,17 @@ mod tests {
     /// A short drive: 30 s at 3 m/s with a gentle left turn, odometry at 40 Hz, laser at
     /// 5 Hz, GPS at 5 Hz offset by 0.1 s.
     fn drive() -> Dataset {
-        let odometry = (0..1200)
-            .map(|k| Odometry {
-                time: k as f64 * 0.025,
-                speed: 3.0,
-                steering: 0.05,
-            })
-            .collect();
+        drive_with_gps(0.1)
+    }
+
+    /// [`drive`] with the GPS fixes `offset` seconds after the laser frames.
+    fn drive_with_gps(offset: f64) -> Dataset {
         let laser = (1..150)
             .map(|k| LaserFrame::new(k as f64 * 0.2, vec![]))
             .collect();
         let gps = (0..150)
             .map(|k| GpsFix {
-                time: k as f64 * 0.2 + 0.1,
+                time: k as f64 * 0.2 + offset,
                 x: 0.0,
                 y: 0.0,
             })
@@ -456,8 +454,19 @@ mod tests {
         Dataset {
             format: DataFormat::Detections,
             dir: "drive".into(),
-            events: merge_by_time(odometry, laser, gps),
+            events: merge_by_time(recorded(), laser, gps),
         }
+    }
+
+    /// The drive's odometry.
+    fn recorded() -> Vec<Odometry> {
+        (0..1200)
+            .map(|k| Odometry {
+                time: k as f64 * 0.025,
+                speed: 3.0,
+                steering: 0.05,
+            })
+            .collect()
     }
 
     #[test]
@@ -475,17 +484,7 @@ mod tests {
         assert!(log.trees.len() > 20, "{} trees", log.trees.len());
         assert_eq!(log.truth.len(), 149);
         // Without noise the recorded odometry is the truth's.
-        let base: Vec<_> = drive()
-            .events
-            .iter()
-            .filter_map(|e| {
-                if let Event::Odometry(o) = e {
-                    Some(*o)
-                } else {
-                    None
-                }
-            })
-            .collect();
+        let base = recorded();
         assert_eq!(log.odometry, base);
         // Each detection is a tree's range and bearing from the true pose, and every
         // visible tree is detected.
@@ -624,33 +623,11 @@ mod tests {
     fn a_gps_fix_at_a_frame_time_is_the_true_pose_there() {
         // GPS at the laser frames' own times: merged first at equal times, its fix is
         // predicted from the last odometry sample over the same step the integration takes.
-        let mut d = drive();
-        let times: Vec<f64> = (1..150).map(|k| k as f64 * 0.2).collect();
-        d.events.retain(|e| !matches!(e, Event::Gps(_)));
-        let odometry = d
-            .events
-            .iter()
-            .filter_map(|e| {
-                if let Event::Odometry(o) = e {
-                    Some(*o)
-                } else {
-                    None
-                }
-            })
-            .collect();
-        let laser = times.iter().map(|&t| LaserFrame::new(t, vec![])).collect();
-        let gps = times
-            .iter()
-            .map(|&t| GpsFix {
-                time: t,
-                x: 0.0,
-                y: 0.0,
-            })
-            .collect();
-        d.events = merge_by_time(odometry, laser, gps);
+        let d = drive_with_gps(0.0);
         let log = generate(&d, &VictoriaPark::default(), &SyntheticOptions::default()).expect("generates");
-        assert_eq!(log.gps.len(), log.truth.len());
-        for (g, p) in log.gps.iter().zip(&log.truth) {
+        // The first fix, at 0 s, comes before any frame.
+        assert_eq!(log.gps.len(), log.truth.len() + 1);
+        for (g, p) in log.gps[1..].iter().zip(&log.truth) {
             assert_eq!((g.time, g.x, g.y), (p.time, p.x, p.y));
         }
     }
