@@ -119,6 +119,26 @@ fn smoothing_a_run_writes_its_files_and_lowers_the_cost() {
     }
     let moved = &s["moved_poses"];
     assert!(moved["max_m"].as_f64().expect("max") >= moved["rms_m"].as_f64().expect("rms"));
+    // One residual per pairing, and together they are the range-bearing cost.
+    let res = csv_rows(&out.join("residuals.csv"));
+    assert_eq!(
+        res.len() as u64,
+        s["factors"]["range_bearing"].as_u64().expect("factors")
+    );
+    let (sr, sb) = (
+        s["noise"]["sigma_range"].as_f64().expect("σr"),
+        s["noise"]["sigma_bearing_deg"].as_f64().expect("σθ"),
+    );
+    let mut half_sq = 0.0;
+    for r in &res {
+        let f = |i: usize| r[i].parse::<f64>().expect("number");
+        let (dr, db, d) = (f(6), f(7), f(8));
+        assert!(((dr / sr).powi(2) + (db / sb).powi(2) - d * d).abs() < 1e-9 * (1.0 + d * d));
+        assert_eq!(&r[9], "1.0");
+        half_sq += 0.5 * d * d;
+    }
+    let cost = s["final_cost"]["range_bearing"].as_f64().expect("cost");
+    assert!((half_sq - cost).abs() < 1e-9 * cost, "{half_sq} against {cost}");
     // The run's own files are untouched.
     assert!(!run.join("smooth").exists());
 }
@@ -205,6 +225,7 @@ fn smoothing_is_deterministic() {
         "map.csv",
         "gps.csv",
         "down_weighted.csv",
+        "residuals.csv",
     ] {
         assert_eq!(
             fs::read(a.join(f)).expect("a"),

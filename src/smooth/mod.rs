@@ -10,7 +10,7 @@
 //!
 //! [`smooth_run`] does it all for one run folder; [`outputs`] gives the files of the
 //! smoothed run: `trajectory.csv`, `trajectory.tum`, `map.csv`, `gps.csv`,
-//! `down_weighted.csv` and `summary.json`.
+//! `down_weighted.csv`, `residuals.csv` and `summary.json`.
 //!
 //! ```no_run
 //! use vpslam::clock::MonotonicClock;
@@ -94,6 +94,7 @@ pub const TRAJECTORY_TUM: &str = "trajectory.tum";
 pub const MAP: &str = "map.csv";
 pub const GPS: &str = "gps.csv";
 pub const DOWN_WEIGHTED: &str = "down_weighted.csv";
+pub const RESIDUALS: &str = "residuals.csv";
 
 /// Everything [`smooth_run`] needs besides the folder.
 #[derive(Clone, Debug, Default)]
@@ -269,6 +270,27 @@ pub struct LandmarkRow {
     pub moved_m: f64,
 }
 
+/// One pairing's residual at the solution (`residuals.csv`): measured minus predicted.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ResidualRow {
+    /// The line of the run's `decisions.csv`.
+    pub decisions_line: usize,
+    pub frame: usize,
+    pub measurement: usize,
+    pub landmark: u64,
+    /// The measurement as `decisions.csv` has it (before any range bias is taken off).
+    pub range: f64,
+    pub bearing: f64,
+    /// Measured (less the range bias) minus predicted at the solution: range (m), bearing
+    /// (degrees, wrapped).
+    pub range_residual_m: f64,
+    pub bearing_residual_deg: f64,
+    /// Mahalanobis length of the residual under the σ solved with.
+    pub distance: f64,
+    /// The robust kernel's weight at the solution (1 without a kernel).
+    pub weight: f64,
+}
+
 /// A pairing the robust kernel down-weighted (`down_weighted.csv`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DownWeightedRow {
@@ -436,6 +458,8 @@ pub struct SmoothResult {
     pub map: Vec<LandmarkRow>,
     pub gps_residuals: Vec<GpsResidual>,
     pub down_weighted: Vec<DownWeightedRow>,
+    /// Every pairing's residual at the solution.
+    pub residuals: Vec<ResidualRow>,
     /// The problem, at its initial values (what `--export-graph` writes).
     pub graph: Graph,
 }
@@ -546,14 +570,32 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
     let mut observations = vec![0usize; g.landmarks.len()];
     let mut down = vec![0usize; g.landmarks.len()];
     let mut down_weighted = Vec::new();
+    let mut residuals = Vec::with_capacity(g.range_bearing.len());
     for (k, f) in g.range_bearing.iter().enumerate() {
         observations[f.landmark] += 1;
+        let row = rg.factor_rows[k];
+        let dr = &run.decisions[row];
+        let whitened = g.range_bearing_residual(f, v);
+        residuals.push(ResidualRow {
+            decisions_line: row + 2,
+            frame: dr.frame,
+            measurement: dr.measurement,
+            landmark: rg.landmark_ids[f.landmark],
+            range: dr.range,
+            bearing: dr.bearing,
+            range_residual_m: whitened.map_or(f64::NAN, |r| -r.x * f.sigma_range),
+            bearing_residual_deg: whitened.map_or(f64::NAN, |r| (-r.y * f.sigma_bearing).to_degrees()),
+            distance: whitened.map_or(f64::INFINITY, |r| r.norm()),
+            weight: if kernel.is_some() {
+                report.weights.get(k).copied().unwrap_or(f64::NAN)
+            } else {
+                1.0
+            },
+        });
         let Some(kern) = kernel else { continue };
-        let d = g.range_bearing_residual(f, v).map_or(f64::INFINITY, |r| r.norm());
+        let d = whitened.map_or(f64::INFINITY, |r| r.norm());
         if kern.down_weights(d) {
             down[f.landmark] += 1;
-            let row = rg.factor_rows[k];
-            let dr = &run.decisions[row];
             down_weighted.push(DownWeightedRow {
                 decisions_line: row + 2,
                 frame: dr.frame,
@@ -643,6 +685,7 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
         map,
         gps_residuals,
         down_weighted,
+        residuals,
         graph: rg.graph,
     })
 }
@@ -655,6 +698,7 @@ pub fn outputs(r: &SmoothResult) -> Result<Outputs> {
     o.add_csv(MAP, &r.map)?;
     o.add_csv(GPS, &r.gps_residuals)?;
     o.add_csv(DOWN_WEIGHTED, &r.down_weighted)?;
+    o.add_csv(RESIDUALS, &r.residuals)?;
     let poses: Vec<PlanarPose> = r
         .trajectory
         .iter()
