@@ -539,6 +539,17 @@ pub fn predicted_visible(
         && ahead.abs() <= std::f64::consts::FRAC_PI_2 - margin
 }
 
+/// The first `old` features of `frame` predicted visible from its pose, in order.
+pub fn visible(frame: &Frame<'_>, old: usize, min_range: f64, cfg: &LandmarkConfig) -> Vec<usize> {
+    let pose = Vector3::new(frame.x[0], frame.x[1], frame.x[2]);
+    (0..frame.n_features().min(old))
+        .filter(|&j| {
+            let lm = Vector2::new(frame.x[3 + 2 * j], frame.x[4 + 2 * j]);
+            predicted_visible(frame.sensor, min_range, cfg, &pose, &lm)
+        })
+        .collect()
+}
+
 /// For each of the first `old` features of `frame` (the filter after the update, with the
 /// frame's measurements, `decisions` theirs), whether the frame is negative evidence for
 /// it: predicted visible and no unpaired measurement within `cfg.miss_gate` of its
@@ -550,16 +561,19 @@ pub fn missed(
     min_range: f64,
     cfg: &LandmarkConfig,
 ) -> Vec<bool> {
+    missed_among(frame, decisions, old, &visible(frame, old, min_range, cfg), cfg)
+}
+
+/// [`missed`] with the visible features (`visible`, [`visible`]'s answer) already known.
+pub fn missed_among(
+    frame: &Frame<'_>,
+    decisions: &[Decision],
+    old: usize,
+    visible: &[usize],
+    cfg: &LandmarkConfig,
+) -> Vec<bool> {
     let mut out = vec![false; old];
-    let pose = Vector3::new(frame.x[0], frame.x[1], frame.x[2]);
-    let n = frame.n_features().min(old);
-    let visible: Vec<usize> = (0..n)
-        .filter(|&j| {
-            let lm = Vector2::new(frame.x[3 + 2 * j], frame.x[4 + 2 * j]);
-            predicted_visible(frame.sensor, min_range, cfg, &pose, &lm)
-        })
-        .collect();
-    let Ok(model) = EkfModel::new(frame, &visible) else {
+    let Ok(model) = EkfModel::new(frame, visible) else {
         return out;
     };
     for (l, &j) in visible.iter().enumerate() {

@@ -424,13 +424,9 @@ impl<M: MotionModel> Slam<M> {
         correction: (f64, u32),
     ) -> (Vec<RemovedLandmark>, bool) {
         let frame = self.filter.ekf().frame(z, &self.params.sensor);
-        let missed = landmarks::missed(
-            &frame,
-            decisions,
-            old,
-            self.params.min_range,
-            &self.params.landmarks,
-        );
+        // Predicted visible once, for the misses and the detector's revisits alike.
+        let visible = landmarks::visible(&frame, old, self.params.min_range, &self.params.landmarks);
+        let missed = landmarks::missed_among(&frame, decisions, old, &visible, &self.params.landmarks);
         // Which of the `old` features a measurement was matched to, for the detector.
         let mut matched = vec![false; old];
         for d in decisions {
@@ -440,7 +436,7 @@ impl<M: MotionModel> Slam<M> {
                 }
             }
         }
-        let seen = self.landmarks_in_view(&frame, &matched, &missed);
+        let seen = self.landmarks_in_view(&visible, &matched, &missed);
         self.monitor.in_view(self.steps, &seen);
         let alarm = self.divergence_evidence(&matched, &missed, pairing_nis, correction);
         let likelihood = |j: usize| likelihoods.iter().find(|(k, _)| *k == j).map_or(0.0, |(_, g)| *g);
@@ -482,27 +478,20 @@ impl<M: MotionModel> Slam<M> {
     /// the detector's revisits.
     fn landmarks_in_view(
         &self,
-        frame: &Frame<'_>,
+        visible: &[usize],
         matched: &[bool],
         missed: &[bool],
     ) -> Vec<divergence::InView> {
-        let pose = Vector3::new(frame.x[0], frame.x[1], frame.x[2]);
-        self.manager
-            .tracks()
+        let tracks = self.manager.tracks();
+        visible
             .iter()
-            .enumerate()
-            .take(matched.len().min(frame.n_features()))
-            .filter(|(j, t)| {
-                t.hits >= self.params.divergence.min_hits
-                    && landmarks::predicted_visible(
-                        frame.sensor,
-                        self.params.min_range,
-                        &self.params.landmarks,
-                        &pose,
-                        &Vector2::new(frame.x[3 + 2 * j], frame.x[4 + 2 * j]),
-                    )
+            .filter(|&&j| {
+                j < matched.len()
+                    && tracks
+                        .get(j)
+                        .is_some_and(|t| t.hits >= self.params.divergence.min_hits)
             })
-            .map(|(j, _)| divergence::InView {
+            .map(|&j| divergence::InView {
                 id: self.ids[j],
                 matched: matched[j],
                 conclusive: matched[j] || missed.get(j).copied().unwrap_or(false),
