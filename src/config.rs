@@ -90,6 +90,13 @@ pub struct SensorConfig {
     pub max_range: f64,
     /// Detections closer than this (m) are ignored.
     pub min_range: f64,
+    /// A calibration of the laser, taken off every detection before the filter sees it (and
+    /// before the range limits): a bias common to every range (m) and to every bearing
+    /// (deg, the laser's yaw against the vehicle's axis), such as `vpslam smooth
+    /// --range-bias estimate --bearing-bias estimate` finds. `decisions.csv` records the
+    /// detections with it taken off. Default 0: the detections as recorded.
+    pub range_bias_m: f64,
+    pub bearing_bias_deg: f64,
 }
 
 impl Default for SensorConfig {
@@ -97,6 +104,8 @@ impl Default for SensorConfig {
         SensorConfig {
             max_range: 40.0,
             min_range: 1.0,
+            range_bias_m: 0.0,
+            bearing_bias_deg: 0.0,
         }
     }
 }
@@ -229,6 +238,17 @@ impl Config {
         ] {
             if !v.is_finite() {
                 return bad(field, format!("must be finite, found {v}"));
+            }
+        }
+        for (field, v, limit) in [
+            ("sensor.range_bias_m", self.sensor.range_bias_m, 10.0),
+            ("sensor.bearing_bias_deg", self.sensor.bearing_bias_deg, 30.0),
+        ] {
+            if !(v.is_finite() && v.abs() < limit) {
+                return bad(
+                    field,
+                    format!("must be a finite number within ±{limit}, found {v}"),
+                );
             }
         }
         if self.sensor.min_range < 0.0 || self.sensor.min_range >= self.sensor.max_range {

@@ -821,7 +821,7 @@ fn smoothing_with_calibrated_noise_states_the_sigmas_it_used() {
 /// `vpslam synthetic ARGS` into `dir/log`, then the first 1 500 frames of it replayed
 /// (OCDJCBB, the defaults) into `dir/run`, which is returned.
 fn synthetic_replay(dir: &Path, args: &[&str]) -> PathBuf {
-    let (log, run) = (dir.join("log"), dir.join("run"));
+    let log = dir.join("log");
     let o = vpslam()
         .args(["synthetic", "--quiet"])
         .args(args)
@@ -832,22 +832,24 @@ fn synthetic_replay(dir: &Path, args: &[&str]) -> PathBuf {
         .output()
         .expect("runs vpslam");
     assert!(o.status.success(), "{}", stderr(&o));
-    let o = vpslam()
-        .args([
-            "replay",
-            "--quiet",
-            "--no-satellite",
-            "--max-frames",
-            "1500",
-            "--data",
-        ])
-        .arg(&log)
-        .arg("--out")
-        .arg(&run)
-        .output()
-        .expect("runs vpslam");
+    let run = dir.join("run");
+    let o = replay_first_frames(&log, &run, &[]);
     assert!(o.status.success(), "{}", stderr(&o));
     run
+}
+
+/// The first 1 500 frames of the log in `data` replayed (OCDJCBB, the defaults and
+/// `args`) into `out`.
+fn replay_first_frames(data: &Path, out: &Path, args: &[&str]) -> Output {
+    vpslam()
+        .args(["replay", "--quiet", "--no-satellite", "--max-frames", "1500"])
+        .args(args)
+        .arg("--data")
+        .arg(data)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .expect("runs vpslam")
 }
 
 /// On a synthetic log where the filter's model holds (`vpslam synthetic`: the real drive,
@@ -983,5 +985,99 @@ fn a_range_bias_is_estimated_and_taken_off() {
         assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
         assert!(stderr(&o).contains(says), "{}", stderr(&o));
     }
+    assert!(!tmp.path().join("refused").exists());
+}
+
+/// A synthetic log whose laser is yawed by 1° (`--bearing-bias-deg 1`, detections as tight
+/// as the real log's variance factors show): `--bearing-bias estimate` finds the yaw from
+/// the smoother's own cost, with the range bias too when both are estimated, and a replay
+/// with the estimate as `[sensor] bearing_bias_deg` takes it off every detection, which
+/// brings the filter's path back to the truth.
+#[test]
+fn a_bearing_bias_is_estimated_and_the_replay_takes_it_off() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let tight = ["--range-noise-m", "0.4", "--bearing-noise-deg", "0.9"];
+    let run = synthetic_replay(tmp.path(), &[&["--bearing-bias-deg", "1"][..], &tight].concat());
+    let est = tmp.path().join("est");
+    let o = smooth(&["--bearing-bias", "estimate"], &run, &est);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = json(&est.join("summary.json"));
+    assert_eq!(e["bearing_bias"]["estimated"], true);
+    assert_eq!(e["range_bias"]["estimated"], false);
+    let b = e["bearing_bias"]["value_deg"].as_f64().expect("bias");
+    assert!((b - 1.0).abs() < 0.1, "estimated {b}°, the log's is 1°");
+    let profile = e["bearing_bias"]["profile"].as_array().expect("profile");
+    let lowest = profile
+        .iter()
+        .map(|pt| pt[1].as_f64().expect("cost"))
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(e["final_cost"]["total"].as_f64(), Some(lowest));
+    assert!(profile
+        .iter()
+        .all(|pt| pt[0].as_f64().is_some_and(|x| x.abs() <= 3.0)));
+    // Both at once: in turn, the range bias found near its true 0.
+    let both = tmp.path().join("both");
+    let o = smooth(
+        &["--bearing-bias", "estimate", "--range-bias", "estimate"],
+        &run,
+        &both,
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let t = json(&both.join("summary.json"));
+    let (tb, tr) = (
+        t["bearing_bias"]["value_deg"].as_f64().expect("bearing"),
+        t["range_bias"]["value_m"].as_f64().expect("range"),
+    );
+    assert!(
+        (tb - 1.0).abs() < 0.1 && tr.abs() < 0.1,
+        "bearing {tb}°, range {tr} m"
+    );
+    assert!(t["final_cost"]["total"].as_f64() <= e["final_cost"]["total"].as_f64());
+
+    // The replay takes the calibration off every detection before the filter sees it.
+    let cfg = tmp.path().join("calibrated.toml");
+    fs::write(&cfg, format!("[sensor]\nbearing_bias_deg = {b}\n")).expect("write");
+    let calibrated = tmp.path().join("calibrated");
+    let o = replay_first_frames(
+        &tmp.path().join("log"),
+        &calibrated,
+        &["--config", cfg.to_str().expect("utf-8")],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (raw, cal) = (
+        csv_rows(&run.join("decisions.csv")),
+        csv_rows(&calibrated.join("decisions.csv")),
+    );
+    let bearing = |r: &csv::StringRecord| r[4].parse::<f64>().expect("bearing");
+    assert_eq!(&raw[0][3], &cal[0][3], "the ranges are as recorded");
+    assert!((bearing(&raw[0]) - b.to_radians() - bearing(&cal[0])).abs() < 1e-9);
+    let rmse = |d: &Path| {
+        json(&d.join("summary.json"))["evaluations"][0]["rmse"]
+            .as_f64()
+            .expect("rmse")
+    };
+    assert!(
+        rmse(&calibrated) < 0.5 * rmse(&run),
+        "calibrated {} m, as recorded {} m",
+        rmse(&calibrated),
+        rmse(&run)
+    );
+    // Refused: a bias out of range, in either place, naming it.
+    let o = smooth(&["--bearing-bias", "45"], &run, &tmp.path().join("refused"));
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--bearing-bias: expected a number of degrees"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!tmp.path().join("refused").exists());
+    fs::write(&cfg, "[sensor]\nbearing_bias_deg = 40\n").expect("write");
+    let o = replay_first_frames(
+        &tmp.path().join("log"),
+        &tmp.path().join("refused"),
+        &["--config", cfg.to_str().expect("utf-8")],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("sensor.bearing_bias_deg"), "{}", stderr(&o));
     assert!(!tmp.path().join("refused").exists());
 }

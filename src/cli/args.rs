@@ -682,6 +682,17 @@ pub struct SmoothArgs {
         conflicts_with = "gtsam_dataset"
     )]
     pub range_bias: Option<String>,
+    /// A bias common to every measured bearing (the laser's yaw against the vehicle's
+    /// axis), taken off before smoothing: a number (deg), or `estimate` (as
+    /// `--range-bias`, over [−3°, 3°]; with both estimated, the two in turn until neither
+    /// moves). Default 0.
+    #[arg(
+        long,
+        value_name = "DEG|estimate",
+        allow_hyphen_values = true,
+        conflicts_with = "gtsam_dataset"
+    )]
+    pub bearing_bias: Option<String>,
     /// σ added once per laser interval to the odometry covariance: x (m), y (m), heading
     /// (deg); keeps a stop's rank-one covariance invertible.
     #[arg(long, value_delimiter = ',', default_values_t = [0.001, 0.001, 0.01], value_name = "X,Y,DEG")]

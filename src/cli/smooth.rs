@@ -49,19 +49,18 @@ fn options(a: &SmoothArgs) -> Result<SmoothOptions> {
             a.relative_tolerance
         );
     }
-    let (range_bias_m, estimate_range_bias) = match a.range_bias.as_deref() {
-        None => (0.0, false),
-        Some("estimate") if a.noise == smooth::NoiseSource::Calibrated => {
-            bail!("--range-bias estimate: not with --noise calibrated (the estimate holds the σ; calibrate with a known bias instead)")
-        }
-        Some("estimate") => (0.0, true),
-        Some(v) => match v.parse::<f64>() {
-            Ok(b) if b.is_finite() && b.abs() < 10.0 => (b, false),
-            _ => bail!("--range-bias: expected a number of metres or `estimate`, found `{v}` (a known bias lies within ±10 m)"),
-        },
-    };
+    let (range_bias_m, estimate_range_bias) =
+        bias_option(a.range_bias.as_deref(), "--range-bias", "metres", 10.0, a.noise)?;
+    let (bearing_bias_deg, estimate_bearing_bias) = bias_option(
+        a.bearing_bias.as_deref(),
+        "--bearing-bias",
+        "degrees",
+        30.0,
+        a.noise,
+    )?;
     Ok(SmoothOptions {
         estimate_range_bias,
+        estimate_bearing_bias,
         calibrate: (a.noise == smooth::NoiseSource::Calibrated).then(smooth::CalibrateOptions::default),
         build: BuildOptions {
             start: a.start,
@@ -71,6 +70,7 @@ fn options(a: &SmoothArgs) -> Result<SmoothOptions> {
             odometry_floor: three(&a.odometry_floor, "--odometry-floor", true)?,
             kernel,
             range_bias_m,
+            bearing_bias_deg,
         },
         solver: SolverOptions {
             max_iterations: a.max_iterations,
@@ -219,6 +219,22 @@ fn print_run(r: &SmoothResult, out: &Path) -> Result<()> {
         );
     } else if rb.value_m != 0.0 {
         outln!("  range  bias {:+.3} m taken off every range", rb.value_m);
+    }
+    let bb = &s.bearing_bias;
+    if bb.estimated {
+        let (lo, hi, tol) = smooth::BEARING_BIAS_SEARCH;
+        outln!(
+            "  bearing bias {:+.3}° estimated (the lowest cost of {} solves, each over [{lo}, {hi}]° about the last value), taken off every bearing{}",
+            bb.value_deg,
+            bb.profile.len(),
+            if (bb.value_deg - s.options.bearing_bias_deg).abs() > hi - 2.0 * tol {
+                " (at the edge of the search: the bias lies beyond it)"
+            } else {
+                ""
+            }
+        );
+    } else if bb.value_deg != 0.0 {
+        outln!("  bearing bias {:+.3}° taken off every bearing", bb.value_deg);
     }
     if let Some(c) = &s.noise.calibration {
         outln!(
@@ -475,4 +491,26 @@ pub(super) fn smoothed_markdown(results: &[SmoothResult]) -> String {
         out.push_str(&format!(" {} | {:.2} |\n", s.landmarks, s.solve_s));
     }
     out
+}
+
+/// `--range-bias` / `--bearing-bias`: a known bias (within ±`limit` of `unit`) or
+/// `estimate`; `(value, estimated)`.
+fn bias_option(
+    v: Option<&str>,
+    flag: &str,
+    unit: &str,
+    limit: f64,
+    noise: smooth::NoiseSource,
+) -> Result<(f64, bool)> {
+    match v {
+        None => Ok((0.0, false)),
+        Some("estimate") if noise == smooth::NoiseSource::Calibrated => {
+            bail!("{flag} estimate: not with --noise calibrated (the estimate holds the σ; calibrate with a known bias instead)")
+        }
+        Some("estimate") => Ok((0.0, true)),
+        Some(s) => match s.parse::<f64>() {
+            Ok(b) if b.is_finite() && b.abs() < limit => Ok((b, false)),
+            _ => bail!("{flag}: expected a number of {unit} or `estimate`, found `{s}` (a known bias lies within ±{limit} {unit})"),
+        },
+    }
 }

@@ -412,16 +412,24 @@ impl<'a> Run<'a> {
         self.trajectory.push(trajectory_row(self.slam.ekf(), time));
     }
 
-    /// The frame's usable measurements `[range, bearing]` (inside the range limits), and
-    /// whether each was injected.
+    /// The frame's usable measurements `[range, bearing]` (the sensor's calibration taken
+    /// off, then inside the range limits), and whether each was injected.
     fn measurements(&self, frame: &LaserFrame) -> (Vec<Vector2<f64>>, Vec<bool>) {
-        let (lo, hi) = (self.cfg.sensor.min_range, self.cfg.sensor.max_range);
+        let s = &self.cfg.sensor;
+        let (lo, hi) = (s.min_range, s.max_range);
+        let bearing_bias = s.bearing_bias_deg.to_radians();
         frame
             .detections
             .iter()
             .enumerate()
-            .filter(|(_, d)| d.range >= lo && d.range <= hi)
-            .map(|(i, d)| (Vector2::new(d.range, d.bearing), frame.is_injected(i)))
+            .map(|(i, d)| {
+                (
+                    Vector2::new(d.range - s.range_bias_m, d.bearing - bearing_bias),
+                    i,
+                )
+            })
+            .filter(|(z, _)| z.x >= lo && z.x <= hi)
+            .map(|(z, i)| (z, frame.is_injected(i)))
             .unzip()
     }
 

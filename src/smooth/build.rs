@@ -97,6 +97,10 @@ pub struct BuildOptions {
     /// Subtracted from every measured range (m): a known bias of the detector's ranges, or
     /// the one [`crate::smooth::smooth_run`] estimates.
     pub range_bias_m: f64,
+    /// Subtracted from every measured bearing (deg): a known yaw of the laser against the
+    /// vehicle's axis, or the one [`crate::smooth::smooth_run`] estimates. The graph adds it
+    /// to its [`Graph::bearing_offset`].
+    pub bearing_bias_deg: f64,
 }
 
 impl Default for BuildOptions {
@@ -109,6 +113,7 @@ impl Default for BuildOptions {
             odometry_floor: [0.001, 0.001, 0.01f64.to_radians()],
             kernel: None,
             range_bias_m: 0.0,
+            bearing_bias_deg: 0.0,
         }
     }
 }
@@ -278,7 +283,7 @@ pub fn build(run: &RunInput, opts: &BuildOptions) -> Result<RunGraph> {
             between,
             priors,
             range_bearing: lm.factors,
-            bearing_offset: run.cfg.sensor_model().convention.offset(),
+            bearing_offset: run.cfg.sensor_model().convention.offset() + opts.bearing_bias_deg.to_radians(),
             kernel: opts.kernel,
         },
         frame_times: fr.times,

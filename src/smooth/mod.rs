@@ -109,6 +109,10 @@ pub struct SmoothOptions {
     /// Estimate a bias common to every measured range ([`estimate_range_bias`]) instead of
     /// taking [`BuildOptions::range_bias_m`] as known.
     pub estimate_range_bias: bool,
+    /// Estimate a bias common to every measured bearing ([`estimate_bias`]) instead of
+    /// taking [`BuildOptions::bearing_bias_deg`] as known. With both, the two are
+    /// estimated in turn ([`BIAS_ROUNDS`]).
+    pub estimate_bearing_bias: bool,
 }
 
 /// The range bias of a smoothing (`summary.json` `range_bias`).
@@ -123,36 +127,85 @@ pub struct RangeBias {
     pub profile: Vec<[f64; 2]>,
 }
 
+/// The bearing bias of a smoothing (`summary.json` `bearing_bias`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct BearingBias {
+    /// Subtracted from every measured bearing (deg): the laser's yaw against the axis the
+    /// vehicle model assumes.
+    pub value_deg: f64,
+    pub estimated: bool,
+    /// As [`RangeBias::profile`], in degrees.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub profile: Vec<[f64; 2]>,
+}
+
+/// With both biases estimated, at most this many rounds of one profile each, in turn; they
+/// stop when a round moves neither bias by more than its search's width.
+pub const BIAS_ROUNDS: usize = 4;
+
 /// The interval searched for a range bias (m) and the width it is narrowed to.
 pub const RANGE_BIAS_SEARCH: (f64, f64, f64) = (-1.0, 1.0, 0.002);
 
-/// The maximum-likelihood estimate of a bias `b` common to every measured range, with the
-/// σ held: the `b` in [`RANGE_BIAS_SEARCH`] whose smoothed final cost (`z_r − b` for every
-/// range) is lowest — the profile likelihood, minimised by golden-section search, each
-/// solve starting from the last one's solution. Returns the bias, its solve and the
-/// profile; the report's initial cost is at the graph's own values with that bias, its
-/// iterations and solves those of the whole profile. The cost in `b` is smooth and, on the
-/// logs measured, has one minimum in the interval; a minimum at an end says the bias lies
+/// The interval searched for a bearing bias (deg) and the width it is narrowed to.
+pub const BEARING_BIAS_SEARCH: (f64, f64, f64) = (-3.0, 3.0, 0.005);
+
+/// A bias common to every measurement of one kind, estimated by [`estimate_bias`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BiasKind {
+    /// Added to every measured range (m): the graph takes it off each range.
+    Range,
+    /// Added to every measured bearing (deg): a yaw of the laser against the vehicle's
+    /// axis; the graph adds it to its bearing offset.
+    Bearing,
+}
+
+impl BiasKind {
+    /// The interval searched, in the kind's unit (m or deg), and the width it is narrowed to.
+    pub fn search(self) -> (f64, f64, f64) {
+        match self {
+            BiasKind::Range => RANGE_BIAS_SEARCH,
+            BiasKind::Bearing => BEARING_BIAS_SEARCH,
+        }
+    }
+}
+
+/// The maximum-likelihood estimate of a bias `b` common to every measured range or every
+/// measured bearing, with the σ held: the `b` in [`BiasKind::search`] (m or deg) whose
+/// smoothed final cost (`z_r − b`, or `z_θ − b`, for every measurement) is lowest — the
+/// profile likelihood, minimised by golden-section search, each solve starting from the
+/// last one's solution. The bias is relative to what the graph already takes off. Returns
+/// the bias, its solve and the profile; the report's initial cost is at the graph's own
+/// values with that bias, its iterations and solves those of the whole profile, and the
+/// graph is left with the bias taken off. The cost in `b` is smooth and, on the logs
+/// measured, has one minimum in the interval; a minimum at an end says the bias lies
 /// beyond it. A graph without range-bearing factors is an error.
-pub fn estimate_range_bias(
+pub fn estimate_bias(
     g: &mut Graph,
+    kind: BiasKind,
     opts: &SolverOptions,
 ) -> std::result::Result<(f64, solver::SolveReport, Vec<[f64; 2]>), solver::SolveError> {
     if g.range_bearing.is_empty() {
         return Err(solver::SolveError::Linear(
-            "no range-bearing factor: there is no range to estimate a bias of".into(),
+            "no range-bearing factor: there is no measurement to estimate a bias of".into(),
         ));
     }
     let raw: Vec<f64> = g.range_bearing.iter().map(|f| f.range).collect();
+    let offset = g.bearing_offset;
+    let set = |g: &mut Graph, b: f64| match kind {
+        BiasKind::Range => {
+            for (f, r) in g.range_bearing.iter_mut().zip(&raw) {
+                f.range = r - b;
+            }
+        }
+        BiasKind::Bearing => g.bearing_offset = offset + b.to_radians(),
+    };
     let mut start = g.values();
     let mut profile = Vec::new();
     let (mut iterations, mut solves) = (0, 0);
     let mut best: Option<(f64, solver::SolveReport)> = None;
     let mut eval =
         |g: &mut Graph, b: f64, start: &mut Values| -> std::result::Result<f64, solver::SolveError> {
-            for (f, r) in g.range_bearing.iter_mut().zip(&raw) {
-                f.range = r - b;
-            }
+            set(g, b);
             let rep = solver::solve_from(g, start.clone(), opts)?;
             iterations += rep.iterations;
             solves += rep.solves;
@@ -164,7 +217,7 @@ pub fn estimate_range_bias(
             }
             Ok(c)
         };
-    let (mut lo, mut hi, tol) = RANGE_BIAS_SEARCH;
+    let (mut lo, mut hi, tol) = kind.search();
     let phi = (5f64.sqrt() - 1.0) / 2.0;
     let (mut x1, mut x2) = (hi - phi * (hi - lo), lo + phi * (hi - lo));
     let (mut f1, mut f2) = (eval(g, x1, &mut start)?, eval(g, x2, &mut start)?);
@@ -182,15 +235,21 @@ pub fn estimate_range_bias(
         }
     }
     let (b, mut rep) = best.expect("at least two points were evaluated");
-    for (f, r) in g.range_bearing.iter_mut().zip(&raw) {
-        f.range = r - b;
-    }
+    set(g, b);
     // As a plain solve reports it: the cost at the graph's own values with this bias, and
     // the work of every solve of the profile.
     rep.initial_cost = g.cost(&g.values());
     rep.iterations = iterations;
     rep.solves = solves;
     Ok((b, rep, profile))
+}
+
+/// [`estimate_bias`] of the ranges (m).
+pub fn estimate_range_bias(
+    g: &mut Graph,
+    opts: &SolverOptions,
+) -> std::result::Result<(f64, solver::SolveReport, Vec<[f64; 2]>), solver::SolveError> {
+    estimate_bias(g, BiasKind::Range, opts)
 }
 
 /// Which noise model a run was smoothed with.
@@ -426,6 +485,8 @@ pub struct SmoothSummary {
     pub noise: NoiseUsed,
     /// The bias taken off every measured range: the known one, or the estimate.
     pub range_bias: RangeBias,
+    /// The bias taken off every measured bearing: the known one, or the estimate.
+    pub bearing_bias: BearingBias,
     pub solver: SolverOptions,
     pub cost_convention: &'static str,
     pub initial_cost: Cost,
@@ -488,25 +549,59 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
         dir: dir.to_path_buf(),
         source,
     };
-    if opts.estimate_range_bias && opts.calibrate.is_some() {
+    let estimating = opts.estimate_range_bias || opts.estimate_bearing_bias;
+    if estimating && opts.calibrate.is_some() {
         return Err(SmoothError::Invalid(
-            "a range bias cannot be estimated while the noise is calibrated (the estimate holds the σ)"
-                .into(),
+            "a bias cannot be estimated while the noise is calibrated (the estimate holds the σ)".into(),
         ));
     }
     let mut range_bias = RangeBias {
         value_m: opts.build.range_bias_m,
+        estimated: opts.estimate_range_bias,
         ..RangeBias::default()
     };
+    let mut bearing_bias = BearingBias {
+        value_deg: opts.build.bearing_bias_deg,
+        estimated: opts.estimate_bearing_bias,
+        ..BearingBias::default()
+    };
     let (report, calibration) = match &opts.calibrate {
-        None if opts.estimate_range_bias => {
-            let (b, rep, profile) = estimate_range_bias(&mut rg.graph, &opts.solver).map_err(solve_error)?;
-            // The graph's ranges already had the known bias taken off.
-            range_bias = RangeBias {
-                value_m: opts.build.range_bias_m + b,
-                estimated: true,
-                profile,
-            };
+        None if estimating => {
+            // The graph already takes the known biases off; each profile is relative to
+            // what it takes off when the profile begins.
+            let kinds: Vec<(BiasKind, bool)> = [
+                (BiasKind::Range, opts.estimate_range_bias),
+                (BiasKind::Bearing, opts.estimate_bearing_bias),
+            ]
+            .into_iter()
+            .filter(|k| k.1)
+            .collect();
+            let rounds = if kinds.len() > 1 { BIAS_ROUNDS } else { 1 };
+            let (mut iterations, mut solves) = (0, 0);
+            let mut last = None;
+            for _ in 0..rounds {
+                let mut moved = false;
+                for &(kind, _) in &kinds {
+                    let (b, rep, profile) =
+                        estimate_bias(&mut rg.graph, kind, &opts.solver).map_err(solve_error)?;
+                    iterations += rep.iterations;
+                    solves += rep.solves;
+                    moved |= b.abs() > kind.search().2;
+                    let (value, all) = match kind {
+                        BiasKind::Range => (&mut range_bias.value_m, &mut range_bias.profile),
+                        BiasKind::Bearing => (&mut bearing_bias.value_deg, &mut bearing_bias.profile),
+                    };
+                    all.extend(profile.iter().map(|[x, c]| [*value + x, *c]));
+                    *value += b;
+                    last = Some(rep);
+                }
+                if !moved {
+                    break;
+                }
+            }
+            let mut rep = last.expect("at least one bias was estimated");
+            rep.iterations = iterations;
+            rep.solves = solves;
             (rep, None)
         }
         None => (solver::solve(&rg.graph, &opts.solver).map_err(solve_error)?, None),
@@ -660,6 +755,7 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
         options: opts.build.clone(),
         noise,
         range_bias,
+        bearing_bias,
         solver: opts.solver.clone(),
         cost_convention: COST_CONVENTION,
         initial_cost: report.initial_cost,
