@@ -97,6 +97,11 @@ pub struct SensorConfig {
     /// detections with it taken off. Default 0: the detections as recorded.
     pub range_bias_m: f64,
     pub bearing_bias_deg: f64,
+    /// How long before its stamp each laser scan was taken (s): the frames are replayed at
+    /// their stamp minus this, among the odometry ([`crate::data::Dataset::with_laser_delay`]),
+    /// such as `vpslam smooth --laser-delay estimate` finds. `decisions.csv` and the
+    /// trajectory record the delayed times. Default 0: the stamps as recorded.
+    pub laser_delay_s: f64,
 }
 
 impl Default for SensorConfig {
@@ -106,6 +111,7 @@ impl Default for SensorConfig {
             min_range: 1.0,
             range_bias_m: 0.0,
             bearing_bias_deg: 0.0,
+            laser_delay_s: 0.0,
         }
     }
 }
@@ -243,6 +249,7 @@ impl Config {
         for (field, v, limit) in [
             ("sensor.range_bias_m", self.sensor.range_bias_m, 10.0),
             ("sensor.bearing_bias_deg", self.sensor.bearing_bias_deg, 30.0),
+            ("sensor.laser_delay_s", self.sensor.laser_delay_s, 1.0),
         ] {
             if !(v.is_finite() && v.abs() < limit) {
                 return bad(

@@ -988,6 +988,111 @@ fn a_range_bias_is_estimated_and_taken_off() {
     assert!(!tmp.path().join("refused").exists());
 }
 
+/// On a synthetic log whose scans were taken 0.1 s before their stamps (tight detections,
+/// as the real log's variance factors show), `smooth --laser-delay estimate` finds the
+/// delay from the smoother's own cost, and the path with it is closer to the truth; a
+/// replay with it as `[sensor] laser_delay_s` puts every frame that much earlier, which
+/// brings the filter's path back towards the truth, and smoothing that run finds no delay
+/// left.
+#[test]
+fn a_laser_delay_is_estimated_and_the_replay_takes_it_off() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let tight = ["--range-noise-m", "0.4", "--bearing-noise-deg", "0.9"];
+    let run = synthetic_replay(tmp.path(), &[&["--laser-delay-s", "0.1"][..], &tight].concat());
+    let smoothed_rmse = |d: &Path| {
+        json(&d.join("summary.json"))["gps_smoothed"]["rigid_fit"]["rmse"]
+            .as_f64()
+            .expect("rmse")
+    };
+    let plain = tmp.path().join("plain");
+    let o = smooth(&[], &run, &plain);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let est = tmp.path().join("est");
+    let o = smooth(&["--laser-delay", "estimate"], &run, &est);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = json(&est.join("summary.json"));
+    assert_eq!(e["laser_delay"]["estimated"], true);
+    assert_eq!(e["bearing_bias"]["estimated"], false);
+    let d = e["laser_delay"]["value_s"].as_f64().expect("delay");
+    assert!((d - 0.1).abs() < 0.02, "estimated {d} s, the log's is 0.1 s");
+    let profile = e["laser_delay"]["profile"].as_array().expect("profile");
+    let lowest = profile
+        .iter()
+        .map(|pt| pt[1].as_f64().expect("cost"))
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(e["final_cost"]["total"].as_f64(), Some(lowest));
+    assert!(
+        smoothed_rmse(&est) < 0.6 * smoothed_rmse(&plain),
+        "with the delay {} m, without {} m",
+        smoothed_rmse(&est),
+        smoothed_rmse(&plain)
+    );
+    // The smoothed poses are at the frames' times less the delay.
+    let (t_run, t_est) = (
+        csv_rows(&run.join("decisions.csv"))[0][1]
+            .parse::<f64>()
+            .expect("time"),
+        csv_rows(&est.join("trajectory.csv"))[0][1]
+            .parse::<f64>()
+            .expect("time"),
+    );
+    assert!((t_run - d - t_est).abs() < 1e-9, "{t_run} − {d} ≠ {t_est}");
+
+    // The replay puts every frame `d` earlier among the odometry.
+    let cfg = tmp.path().join("calibrated.toml");
+    fs::write(&cfg, format!("[sensor]\nlaser_delay_s = {d}\n")).expect("write");
+    let calibrated = tmp.path().join("calibrated");
+    let o = replay_first_frames(
+        &tmp.path().join("log"),
+        &calibrated,
+        &["--config", cfg.to_str().expect("utf-8")],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let (raw, cal) = (
+        csv_rows(&run.join("decisions.csv")),
+        csv_rows(&calibrated.join("decisions.csv")),
+    );
+    let time = |r: &csv::StringRecord| r[1].parse::<f64>().expect("time");
+    assert_eq!(&raw[0][3], &cal[0][3], "the detections are as recorded");
+    assert!((time(&raw[0]) - d - time(&cal[0])).abs() < 1e-9);
+    let rmse = |d: &Path| {
+        json(&d.join("summary.json"))["evaluations"][0]["rmse"]
+            .as_f64()
+            .expect("rmse")
+    };
+    assert!(
+        rmse(&calibrated) < 0.7 * rmse(&run),
+        "calibrated {} m, as recorded {} m",
+        rmse(&calibrated),
+        rmse(&run)
+    );
+    let again = tmp.path().join("again");
+    let o = smooth(&["--laser-delay", "estimate"], &calibrated, &again);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let left = json(&again.join("summary.json"))["laser_delay"]["value_s"]
+        .as_f64()
+        .expect("delay");
+    assert!(left.abs() < 0.01, "{left} s left after the calibration");
+    // Refused: a delay out of range, in either place, naming it.
+    let o = smooth(&["--laser-delay", "2"], &run, &tmp.path().join("refused"));
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--laser-delay: expected a number of seconds"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!tmp.path().join("refused").exists());
+    fs::write(&cfg, "[sensor]\nlaser_delay_s = -1.5\n").expect("write");
+    let o = replay_first_frames(
+        &tmp.path().join("log"),
+        &tmp.path().join("refused"),
+        &["--config", cfg.to_str().expect("utf-8")],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("sensor.laser_delay_s"), "{}", stderr(&o));
+    assert!(!tmp.path().join("refused").exists());
+}
+
 /// A synthetic log whose laser is yawed by 1° (`--bearing-bias-deg 1`, detections as tight
 /// as the real log's variance factors show): `--bearing-bias estimate` finds the yaw from
 /// the smoother's own cost, with the range bias too when both are estimated, and a replay

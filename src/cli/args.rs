@@ -693,6 +693,17 @@ pub struct SmoothArgs {
         conflicts_with = "gtsam_dataset"
     )]
     pub bearing_bias: Option<String>,
+    /// How long before its stamp each scan was taken (a laser that stamps a scan on
+    /// arrival): the poses are put that much earlier among the odometry, beyond the run's
+    /// own `[sensor] laser_delay_s`. A number (s), or `estimate` (as `--range-bias`, over
+    /// [−0.3, 0.3] s to 1 ms; with a bias also estimated, in turn). Default 0.
+    #[arg(
+        long,
+        value_name = "S|estimate",
+        allow_hyphen_values = true,
+        conflicts_with = "gtsam_dataset"
+    )]
+    pub laser_delay: Option<String>,
     /// σ added once per laser interval to the odometry covariance: x (m), y (m), heading
     /// (deg); keeps a stop's rank-one covariance invertible.
     #[arg(long, value_delimiter = ',', default_values_t = [0.001, 0.001, 0.01], value_name = "X,Y,DEG")]
@@ -777,4 +788,8 @@ pub struct SyntheticArgs {
     /// Model error: each tree's own range error, drawn once per tree from N(0, this²) (m).
     #[arg(long, default_value_t = 0.0)]
     pub tree_range_sd_m: f64,
+    /// Model error: each scan is taken this long before its stamp (s): the detections are
+    /// of the true pose then.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub laser_delay_s: f64,
 }

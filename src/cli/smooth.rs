@@ -58,9 +58,12 @@ fn options(a: &SmoothArgs) -> Result<SmoothOptions> {
         30.0,
         a.noise,
     )?;
+    let (laser_delay_s, estimate_laser_delay) =
+        bias_option(a.laser_delay.as_deref(), "--laser-delay", "seconds", 1.0, a.noise)?;
     Ok(SmoothOptions {
         estimate_range_bias,
         estimate_bearing_bias,
+        estimate_laser_delay,
         calibrate: (a.noise == smooth::NoiseSource::Calibrated).then(smooth::CalibrateOptions::default),
         build: BuildOptions {
             start: a.start,
@@ -71,6 +74,7 @@ fn options(a: &SmoothArgs) -> Result<SmoothOptions> {
             kernel,
             range_bias_m,
             bearing_bias_deg,
+            laser_delay_s,
         },
         solver: SolverOptions {
             max_iterations: a.max_iterations,
@@ -235,6 +239,31 @@ fn print_run(r: &SmoothResult, out: &Path) -> Result<()> {
         );
     } else if bb.value_deg != 0.0 {
         outln!("  bearing bias {:+.3}° taken off every bearing", bb.value_deg);
+    }
+    let ld = &s.laser_delay;
+    if ld.estimated {
+        let (lo, hi, tol) = smooth::LASER_DELAY_SEARCH;
+        outln!(
+            "  laser  delay {:+.3} s estimated (the lowest cost of {} solves, each over [{lo}, {hi}] s about the last value): every scan put that much before its frame time{}",
+            ld.value_s,
+            ld.profile.len(),
+            if (ld.value_s - s.options.laser_delay_s).abs() > hi - 2.0 * tol {
+                " (at the edge of the search: the delay lies beyond it)"
+            } else {
+                ""
+            }
+        );
+    } else if ld.value_s != 0.0 {
+        outln!(
+            "  laser  delay {:+.3} s: every scan put that much before its frame time",
+            ld.value_s
+        );
+    }
+    if ld.run_s != 0.0 {
+        outln!(
+            "         (beyond the run's own [sensor] laser_delay_s = {} s: a replay wants their sum)",
+            ld.run_s
+        );
     }
     if let Some(c) = &s.noise.calibration {
         outln!(
@@ -493,7 +522,7 @@ pub(super) fn smoothed_markdown(results: &[SmoothResult]) -> String {
     out
 }
 
-/// `--range-bias` / `--bearing-bias`: a known bias (within ±`limit` of `unit`) or
+/// `--range-bias` / `--bearing-bias` / `--laser-delay`: a known value (within ±`limit` of `unit`) or
 /// `estimate`; `(value, estimated)`.
 fn bias_option(
     v: Option<&str>,
@@ -510,7 +539,7 @@ fn bias_option(
         Some("estimate") => Ok((0.0, true)),
         Some(s) => match s.parse::<f64>() {
             Ok(b) if b.is_finite() && b.abs() < limit => Ok((b, false)),
-            _ => bail!("{flag}: expected a number of {unit} or `estimate`, found `{s}` (a known bias lies within ±{limit} {unit})"),
+            _ => bail!("{flag}: expected a number of {unit} or `estimate`, found `{s}` (a known value lies within ±{limit} {unit})"),
         },
     }
 }

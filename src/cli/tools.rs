@@ -237,6 +237,7 @@ pub(super) fn cmd_synthetic(a: SyntheticArgs) -> Result<Outcome> {
         range_bias_m: a.range_bias_m,
         bearing_bias_deg: a.bearing_bias_deg,
         tree_range_sd_m: a.tree_range_sd_m,
+        laser_delay_s: a.laser_delay_s,
     };
     let model = crate::model::VictoriaPark::default();
     let log = data::synthetic::generate(&base, &model, &options)

@@ -120,6 +120,38 @@ pub struct Dataset {
     pub events: Vec<Event>,
 }
 
+impl Dataset {
+    /// The data with every laser frame at its stamp minus `delay` (s): a scan taken `delay`
+    /// before the time it was stamped with (a laser that stamps a scan on arrival, after
+    /// its transmission), re-merged with the odometry and GPS by [`merge_by_time`]. Zero
+    /// (or −0) leaves the data as loaded, order included; any other delay orders every
+    /// event by time, so an ASCII log's `Sensors_manager.txt` order (which may differ from
+    /// the times' within its tolerance) is not kept. Used by the replay
+    /// (`[sensor] laser_delay_s`) and the smoother (`vpslam smooth --laser-delay`), so both
+    /// see the same frames.
+    pub fn with_laser_delay(&self, delay: f64) -> std::borrow::Cow<'_, Dataset> {
+        if delay == 0.0 {
+            return std::borrow::Cow::Borrowed(self);
+        }
+        let (mut odometry, mut laser, mut gps) = (Vec::new(), Vec::new(), Vec::new());
+        for e in &self.events {
+            match e {
+                Event::Odometry(o) => odometry.push(*o),
+                Event::Laser(l) => laser.push(LaserFrame {
+                    time: l.time - delay,
+                    ..l.clone()
+                }),
+                Event::Gps(g) => gps.push(*g),
+            }
+        }
+        std::borrow::Cow::Owned(Dataset {
+            format: self.format,
+            dir: self.dir.clone(),
+            events: merge_by_time(odometry, laser, gps),
+        })
+    }
+}
+
 /// Everything that can go wrong reading a data folder. Messages start with the file (as
 /// given) and, for text files, the 1-based line and byte column.
 #[derive(Debug, thiserror::Error)]
@@ -842,5 +874,73 @@ impl fmt::Display for Inventory {
             ),
             None => writeln!(f, "no complete set: load will fail"),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Odometry every 0.25 s from 0 to 1, frames at 0.375 and 0.75, a fix at 0.5 (binary
+    /// fractions: the times after a delay are exact).
+    fn dataset() -> Dataset {
+        let odometry = (0..5)
+            .map(|k| Odometry {
+                time: k as f64 * 0.25,
+                speed: 1.0,
+                steering: 0.0,
+            })
+            .collect();
+        let laser = vec![
+            LaserFrame::new(0.375, Vec::new()),
+            LaserFrame::new(0.75, Vec::new()),
+        ];
+        let gps = vec![GpsFix {
+            time: 0.5,
+            x: 0.0,
+            y: 0.0,
+        }];
+        Dataset {
+            format: DataFormat::Detections,
+            dir: PathBuf::from("test"),
+            events: merge_by_time(odometry, laser, gps),
+        }
+    }
+
+    fn kinds(d: &Dataset) -> String {
+        d.events
+            .iter()
+            .map(|e| match e {
+                Event::Odometry(_) => 'o',
+                Event::Laser(_) => 'L',
+                Event::Gps(_) => 'g',
+            })
+            .collect()
+    }
+
+    fn times(d: &Dataset, laser: bool) -> Vec<f64> {
+        d.events
+            .iter()
+            .filter(|e| matches!(e, Event::Laser(_)) == laser)
+            .map(Event::time)
+            .collect()
+    }
+
+    /// A laser delay moves every frame, and only the frames, that much earlier among the
+    /// other streams, ties ordered as the loader orders them; zero leaves the data as
+    /// loaded.
+    #[test]
+    fn a_laser_delay_moves_the_frames_earlier_among_the_odometry() {
+        let d = dataset();
+        assert_eq!(kinds(&d), "ooLgooLo");
+        assert!(matches!(d.with_laser_delay(0.0), std::borrow::Cow::Borrowed(_)));
+        let moved = d.with_laser_delay(0.25);
+        // The second frame lands on the fix's and a sample's time: GPS, odometry, laser.
+        assert_eq!(kinds(&moved), "oLogoLoo");
+        assert_eq!(times(&moved, true), [0.125, 0.5]);
+        assert_eq!(times(&moved, false), times(&d, false));
+        let later = d.with_laser_delay(-0.125);
+        assert_eq!(kinds(&later), "oogoLoLo");
+        assert_eq!(times(&later, true), [0.5, 0.875]);
     }
 }

@@ -68,6 +68,10 @@ pub struct SyntheticOptions {
     /// of it.
     pub bearing_bias_deg: f64,
     pub tree_range_sd_m: f64,
+    /// Model error: each scan is taken this long (s) before its stamp, the real log's
+    /// frame time: its detections are of the true pose then (`truth.csv` holds the poses
+    /// at the times the scans were taken).
+    pub laser_delay_s: f64,
 }
 
 impl Default for SyntheticOptions {
@@ -89,6 +93,7 @@ impl Default for SyntheticOptions {
             range_bias_m: 0.0,
             bearing_bias_deg: 0.0,
             tree_range_sd_m: 0.0,
+            laser_delay_s: 0.0,
         }
     }
 }
@@ -142,6 +147,12 @@ impl SyntheticOptions {
             if !v.is_finite() {
                 return Err(format!("{name} {v}: expected a finite number"));
             }
+        }
+        if !(self.laser_delay_s.is_finite() && self.laser_delay_s.abs() < 1.0) {
+            return Err(format!(
+                "--laser-delay-s {}: expected a number of seconds within ±1",
+                self.laser_delay_s
+            ));
         }
         Ok(())
     }
@@ -310,7 +321,16 @@ fn normal(sigma: f64) -> Normal<f64> {
 /// Makes the synthetic log from the real log `base` (its odometry, laser and GPS times).
 pub fn generate(base: &Dataset, model: &VictoriaPark, o: &SyntheticOptions) -> Result<SyntheticLog, String> {
     o.validate()?;
-    let pass = integrate(model, base);
+    let pass = integrate(model, &base.with_laser_delay(o.laser_delay_s));
+    // The frames keep their order under a delay: the n-th pose is the n-th scan's.
+    let stamps: Vec<f64> = base
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Laser(l) => Some(l.time),
+            _ => None,
+        })
+        .collect();
     if pass.frames.is_empty() {
         return Err(format!(
             "{}: the log has no laser frame to place the trees along",
@@ -337,7 +357,7 @@ pub fn generate(base: &Dataset, model: &VictoriaPark, o: &SyntheticOptions) -> R
     let (nr, nb) = (normal(o.range_noise_m), normal(o.bearing_noise_deg.to_radians()));
     let sensor = laser_sensor();
     let mut laser = Vec::new();
-    for p in &pass.frames {
+    for (p, &stamp) in pass.frames.iter().zip(&stamps) {
         let pose = nalgebra::Vector3::new(p.x, p.y, p.phi);
         let mut detections = Vec::new();
         for (t, te) in trees.iter().zip(&tree_error) {
@@ -362,7 +382,7 @@ pub fn generate(base: &Dataset, model: &VictoriaPark, o: &SyntheticOptions) -> R
             }
         }
         if !detections.is_empty() {
-            laser.push(LaserFrame::new(p.time, detections));
+            laser.push(LaserFrame::new(stamp, detections));
         }
     }
     if laser.is_empty() {

@@ -239,7 +239,8 @@ pub fn replay_with(
     clock: &dyn Clock,
     observer: &mut dyn Observer,
 ) -> Result<ReplayResult, ReplayError> {
-    let (perturbed, perturb_counts) = perturb::perturb(data, &cfg.perturb);
+    let delayed = data.with_laser_delay(cfg.sensor.laser_delay_s);
+    let (perturbed, perturb_counts) = perturb::perturb(&delayed, &cfg.perturb);
     let data = &perturbed;
     let total_frames = data
         .events

@@ -101,6 +101,11 @@ pub struct BuildOptions {
     /// vehicle's axis, or the one [`crate::smooth::smooth_run`] estimates. The graph adds it
     /// to its [`Graph::bearing_offset`].
     pub bearing_bias_deg: f64,
+    /// How long before the run's frame times (s) the scans were taken, beyond the run's own
+    /// `[sensor] laser_delay_s`: the poses are put at the frames' times minus this, and the
+    /// odometry integrated between those ([`odometry_at_delay`]); a known latency of the
+    /// laser's stamps, or the one [`crate::smooth::smooth_run`] estimates.
+    pub laser_delay_s: f64,
 }
 
 impl Default for BuildOptions {
@@ -114,6 +119,7 @@ impl Default for BuildOptions {
             kernel: None,
             range_bias_m: 0.0,
             bearing_bias_deg: 0.0,
+            laser_delay_s: 0.0,
         }
     }
 }
@@ -249,8 +255,10 @@ pub fn integrate(
 #[derive(Clone, Debug)]
 pub struct RunGraph {
     pub graph: Graph,
-    /// Per pose: the laser frame's time.
+    /// Per pose: the laser frame's time, less [`BuildOptions::laser_delay_s`].
     pub frame_times: Vec<f64>,
+    /// Per pose: the laser frame's time in the run (where its filter pose is).
+    pub run_times: Vec<f64>,
     /// Per landmark: its id in the run (`map.csv`, `decisions.csv`).
     pub landmark_ids: Vec<u64>,
     /// Per range-bearing factor: the row of `decisions.csv` (0-based, line = row + 2).
@@ -262,7 +270,7 @@ pub struct RunGraph {
 /// Builds the graph of a run (see the module docs).
 pub fn build(run: &RunInput, opts: &BuildOptions) -> Result<RunGraph> {
     let n = run.summary.scans;
-    let fr = frames(&run.dataset, n);
+    let fr = frames(&run.dataset.with_laser_delay(run.cfg.sensor.laser_delay_s), n);
     if fr.times.len() != n {
         bail!(
             "{}: the run has {n} laser frames but the data ({}) has {}: not the data it replayed",
@@ -272,8 +280,12 @@ pub fn build(run: &RunInput, opts: &BuildOptions) -> Result<RunGraph> {
         );
     }
     let ekf_poses = filter_poses(run, &fr.times)?;
-    let between = odometry_factors(run, opts, &fr)?;
     let lm = landmark_factors(run, opts, &fr.times, &ekf_poses)?;
+    let (between, frame_times) = if opts.laser_delay_s == 0.0 {
+        (odometry_factors(run, opts, &fr)?, fr.times.clone())
+    } else {
+        odometry_at_delay(run, opts, opts.laser_delay_s)?
+    };
     let (fixed, priors) = start(opts, &ekf_poses);
     Ok(RunGraph {
         graph: Graph {
@@ -286,11 +298,37 @@ pub fn build(run: &RunInput, opts: &BuildOptions) -> Result<RunGraph> {
             bearing_offset: run.cfg.sensor_model().convention.offset() + opts.bearing_bias_deg.to_radians(),
             kernel: opts.kernel,
         },
-        frame_times: fr.times,
+        frame_times,
+        run_times: fr.times,
         landmark_ids: lm.ids,
         factor_rows: lm.rows,
         gps: fr.gps,
     })
+}
+
+/// The odometry factors and the poses' times with the scans taken `delay` (s) before the
+/// run's frame times: the data's frames at the run's own `[sensor] laser_delay_s` plus
+/// `delay` ([`Dataset::with_laser_delay`]), the odometry integrated between them (the
+/// same controls, split at the moved times). A delay that leaves fewer frames than the
+/// run's is an error.
+pub fn odometry_at_delay(
+    run: &RunInput,
+    opts: &BuildOptions,
+    delay: f64,
+) -> Result<(Vec<Between>, Vec<f64>)> {
+    let n = run.summary.scans;
+    let fr = frames(
+        &run.dataset.with_laser_delay(run.cfg.sensor.laser_delay_s + delay),
+        n,
+    );
+    if fr.times.len() != n {
+        bail!(
+            "{}: a laser delay of {delay} s leaves {} of the run's {n} laser frames",
+            run.dataset.dir.display(),
+            fr.times.len()
+        );
+    }
+    Ok((odometry_factors(run, opts, &fr)?, fr.times))
 }
 
 /// The filter's pose after each laser frame at `times`: the last trajectory row at the

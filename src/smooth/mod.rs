@@ -113,6 +113,9 @@ pub struct SmoothOptions {
     /// taking [`BuildOptions::bearing_bias_deg`] as known. With both, the two are
     /// estimated in turn ([`BIAS_ROUNDS`]).
     pub estimate_bearing_bias: bool,
+    /// Estimate the laser's delay ([`estimate_laser_delay`]) instead of taking
+    /// [`BuildOptions::laser_delay_s`] as known; with a bias also estimated, in turn.
+    pub estimate_laser_delay: bool,
 }
 
 /// The range bias of a smoothing (`summary.json` `range_bias`).
@@ -139,8 +142,22 @@ pub struct BearingBias {
     pub profile: Vec<[f64; 2]>,
 }
 
-/// With both biases estimated, at most this many rounds of one profile each, in turn; they
-/// stop when a round moves neither bias by more than its search's width.
+/// The laser delay of a smoothing (`summary.json` `laser_delay`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LaserDelay {
+    /// How long before the run's frame times the scans were taken (s), beyond `run_s`.
+    pub value_s: f64,
+    /// The run's own `[sensor] laser_delay_s`, already in its frame times.
+    pub run_s: f64,
+    pub estimated: bool,
+    /// As [`RangeBias::profile`], in seconds.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub profile: Vec<[f64; 2]>,
+}
+
+/// With more than one of the biases and the delay estimated, at most this many rounds of
+/// one profile each, in turn; they stop when a round moves none of them by more than its
+/// search's width.
 pub const BIAS_ROUNDS: usize = 4;
 
 /// The interval searched for a range bias (m) and the width it is narrowed to.
@@ -148,6 +165,10 @@ pub const RANGE_BIAS_SEARCH: (f64, f64, f64) = (-1.0, 1.0, 0.002);
 
 /// The interval searched for a bearing bias (deg) and the width it is narrowed to.
 pub const BEARING_BIAS_SEARCH: (f64, f64, f64) = (-3.0, 3.0, 0.005);
+
+/// The interval searched for a laser delay (s) and the width it is narrowed to: within
+/// about 1.5 laser periods of the real log either way.
+pub const LASER_DELAY_SEARCH: (f64, f64, f64) = (-0.3, 0.3, 0.001);
 
 /// A bias common to every measurement of one kind, estimated by [`estimate_bias`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -191,21 +212,70 @@ pub fn estimate_bias(
     }
     let raw: Vec<f64> = g.range_bearing.iter().map(|f| f.range).collect();
     let offset = g.bearing_offset;
-    let set = |g: &mut Graph, b: f64| match kind {
-        BiasKind::Range => {
-            for (f, r) in g.range_bearing.iter_mut().zip(&raw) {
-                f.range = r - b;
+    let mut set = |g: &mut Graph, b: f64| {
+        match kind {
+            BiasKind::Range => {
+                for (f, r) in g.range_bearing.iter_mut().zip(&raw) {
+                    f.range = r - b;
+                }
             }
+            BiasKind::Bearing => g.bearing_offset = offset + b.to_radians(),
         }
-        BiasKind::Bearing => g.bearing_offset = offset + b.to_radians(),
+        Ok(())
     };
+    profile_minimum(g, kind.search(), &mut set, opts)
+}
+
+/// The maximum-likelihood estimate of the laser's delay `d` (s) beyond what `rg` already
+/// has ([`BuildOptions::laser_delay_s`]): as [`estimate_bias`], with every scan taken `d`
+/// earlier among the odometry, so that each odometry factor integrates the controls up to
+/// the moved times ([`build::odometry_at_delay`]); [`LASER_DELAY_SEARCH`] is searched. The
+/// pairings, the range-bearing factors and the poses' initial values are kept. Returns the
+/// delay, its solve and the profile; `rg` is left at the delay, its frame times moved.
+pub fn estimate_laser_delay(
+    rg: &mut build::RunGraph,
+    run: &build::RunInput,
+    build_opts: &BuildOptions,
+    opts: &SolverOptions,
+) -> std::result::Result<(f64, solver::SolveReport, Vec<[f64; 2]>), solver::SolveError> {
+    if rg.graph.range_bearing.is_empty() {
+        return Err(solver::SolveError::Linear(
+            "no range-bearing factor: there is no measurement to time against the odometry".into(),
+        ));
+    }
+    let base = build_opts.laser_delay_s;
+    let at = |d: f64| {
+        build::odometry_at_delay(run, build_opts, base + d)
+            .map_err(|e| solver::SolveError::Linear(format!("{e:#}")))
+    };
+    let mut set = |g: &mut Graph, d: f64| {
+        g.between = at(d)?.0;
+        Ok(())
+    };
+    let (d, rep, profile) = profile_minimum(&mut rg.graph, LASER_DELAY_SEARCH, &mut set, opts)?;
+    rg.frame_times = at(d)?.1;
+    Ok((d, rep, profile))
+}
+
+/// A function of the graph to set a parameter `b` in (relative to the graph's own).
+type SetParameter<'a> = dyn FnMut(&mut Graph, f64) -> std::result::Result<(), solver::SolveError> + 'a;
+
+/// The `b` in `search` (lo, hi, width) whose solve after `set(g, b)` has the lowest final
+/// cost, by golden-section search, each solve starting from the last one's solution (see
+/// [`estimate_bias`] for what is returned).
+fn profile_minimum(
+    g: &mut Graph,
+    search: (f64, f64, f64),
+    set: &mut SetParameter<'_>,
+    opts: &SolverOptions,
+) -> std::result::Result<(f64, solver::SolveReport, Vec<[f64; 2]>), solver::SolveError> {
     let mut start = g.values();
     let mut profile = Vec::new();
     let (mut iterations, mut solves) = (0, 0);
     let mut best: Option<(f64, solver::SolveReport)> = None;
     let mut eval =
         |g: &mut Graph, b: f64, start: &mut Values| -> std::result::Result<f64, solver::SolveError> {
-            set(g, b);
+            set(g, b)?;
             let rep = solver::solve_from(g, start.clone(), opts)?;
             iterations += rep.iterations;
             solves += rep.solves;
@@ -217,7 +287,7 @@ pub fn estimate_bias(
             }
             Ok(c)
         };
-    let (mut lo, mut hi, tol) = kind.search();
+    let (mut lo, mut hi, tol) = search;
     let phi = (5f64.sqrt() - 1.0) / 2.0;
     let (mut x1, mut x2) = (hi - phi * (hi - lo), lo + phi * (hi - lo));
     let (mut f1, mut f2) = (eval(g, x1, &mut start)?, eval(g, x2, &mut start)?);
@@ -235,9 +305,9 @@ pub fn estimate_bias(
         }
     }
     let (b, mut rep) = best.expect("at least two points were evaluated");
-    set(g, b);
-    // As a plain solve reports it: the cost at the graph's own values with this bias, and
-    // the work of every solve of the profile.
+    set(g, b)?;
+    // As a plain solve reports it: the cost at the graph's own values with this parameter,
+    // and the work of every solve of the profile.
     rep.initial_cost = g.cost(&g.values());
     rep.iterations = iterations;
     rep.solves = solves;
@@ -300,6 +370,9 @@ pub const FIT_PROBES: usize = 16;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PoseRow {
     pub frame: usize,
+    /// The frame's time, less the smoothing's laser delay ([`LaserDelay::value_s`]); the
+    /// filter's pose (`ekf_*`, the graph's initial value) is at the run's frame time, so
+    /// with a delay `moved_*` include the vehicle's motion over it.
     pub time: f64,
     pub x: f64,
     pub y: f64,
@@ -487,6 +560,9 @@ pub struct SmoothSummary {
     pub range_bias: RangeBias,
     /// The bias taken off every measured bearing: the known one, or the estimate.
     pub bearing_bias: BearingBias,
+    /// How long before the frame times the scans were taken: the known delay, or the
+    /// estimate.
+    pub laser_delay: LaserDelay,
     pub solver: SolverOptions,
     pub cost_convention: &'static str,
     pub initial_cost: Cost,
@@ -549,10 +625,11 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
         dir: dir.to_path_buf(),
         source,
     };
-    let estimating = opts.estimate_range_bias || opts.estimate_bearing_bias;
+    let estimating = opts.estimate_range_bias || opts.estimate_bearing_bias || opts.estimate_laser_delay;
     if estimating && opts.calibrate.is_some() {
         return Err(SmoothError::Invalid(
-            "a bias cannot be estimated while the noise is calibrated (the estimate holds the σ)".into(),
+            "a bias or delay cannot be estimated while the noise is calibrated (the estimate holds the σ)"
+                .into(),
         ));
     }
     let mut range_bias = RangeBias {
@@ -565,32 +642,61 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
         estimated: opts.estimate_bearing_bias,
         ..BearingBias::default()
     };
+    let mut laser_delay = LaserDelay {
+        value_s: opts.build.laser_delay_s,
+        run_s: run.cfg.sensor.laser_delay_s,
+        estimated: opts.estimate_laser_delay,
+        ..LaserDelay::default()
+    };
     let (report, calibration) = match &opts.calibrate {
         None if estimating => {
-            // The graph already takes the known biases off; each profile is relative to
-            // what it takes off when the profile begins.
-            let kinds: Vec<(BiasKind, bool)> = [
-                (BiasKind::Range, opts.estimate_range_bias),
-                (BiasKind::Bearing, opts.estimate_bearing_bias),
+            // The graph already takes the known biases and delay off; each profile is
+            // relative to what it takes off when the profile begins.
+            let unknowns: Vec<Option<BiasKind>> = [
+                (Some(BiasKind::Range), opts.estimate_range_bias),
+                (Some(BiasKind::Bearing), opts.estimate_bearing_bias),
+                (None, opts.estimate_laser_delay),
             ]
             .into_iter()
-            .filter(|k| k.1)
+            .filter_map(|(k, on)| on.then_some(k))
             .collect();
-            let rounds = if kinds.len() > 1 { BIAS_ROUNDS } else { 1 };
+            let rounds = if unknowns.len() > 1 { BIAS_ROUNDS } else { 1 };
             let (mut iterations, mut solves) = (0, 0);
             let mut last = None;
             for _ in 0..rounds {
                 let mut moved = false;
-                for &(kind, _) in &kinds {
-                    let (b, rep, profile) =
-                        estimate_bias(&mut rg.graph, kind, &opts.solver).map_err(solve_error)?;
+                for &unknown in &unknowns {
+                    let (b, rep, profile) = match unknown {
+                        Some(kind) => estimate_bias(&mut rg.graph, kind, &opts.solver),
+                        None => {
+                            let at = BuildOptions {
+                                laser_delay_s: laser_delay.value_s,
+                                ..opts.build.clone()
+                            };
+                            estimate_laser_delay(&mut rg, &run, &at, &opts.solver)
+                        }
+                    }
+                    .map_err(solve_error)?;
                     iterations += rep.iterations;
                     solves += rep.solves;
-                    moved |= b.abs() > kind.search().2;
-                    let (value, all) = match kind {
-                        BiasKind::Range => (&mut range_bias.value_m, &mut range_bias.profile),
-                        BiasKind::Bearing => (&mut bearing_bias.value_deg, &mut bearing_bias.profile),
+                    let (value, all, width) = match unknown {
+                        Some(BiasKind::Range) => (
+                            &mut range_bias.value_m,
+                            &mut range_bias.profile,
+                            RANGE_BIAS_SEARCH.2,
+                        ),
+                        Some(BiasKind::Bearing) => (
+                            &mut bearing_bias.value_deg,
+                            &mut bearing_bias.profile,
+                            BEARING_BIAS_SEARCH.2,
+                        ),
+                        None => (
+                            &mut laser_delay.value_s,
+                            &mut laser_delay.profile,
+                            LASER_DELAY_SEARCH.2,
+                        ),
                     };
+                    moved |= b.abs() > width;
                     all.extend(profile.iter().map(|[x, c]| [*value + x, *c]));
                     *value += b;
                     last = Some(rep);
@@ -737,7 +843,13 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
     let timed = |p: &[Vector3<f64>]| -> Vec<(f64, Vector3<f64>)> {
         rg.frame_times.iter().copied().zip(p.iter().copied()).collect()
     };
-    let (gps_filtered, _) = evaluate_gps(&timed(&g.poses), &rg.gps, &run.cfg, format);
+    let filtered: Vec<(f64, Vector3<f64>)> = rg
+        .run_times
+        .iter()
+        .copied()
+        .zip(g.poses.iter().copied())
+        .collect();
+    let (gps_filtered, _) = evaluate_gps(&filtered, &rg.gps, &run.cfg, format);
     let (gps_smoothed, gps_residuals) = evaluate_gps(&timed(&v.poses), &rg.gps, &run.cfg, format);
 
     let summary = SmoothSummary {
@@ -756,6 +868,7 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
         noise,
         range_bias,
         bearing_bias,
+        laser_delay,
         solver: opts.solver.clone(),
         cost_convention: COST_CONVENTION,
         initial_cost: report.initial_cost,
