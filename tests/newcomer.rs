@@ -445,9 +445,14 @@ fn diff_names_different_spans_and_study_folders() {
         .success();
     let j: serde_json::Value = serde_json::from_slice(&a.get_output().stdout).expect("JSON");
     assert_eq!(j["spans"]["frames_b"], 40);
-    // The same span: no word of it.
+    // The same span: no word of it, also when one run has its frames earlier.
     let a = vpslam().arg("diff").arg(&full).arg(&full).assert().success();
     assert!(!stdout_of(&a).contains("different spans"));
+    let (cfg, delayed) = (tmp.path().join("delay.toml"), tmp.path().join("delayed"));
+    std::fs::write(&cfg, "[sensor]\nlaser_delay_s = 0.05\n").expect("write");
+    replay(data.path(), &delayed, &["--config", cfg.to_str().expect("utf-8")]);
+    let a = vpslam().arg("diff").arg(&full).arg(&delayed).assert().success();
+    assert!(!stdout_of(&a).contains("different spans"), "{}", stdout_of(&a));
 
     let sim = tmp.path().join("sim");
     vpslam()

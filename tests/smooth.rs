@@ -1015,6 +1015,7 @@ fn a_laser_delay_is_estimated_and_the_replay_takes_it_off() {
     assert_eq!(e["bearing_bias"]["estimated"], false);
     let d = e["laser_delay"]["value_s"].as_f64().expect("delay");
     assert!((d - 0.1).abs() < 0.02, "estimated {d} s, the log's is 0.1 s");
+    assert_eq!(e["laser_delay"]["at_edge"], false);
     let profile = e["laser_delay"]["profile"].as_array().expect("profile");
     let lowest = profile
         .iter()
@@ -1073,6 +1074,19 @@ fn a_laser_delay_is_estimated_and_the_replay_takes_it_off() {
         .as_f64()
         .expect("delay");
     assert!(left.abs() < 0.01, "{left} s left after the calibration");
+    // A delay beyond the search: the estimate says it sits at the edge.
+    let far = tempfile::tempdir().expect("tempdir");
+    let far_run = synthetic_replay(far.path(), &[&["--laser-delay-s", "0.5"][..], &tight].concat());
+    let o = smooth(&["--laser-delay", "estimate"], &far_run, &far.path().join("est"));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stdout).contains("at the edge of the search"),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    let f = json(&far.path().join("est").join("summary.json"));
+    assert_eq!(f["laser_delay"]["at_edge"], true, "{}", f["laser_delay"]);
+
     // Refused: a delay out of range, in either place, naming it.
     let o = smooth(&["--laser-delay", "2"], &run, &tmp.path().join("refused"));
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));

@@ -306,8 +306,10 @@ pub fn cmd_diff(a: DiffArgs) -> Result<Outcome> {
             rb.summary.data_dir
         );
     }
+    // The same data and as many frames: the same frames, whatever their times (a run
+    // replayed with `[sensor] laser_delay_s` has its frames earlier).
     let span = |r: &runio::SavedRun| (r.summary.scans, r.steps.last().map(|s| s.time));
-    let spans = (span(&ra) != span(&rb)).then(|| Spans {
+    let spans = (ra.summary.scans != rb.summary.scans).then(|| Spans {
         frames_a: ra.summary.scans,
         end_a: span(&ra).1,
         frames_b: rb.summary.scans,

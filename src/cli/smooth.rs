@@ -215,7 +215,7 @@ fn print_run(r: &SmoothResult, out: &Path) -> Result<()> {
             rb.profile.len(),
             smooth::RANGE_BIAS_SEARCH.0,
             smooth::RANGE_BIAS_SEARCH.1,
-            if (rb.value_m - s.options.range_bias_m).abs() > smooth::RANGE_BIAS_SEARCH.1 - 2.0 * smooth::RANGE_BIAS_SEARCH.2 {
+            if rb.at_edge {
                 " (at the edge of the search: the bias lies beyond it)"
             } else {
                 ""
@@ -226,12 +226,12 @@ fn print_run(r: &SmoothResult, out: &Path) -> Result<()> {
     }
     let bb = &s.bearing_bias;
     if bb.estimated {
-        let (lo, hi, tol) = smooth::BEARING_BIAS_SEARCH;
+        let (lo, hi, _) = smooth::BEARING_BIAS_SEARCH;
         outln!(
             "  bearing bias {:+.3}° estimated (the lowest cost of {} solves, each over [{lo}, {hi}]° about the last value), taken off every bearing{}",
             bb.value_deg,
             bb.profile.len(),
-            if (bb.value_deg - s.options.bearing_bias_deg).abs() > hi - 2.0 * tol {
+            if bb.at_edge {
                 " (at the edge of the search: the bias lies beyond it)"
             } else {
                 ""
@@ -242,12 +242,12 @@ fn print_run(r: &SmoothResult, out: &Path) -> Result<()> {
     }
     let ld = &s.laser_delay;
     if ld.estimated {
-        let (lo, hi, tol) = smooth::LASER_DELAY_SEARCH;
+        let (lo, hi, _) = smooth::LASER_DELAY_SEARCH;
         outln!(
             "  laser  delay {:+.3} s estimated (the lowest cost of {} solves, each over [{lo}, {hi}] s about the last value): every scan put that much before its frame time{}",
             ld.value_s,
             ld.profile.len(),
-            if (ld.value_s - s.options.laser_delay_s).abs() > hi - 2.0 * tol {
+            if ld.at_edge {
                 " (at the edge of the search: the delay lies beyond it)"
             } else {
                 ""

@@ -124,6 +124,8 @@ pub struct RangeBias {
     /// Subtracted from every measured range (m).
     pub value_m: f64,
     pub estimated: bool,
+    /// Whether a profile's lowest cost lay at an end of its search: the value lies beyond it.
+    pub at_edge: bool,
     /// The profile the estimate was read from: the bias tried and the final cost there, in
     /// the order tried.
     #[serde(skip_serializing_if = "Vec::is_empty")]
@@ -137,6 +139,8 @@ pub struct BearingBias {
     /// vehicle model assumes.
     pub value_deg: f64,
     pub estimated: bool,
+    /// As [`RangeBias::at_edge`].
+    pub at_edge: bool,
     /// As [`RangeBias::profile`], in degrees.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub profile: Vec<[f64; 2]>,
@@ -150,6 +154,8 @@ pub struct LaserDelay {
     /// The run's own `[sensor] laser_delay_s`, already in its frame times.
     pub run_s: f64,
     pub estimated: bool,
+    /// As [`RangeBias::at_edge`].
+    pub at_edge: bool,
     /// As [`RangeBias::profile`], in seconds.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub profile: Vec<[f64; 2]>,
@@ -679,24 +685,29 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
                     .map_err(solve_error)?;
                     iterations += rep.iterations;
                     solves += rep.solves;
-                    let (value, all, width) = match unknown {
+                    let (value, all, edge, (_, hi, width)) = match unknown {
                         Some(BiasKind::Range) => (
                             &mut range_bias.value_m,
                             &mut range_bias.profile,
-                            RANGE_BIAS_SEARCH.2,
+                            &mut range_bias.at_edge,
+                            RANGE_BIAS_SEARCH,
                         ),
                         Some(BiasKind::Bearing) => (
                             &mut bearing_bias.value_deg,
                             &mut bearing_bias.profile,
-                            BEARING_BIAS_SEARCH.2,
+                            &mut bearing_bias.at_edge,
+                            BEARING_BIAS_SEARCH,
                         ),
                         None => (
                             &mut laser_delay.value_s,
                             &mut laser_delay.profile,
-                            LASER_DELAY_SEARCH.2,
+                            &mut laser_delay.at_edge,
+                            LASER_DELAY_SEARCH,
                         ),
                     };
                     moved |= b.abs() > width;
+                    // Each search is symmetric about the value it starts from.
+                    *edge |= b.abs() > hi - 2.0 * width;
                     all.extend(profile.iter().map(|[x, c]| [*value + x, *c]));
                     *value += b;
                     last = Some(rep);
