@@ -321,6 +321,9 @@ fn simulate_reads_the_divergence_table_and_reports_the_pairings_nis() {
             "[divergence]\nnis_confidence = 1.5\n",
             "divergence.nis_confidence",
         ),
+        ("[eval]\njc_confidence = 0\n", "eval.jc_confidence"),
+        ("[eval]\ndiverged_m = -5\n", "eval.diverged_m"),
+        ("[eval]\ndiverged_s = nan\n", "eval.diverged_s"),
     ] {
         fs::write(&cfg, text).expect("write");
         Command::cargo_bin("vpslam")

@@ -144,7 +144,9 @@ fn frame_view_shows_the_frames_numbers_decisions_and_region() {
         .parse()
         .expect("ms");
     let rec: f64 = num("assoc_ms").parse().expect("assoc_ms");
-    assert!((ms - rec).abs() <= 5e-5, "{ms} vs {rec}");
+    // Shown to 4 decimals: within half a unit of the last (and the binary slack of a tie,
+    // 0.02665 shown as 0.0267).
+    assert!((ms - rec).abs() <= 5e-5 + 1e-12, "{ms} vs {rec}");
 
     // One decision line per matched measurement (in the scene, left of the panel), each a
     // two-point segment; the region drawn as a long closed outline.

@@ -49,9 +49,8 @@ impl SimulateFile {
             bail!("{field}: {message}");
         }
         self.sim.validate()?;
-        let c = self.eval.inconsistent_confidence;
-        if !(c > 0.0 && c < 1.0) {
-            bail!("eval.inconsistent_confidence: expected a probability in (0, 1), found {c}");
+        if let Err((field, message)) = self.eval.check() {
+            bail!("eval.{field}: {message}");
         }
         for m in methods {
             crate::assoc::build(m, &self.assoc)?;

@@ -81,6 +81,33 @@ pub struct EvalConfig {
     pub inconsistent_confidence: f64,
 }
 
+impl EvalConfig {
+    /// Checks every value: `Err((field, message))`, the field as `[eval]` spells it.
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        for (field, c) in [
+            ("jc_confidence", self.jc_confidence),
+            ("inconsistent_confidence", self.inconsistent_confidence),
+        ] {
+            if !(c > 0.0 && c < 1.0) {
+                return Err((field, format!("expected a probability in (0, 1), found {c}")));
+            }
+        }
+        if !(self.diverged_m.is_finite() && self.diverged_m > 0.0) {
+            return Err((
+                "diverged_m",
+                format!("expected a distance > 0 (m), found {}", self.diverged_m),
+            ));
+        }
+        if !(self.diverged_s.is_finite() && self.diverged_s >= 0.0) {
+            return Err((
+                "diverged_s",
+                format!("expected a duration ≥ 0 (s), found {}", self.diverged_s),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for EvalConfig {
     fn default() -> Self {
         EvalConfig {
