@@ -913,6 +913,51 @@ fn a_synthetic_log_refuses_a_folder_of_other_files_and_bad_options() {
     assert!(!out.exists());
 }
 
+/// `synthetic --config` integrates the truth with the file's vehicle geometry and records
+/// it; the log replayed with the same file is closer to its truth than with the published
+/// geometry. A missing file is refused, naming it, with nothing written.
+#[test]
+fn a_synthetic_log_takes_its_vehicle_geometry_from_a_config() {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let cfg = tmp.path().join("geometry.toml");
+    fs::write(&cfg, "[vehicle]\nlaser_ahead = 2.5\nlaser_left = 0.0\n").expect("write");
+    let tight = ["--range-noise-m", "0.4", "--bearing-noise-deg", "0.9"];
+    let run = synthetic_replay(
+        tmp.path(),
+        &[&["--config", cfg.to_str().expect("utf-8")][..], &tight].concat(),
+    );
+    let log = tmp.path().join("log");
+    let meta = json(&log.join("synthetic.json"));
+    assert_eq!(meta["vehicle"]["laser_ahead"], 2.5, "{meta}");
+    assert_eq!(meta["vehicle"]["laser_left"], 0.0, "{meta}");
+    let own = tmp.path().join("own");
+    let o = replay_first_frames(&log, &own, &["--config", cfg.to_str().expect("utf-8")]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rmse = |d: &Path| {
+        json(&d.join("summary.json"))["evaluations"][0]["rmse"]
+            .as_f64()
+            .expect("rmse")
+    };
+    assert!(
+        rmse(&own) < 0.5 * rmse(&run),
+        "with the log's geometry {} m, with the published one {} m",
+        rmse(&own),
+        rmse(&run)
+    );
+    let o = vpslam()
+        .args(["synthetic", "--quiet", "--config"])
+        .arg(tmp.path().join("missing.toml"))
+        .arg("--data")
+        .arg(common::victoria_park_dir())
+        .arg("--out")
+        .arg(tmp.path().join("refused"))
+        .output()
+        .expect("runs vpslam");
+    assert_ne!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(stderr(&o).contains("missing.toml"), "{}", stderr(&o));
+    assert!(!tmp.path().join("refused").exists());
+}
+
 /// A synthetic log whose ranges are all 0.3 m long (`--range-bias-m 0.3`, detections as
 /// tight as the real log's variance factors show): `--range-bias estimate` finds the bias
 /// from the smoother's own cost, and taking it off brings the path back to the truth.

@@ -742,6 +742,10 @@ pub struct SyntheticArgs {
     /// synthetic.json).
     #[arg(long)]
     pub out: PathBuf,
+    /// Configuration file (TOML) whose `[vehicle]` geometry the truth is integrated with
+    /// (default: the published one); replay the log with the same file.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Odometry noise per sample: speed (m/s).

@@ -190,6 +190,8 @@ pub(super) fn cmd_protocol(a: ProtocolArgs) -> Result<Outcome> {
 struct SyntheticSummary<'a> {
     base: String,
     options: &'a data::synthetic::SyntheticOptions,
+    /// The vehicle geometry the truth was integrated with (`--config`'s `[vehicle]`).
+    vehicle: crate::model::VictoriaPark,
     trees: usize,
     laser_frames: usize,
     frames_with_detections: usize,
@@ -239,7 +241,10 @@ pub(super) fn cmd_synthetic(a: SyntheticArgs) -> Result<Outcome> {
         tree_range_sd_m: a.tree_range_sd_m,
         laser_delay_s: a.laser_delay_s,
     };
-    let model = crate::model::VictoriaPark::default();
+    let model = match &a.config {
+        Some(path) => crate::config::Config::from_toml_file(path)?.vehicle,
+        None => crate::model::VictoriaPark::default(),
+    };
     let log = data::synthetic::generate(&base, &model, &options)
         .map_err(|e| anyhow::anyhow!("synthetic log: {e}"))?;
     let mut o = Outputs::new();
@@ -260,6 +265,7 @@ pub(super) fn cmd_synthetic(a: SyntheticArgs) -> Result<Outcome> {
         &SyntheticSummary {
             base: a.data.display().to_string(),
             options: &options,
+            vehicle: model,
             trees: log.trees.len(),
             laser_frames: log.truth.len(),
             frames_with_detections: log.laser.len(),

@@ -17,7 +17,7 @@ pub trait MotionModel {
 /// rear-left encoder speed `ve` and the steering angle `α`. The rear-axle centre speed is
 /// `vc = ve / (1 − tan α · H / L)`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct VictoriaPark {
     /// Wheel base L (m).
     #[serde(rename = "wheel_base")]
