@@ -838,6 +838,13 @@ fn synthetic_replay(dir: &Path, args: &[&str]) -> PathBuf {
     run
 }
 
+/// A replay's GPS RMSE under its first evaluation (the default protocol: the rigid fit).
+fn replay_rmse(run: &Path) -> f64 {
+    json(&run.join("summary.json"))["evaluations"][0]["rmse"]
+        .as_f64()
+        .expect("rmse")
+}
+
 /// The first 1 500 frames of the log in `data` replayed (OCDJCBB, the defaults and
 /// `args`) into `out`.
 fn replay_first_frames(data: &Path, out: &Path, args: &[&str]) -> Output {
@@ -933,16 +940,11 @@ fn a_synthetic_log_takes_its_vehicle_geometry_from_a_config() {
     let own = tmp.path().join("own");
     let o = replay_first_frames(&log, &own, &["--config", cfg.to_str().expect("utf-8")]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let rmse = |d: &Path| {
-        json(&d.join("summary.json"))["evaluations"][0]["rmse"]
-            .as_f64()
-            .expect("rmse")
-    };
     assert!(
-        rmse(&own) < 0.5 * rmse(&run),
+        replay_rmse(&own) < 0.5 * replay_rmse(&run),
         "with the log's geometry {} m, with the published one {} m",
-        rmse(&own),
-        rmse(&run)
+        replay_rmse(&own),
+        replay_rmse(&run)
     );
     let o = vpslam()
         .args(["synthetic", "--quiet", "--config"])
@@ -1101,16 +1103,11 @@ fn a_laser_delay_is_estimated_and_the_replay_takes_it_off() {
     let time = |r: &csv::StringRecord| r[1].parse::<f64>().expect("time");
     assert_eq!(&raw[0][3], &cal[0][3], "the detections are as recorded");
     assert!((time(&raw[0]) - d - time(&cal[0])).abs() < 1e-9);
-    let rmse = |d: &Path| {
-        json(&d.join("summary.json"))["evaluations"][0]["rmse"]
-            .as_f64()
-            .expect("rmse")
-    };
     assert!(
-        rmse(&calibrated) < 0.7 * rmse(&run),
+        replay_rmse(&calibrated) < 0.7 * replay_rmse(&run),
         "calibrated {} m, as recorded {} m",
-        rmse(&calibrated),
-        rmse(&run)
+        replay_rmse(&calibrated),
+        replay_rmse(&run)
     );
     let again = tmp.path().join("again");
     let o = smooth(&["--laser-delay", "estimate"], &calibrated, &again);
@@ -1215,16 +1212,11 @@ fn a_bearing_bias_is_estimated_and_the_replay_takes_it_off() {
     let bearing = |r: &csv::StringRecord| r[4].parse::<f64>().expect("bearing");
     assert_eq!(&raw[0][3], &cal[0][3], "the ranges are as recorded");
     assert!((bearing(&raw[0]) - b.to_radians() - bearing(&cal[0])).abs() < 1e-9);
-    let rmse = |d: &Path| {
-        json(&d.join("summary.json"))["evaluations"][0]["rmse"]
-            .as_f64()
-            .expect("rmse")
-    };
     assert!(
-        rmse(&calibrated) < 0.5 * rmse(&run),
+        replay_rmse(&calibrated) < 0.5 * replay_rmse(&run),
         "calibrated {} m, as recorded {} m",
-        rmse(&calibrated),
-        rmse(&run)
+        replay_rmse(&calibrated),
+        replay_rmse(&run)
     );
     // Refused: a bias out of range, in either place, naming it.
     let o = smooth(&["--bearing-bias", "45"], &run, &tmp.path().join("refused"));
