@@ -452,7 +452,13 @@ fn diff_names_different_spans_and_study_folders() {
     std::fs::write(&cfg, "[sensor]\nlaser_delay_s = 0.05\n").expect("write");
     replay(data.path(), &delayed, &["--config", cfg.to_str().expect("utf-8")]);
     let a = vpslam().arg("diff").arg(&full).arg(&delayed).assert().success();
-    assert!(!stdout_of(&a).contains("different spans"), "{}", stdout_of(&a));
+    let out = stdout_of(&a);
+    assert!(!out.contains("different spans"), "{out}");
+    assert!(out.contains("The runs' frames are at different times"), "{out}");
+    assert!(
+        !stdout_of(&vpslam().arg("diff").arg(&full).arg(&full).assert().success())
+            .contains("different times")
+    );
 
     let sim = tmp.path().join("sim");
     vpslam()

@@ -23,6 +23,10 @@ struct DiffReport {
     /// frames both replayed are compared.
     #[serde(skip_serializing_if = "Option::is_none")]
     spans: Option<Spans>,
+    /// As many frames, but not at the same times (a different `[sensor] laser_delay_s`):
+    /// the last frame's time in each run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    frame_times_differ: Option<(f64, f64)>,
     covariance: Option<CovarianceSummary>,
 }
 
@@ -130,6 +134,12 @@ fn markdown(r: &DiffReport) -> String {
             d.b,
             sp.frames_b,
             end(sp.end_b)
+        ));
+    }
+    if let Some((ta, tb)) = r.frame_times_differ {
+        o.push_str(&format!(
+            "The runs' frames are at different times (the last at t = {ta:.3} s in {}, {tb:.3} s in {}: a different `[sensor] laser_delay_s`?): decisions are compared frame by frame, the paths' separation only where both have a pose at the same time.\n\n",
+            d.a, d.b
         ));
     }
     if let Some(f) = &d.first_difference {
@@ -315,6 +325,10 @@ pub fn cmd_diff(a: DiffArgs) -> Result<Outcome> {
         frames_b: rb.summary.scans,
         end_b: span(&rb).1,
     });
+    let frame_times_differ = match (span(&ra), span(&rb)) {
+        ((na, Some(ta)), (nb, Some(tb))) if na == nb && ta != tb => Some((ta, tb)),
+        _ => None,
+    };
     let d = diff::diff(
         (&name(&a.a), &name(&a.b)),
         (&da, &db),
@@ -348,6 +362,7 @@ pub fn cmd_diff(a: DiffArgs) -> Result<Outcome> {
     let report = DiffReport {
         diff: d,
         spans,
+        frame_times_differ,
         covariance,
     };
     let md = markdown(&report);

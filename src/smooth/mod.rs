@@ -124,7 +124,8 @@ pub struct RangeBias {
     /// Subtracted from every measured range (m).
     pub value_m: f64,
     pub estimated: bool,
-    /// Whether a profile's lowest cost lay at an end of its search: the value lies beyond it.
+    /// Whether the last profile's lowest cost lay at an end of its search: the value lies
+    /// beyond it.
     pub at_edge: bool,
     /// The profile the estimate was read from: the bias tried and the final cost there, in
     /// the order tried.
@@ -685,7 +686,7 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
                     .map_err(solve_error)?;
                     iterations += rep.iterations;
                     solves += rep.solves;
-                    let (value, all, edge, (_, hi, width)) = match unknown {
+                    let (value, all, edge, (lo, hi, width)) = match unknown {
                         Some(BiasKind::Range) => (
                             &mut range_bias.value_m,
                             &mut range_bias.profile,
@@ -706,8 +707,8 @@ pub fn smooth_run(dir: &Path, opts: &SmoothOptions, clock: &dyn Clock) -> Result
                         ),
                     };
                     moved |= b.abs() > width;
-                    // Each search is symmetric about the value it starts from.
-                    *edge |= b.abs() > hi - 2.0 * width;
+                    // Each search is about the value it starts from; the last one decides.
+                    *edge = b < lo + 2.0 * width || b > hi - 2.0 * width;
                     all.extend(profile.iter().map(|[x, c]| [*value + x, *c]));
                     *value += b;
                     last = Some(rep);
