@@ -838,6 +838,39 @@ fn synthetic_replay(dir: &Path, args: &[&str]) -> PathBuf {
     run
 }
 
+/// The profile of the estimate `key` of smoothing summary `e` (`range_bias`, …), checked
+/// to hold the solution: its lowest cost is the final cost.
+fn lowest_of_its_profile<'a>(e: &'a Value, key: &str) -> &'a Vec<Value> {
+    let profile = e[key]["profile"].as_array().expect("profile");
+    let lowest = profile
+        .iter()
+        .map(|pt| pt[1].as_f64().expect("cost"))
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(e["final_cost"]["total"].as_f64(), Some(lowest), "{key}");
+    profile
+}
+
+/// A calibration out of range is refused in both places, naming it, with nothing written:
+/// `smooth run flag` (`message` on stderr) and a replay of `dir`/log with `[sensor] line`
+/// (naming `key`).
+fn refused_in_both_places(dir: &Path, run: &Path, flag: [&str; 2], message: &str, (line, key): (&str, &str)) {
+    let refused = dir.join("refused");
+    let o = smooth(&flag, run, &refused);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains(message), "{}", stderr(&o));
+    assert!(!refused.exists());
+    let cfg = dir.join("refused.toml");
+    fs::write(&cfg, format!("[sensor]\n{line}\n")).expect("write");
+    let o = replay_first_frames(
+        &dir.join("log"),
+        &refused,
+        &["--config", cfg.to_str().expect("utf-8")],
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains(key), "{}", stderr(&o));
+    assert!(!refused.exists());
+}
+
 /// A replay's GPS RMSE under its first evaluation (the default protocol: the rigid fit).
 fn replay_rmse(run: &Path) -> f64 {
     json(&run.join("summary.json"))["evaluations"][0]["rmse"]
@@ -988,12 +1021,7 @@ fn a_range_bias_is_estimated_and_taken_off() {
     let b = e["range_bias"]["value_m"].as_f64().expect("bias");
     assert!((b - 0.3).abs() < 0.05, "estimated {b} m, the log's is 0.3 m");
     // The estimate is the lowest cost of its profile.
-    let profile = e["range_bias"]["profile"].as_array().expect("profile");
-    let lowest = profile
-        .iter()
-        .map(|pt| pt[1].as_f64().expect("cost"))
-        .fold(f64::INFINITY, f64::min);
-    assert_eq!(e["final_cost"]["total"].as_f64(), Some(lowest));
+    let profile = lowest_of_its_profile(&e, "range_bias");
     let rmse = |s: &Value| s["gps_smoothed"]["rigid_fit"]["rmse"].as_f64().expect("rmse");
     assert!(
         rmse(&e) < 0.5 * rmse(&p),
@@ -1063,12 +1091,7 @@ fn a_laser_delay_is_estimated_and_the_replay_takes_it_off() {
     let d = e["laser_delay"]["value_s"].as_f64().expect("delay");
     assert!((d - 0.1).abs() < 0.02, "estimated {d} s, the log's is 0.1 s");
     assert_eq!(e["laser_delay"]["at_edge"], false);
-    let profile = e["laser_delay"]["profile"].as_array().expect("profile");
-    let lowest = profile
-        .iter()
-        .map(|pt| pt[1].as_f64().expect("cost"))
-        .fold(f64::INFINITY, f64::min);
-    assert_eq!(e["final_cost"]["total"].as_f64(), Some(lowest));
+    lowest_of_its_profile(&e, "laser_delay");
     assert!(
         smoothed_rmse(&est) < 0.6 * smoothed_rmse(&plain),
         "with the delay {} m, without {} m",
@@ -1130,23 +1153,13 @@ fn a_laser_delay_is_estimated_and_the_replay_takes_it_off() {
     assert_eq!(f["laser_delay"]["at_edge"], true, "{}", f["laser_delay"]);
 
     // Refused: a delay out of range, in either place, naming it.
-    let o = smooth(&["--laser-delay", "2"], &run, &tmp.path().join("refused"));
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("--laser-delay: expected a number of seconds"),
-        "{}",
-        stderr(&o)
+    refused_in_both_places(
+        tmp.path(),
+        &run,
+        ["--laser-delay", "2"],
+        "--laser-delay: expected a number of seconds",
+        ("laser_delay_s = -1.5", "sensor.laser_delay_s"),
     );
-    assert!(!tmp.path().join("refused").exists());
-    fs::write(&cfg, "[sensor]\nlaser_delay_s = -1.5\n").expect("write");
-    let o = replay_first_frames(
-        &tmp.path().join("log"),
-        &tmp.path().join("refused"),
-        &["--config", cfg.to_str().expect("utf-8")],
-    );
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    assert!(stderr(&o).contains("sensor.laser_delay_s"), "{}", stderr(&o));
-    assert!(!tmp.path().join("refused").exists());
 }
 
 /// A synthetic log whose laser is yawed by 1° (`--bearing-bias-deg 1`, detections as tight
@@ -1167,12 +1180,7 @@ fn a_bearing_bias_is_estimated_and_the_replay_takes_it_off() {
     assert_eq!(e["range_bias"]["estimated"], false);
     let b = e["bearing_bias"]["value_deg"].as_f64().expect("bias");
     assert!((b - 1.0).abs() < 0.1, "estimated {b}°, the log's is 1°");
-    let profile = e["bearing_bias"]["profile"].as_array().expect("profile");
-    let lowest = profile
-        .iter()
-        .map(|pt| pt[1].as_f64().expect("cost"))
-        .fold(f64::INFINITY, f64::min);
-    assert_eq!(e["final_cost"]["total"].as_f64(), Some(lowest));
+    let profile = lowest_of_its_profile(&e, "bearing_bias");
     assert!(profile
         .iter()
         .all(|pt| pt[0].as_f64().is_some_and(|x| x.abs() <= 3.0)));
@@ -1219,21 +1227,11 @@ fn a_bearing_bias_is_estimated_and_the_replay_takes_it_off() {
         replay_rmse(&run)
     );
     // Refused: a bias out of range, in either place, naming it.
-    let o = smooth(&["--bearing-bias", "45"], &run, &tmp.path().join("refused"));
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("--bearing-bias: expected a number of degrees"),
-        "{}",
-        stderr(&o)
+    refused_in_both_places(
+        tmp.path(),
+        &run,
+        ["--bearing-bias", "45"],
+        "--bearing-bias: expected a number of degrees",
+        ("bearing_bias_deg = 40", "sensor.bearing_bias_deg"),
     );
-    assert!(!tmp.path().join("refused").exists());
-    fs::write(&cfg, "[sensor]\nbearing_bias_deg = 40\n").expect("write");
-    let o = replay_first_frames(
-        &tmp.path().join("log"),
-        &tmp.path().join("refused"),
-        &["--config", cfg.to_str().expect("utf-8")],
-    );
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    assert!(stderr(&o).contains("sensor.bearing_bias_deg"), "{}", stderr(&o));
-    assert!(!tmp.path().join("refused").exists());
 }

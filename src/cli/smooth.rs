@@ -208,57 +208,29 @@ fn print_run(r: &SmoothResult, out: &Path) -> Result<()> {
         ),
     }
     let rb = &s.range_bias;
-    if rb.estimated {
-        outln!(
-            "  range  bias {:+.3} m estimated (the lowest cost of {} solves over [{}, {}] m), taken off every range{}",
-            rb.value_m,
-            rb.profile.len(),
-            smooth::RANGE_BIAS_SEARCH.0,
-            smooth::RANGE_BIAS_SEARCH.1,
-            if rb.at_edge {
-                " (at the edge of the search: the bias lies beyond it)"
-            } else {
-                ""
-            }
-        );
-    } else if rb.value_m != 0.0 {
-        outln!("  range  bias {:+.3} m taken off every range", rb.value_m);
-    }
+    estimate_line(
+        ("range  bias", "bias"),
+        (rb.value_m, " m"),
+        (rb.estimated, rb.at_edge, rb.profile.len()),
+        smooth::RANGE_BIAS_SEARCH,
+        ", taken off every range",
+    )?;
     let bb = &s.bearing_bias;
-    if bb.estimated {
-        let (lo, hi, _) = smooth::BEARING_BIAS_SEARCH;
-        outln!(
-            "  bearing bias {:+.3}° estimated (the lowest cost of {} solves, each over [{lo}, {hi}]° about the last value), taken off every bearing{}",
-            bb.value_deg,
-            bb.profile.len(),
-            if bb.at_edge {
-                " (at the edge of the search: the bias lies beyond it)"
-            } else {
-                ""
-            }
-        );
-    } else if bb.value_deg != 0.0 {
-        outln!("  bearing bias {:+.3}° taken off every bearing", bb.value_deg);
-    }
+    estimate_line(
+        ("bearing bias", "bias"),
+        (bb.value_deg, "°"),
+        (bb.estimated, bb.at_edge, bb.profile.len()),
+        smooth::BEARING_BIAS_SEARCH,
+        ", taken off every bearing",
+    )?;
     let ld = &s.laser_delay;
-    if ld.estimated {
-        let (lo, hi, _) = smooth::LASER_DELAY_SEARCH;
-        outln!(
-            "  laser  delay {:+.3} s estimated (the lowest cost of {} solves, each over [{lo}, {hi}] s about the last value): every scan put that much before its frame time{}",
-            ld.value_s,
-            ld.profile.len(),
-            if ld.at_edge {
-                " (at the edge of the search: the delay lies beyond it)"
-            } else {
-                ""
-            }
-        );
-    } else if ld.value_s != 0.0 {
-        outln!(
-            "  laser  delay {:+.3} s: every scan put that much before its frame time",
-            ld.value_s
-        );
-    }
+    estimate_line(
+        ("laser  delay", "delay"),
+        (ld.value_s, " s"),
+        (ld.estimated, ld.at_edge, ld.profile.len()),
+        smooth::LASER_DELAY_SEARCH,
+        ": every scan put that much before its frame time",
+    )?;
     if ld.run_s != 0.0 {
         outln!(
             "         (beyond the run's own [sensor] laser_delay_s = {} s: a replay wants their sum)",
@@ -520,6 +492,31 @@ pub(super) fn smoothed_markdown(results: &[SmoothResult]) -> String {
         out.push_str(&format!(" {} | {:.2} |\n", s.landmarks, s.solve_s));
     }
     out
+}
+
+/// The line of one calibration (a range or bearing bias, the laser delay): estimated, with
+/// its solves, its search about the last value and whether it ended at an edge; or known,
+/// when not 0. `(label, noun)`, `(value, unit)`, `(estimated, at_edge, solves)`.
+fn estimate_line(
+    (label, noun): (&str, &str),
+    (value, unit): (f64, &str),
+    (estimated, at_edge, solves): (bool, bool, usize),
+    (lo, hi, _): (f64, f64, f64),
+    effect: &str,
+) -> Result<()> {
+    if estimated {
+        outln!(
+            "  {label} {value:+.3}{unit} estimated (the lowest cost of {solves} solves, each over [{lo}, {hi}]{unit} about the last value){effect}{}",
+            if at_edge {
+                format!(" (at the edge of the search: the {noun} lies beyond it)")
+            } else {
+                String::new()
+            }
+        );
+    } else if value != 0.0 {
+        outln!("  {label} {value:+.3}{unit}{effect}");
+    }
+    Ok(())
 }
 
 /// `--range-bias` / `--bearing-bias` / `--laser-delay`: a known value (within ±`limit` of `unit`) or

@@ -251,16 +251,15 @@ pub fn estimate_laser_delay(
         ));
     }
     let base = build_opts.laser_delay_s;
-    let at = |d: f64| {
-        build::odometry_at_delay(run, build_opts, base + d)
-            .map_err(|e| solver::SolveError::Linear(format!("{e:#}")))
-    };
+    // The frame times of the delay set last: the profile ends by setting its minimum.
+    let mut times = Vec::new();
     let mut set = |g: &mut Graph, d: f64| {
-        g.between = at(d)?.0;
+        (g.between, times) = build::odometry_at_delay(run, build_opts, base + d)
+            .map_err(|e| solver::SolveError::Linear(format!("{e:#}")))?;
         Ok(())
     };
     let (d, rep, profile) = profile_minimum(&mut rg.graph, LASER_DELAY_SEARCH, &mut set, opts)?;
-    rg.frame_times = at(d)?.1;
+    rg.frame_times = times;
     Ok((d, rep, profile))
 }
 
